@@ -1,0 +1,72 @@
+# hexpipe study configuration. Validated against workflow/schemas/design.schema.yaml.
+# Values marked (adopted) fill gaps in the thesis: see docs/decisions.md.
+
+preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
+base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
+
+design:
+  factors:                # letter -> observation group (SPEC §4)
+    A: joint torques
+    B: body linear velocities
+    C: body tilt
+    D: body angular velocities
+    E: body height
+    F: ground contact (binary)
+    G: ground contact forces
+  generators: {F: ABCD, G: ABDE}   # Minitab's 2^(7-2), resolution IV
+  model_order: 3          # highest interaction order considered for model terms
+
+analysis:
+  trim_worst: 3           # replicants dropped per run ("best 7" of 10)
+  transform: exp          # exp | none
+  scale: search           # number, or "search" (maximise R^2 of the full model)
+  scale_bounds: [100.0, 1.0e6]
+  alpha: 0.05             # backward-elimination significance level
+  confidence: 0.90        # interval level for the predictions
+  top_k: 3                # validation sets
+  bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
+
+ddpg:                     # SPEC §5; identical for every preset
+  rates: reference48      # reference48 (actor 1e-4, critic 1e-3) | thesis_text (swapped)
+  gamma: 0.99
+  tau: 0.001
+  buffer_size: 1000000
+  ou_theta: 0.15
+  ou_sigma: 0.1
+  grad_clip: 1.0
+  actor_preact_penalty: 0.0
+
+test_paths:               # SPEC §7 item 8
+  offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]
+  seconds: 30.0
+  success_x: 4.0
+  success_band: 0.25
+
+presets:                  # budgets only: the algorithm never changes between presets
+  smoke:
+    replicants: 2
+    episodes: 6
+    episode_seconds: 2.0
+    window: 3
+    minibatch: 32
+    warmup_steps: 64
+    update_every: 1
+    checkpoint_every: 2
+  demo:
+    replicants: 3
+    episodes: 60
+    episode_seconds: 5.0
+    window: 15
+    minibatch: 64
+    warmup_steps: 1000
+    update_every: 1
+    checkpoint_every: 10
+  thesis:
+    replicants: 10
+    episodes: 1000
+    episode_seconds: 15.0
+    window: 250
+    minibatch: 250
+    warmup_steps: 250
+    update_every: 1
+    checkpoint_every: 25

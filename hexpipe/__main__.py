@@ -1,0 +1,3 @@
+from hexpipe.cli import main
+
+raise SystemExit(main())

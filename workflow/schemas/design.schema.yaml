@@ -1,0 +1,71 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: hexpipe study configuration (config/design.yaml)
+type: object
+additionalProperties: false
+required: [preset, base_seed, design, analysis, ddpg, test_paths, presets]
+properties:
+  preset: {type: string}
+  base_seed: {type: integer, minimum: 0}
+  design:
+    type: object
+    additionalProperties: false
+    required: [factors, generators]
+    properties:
+      factors:
+        type: object
+        minProperties: 2
+        propertyNames: {pattern: "^[A-Z]$"}
+        additionalProperties: {type: string}
+      generators:
+        type: object
+        propertyNames: {pattern: "^[A-Z]$"}
+        additionalProperties: {type: string, pattern: "^[A-Z]+$"}
+      model_order: {type: integer, minimum: 1, maximum: 7}
+  analysis:
+    type: object
+    additionalProperties: false
+    properties:
+      trim_worst: {type: integer, minimum: 0}
+      transform: {enum: [exp, none]}
+      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}]}
+      scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
+      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      top_k: {type: integer, minimum: 1}
+      bootstrap_reps: {type: integer, minimum: 10}
+  ddpg:
+    type: object
+    additionalProperties: false
+    properties:
+      rates: {enum: [reference48, thesis_text]}
+      gamma: {type: number, minimum: 0, maximum: 1}
+      tau: {type: number, exclusiveMinimum: 0, maximum: 1}
+      buffer_size: {type: integer, minimum: 1}
+      ou_theta: {type: number, minimum: 0}
+      ou_sigma: {type: number, minimum: 0}
+      grad_clip: {type: number, exclusiveMinimum: 0}
+      actor_preact_penalty: {type: number, minimum: 0}
+  test_paths:
+    type: object
+    additionalProperties: false
+    properties:
+      offsets: {type: array, items: {type: number}, minItems: 1}
+      seconds: {type: number, exclusiveMinimum: 0}
+      success_x: {type: number}
+      success_band: {type: number, exclusiveMinimum: 0}
+  presets:
+    type: object
+    minProperties: 1
+    additionalProperties:
+      type: object
+      additionalProperties: false
+      required: [replicants, episodes, episode_seconds, window, minibatch, warmup_steps, update_every, checkpoint_every]
+      properties:
+        replicants: {type: integer, minimum: 1}
+        episodes: {type: integer, minimum: 1}
+        episode_seconds: {type: number, exclusiveMinimum: 0}
+        window: {type: integer, minimum: 1}
+        minibatch: {type: integer, minimum: 1}
+        warmup_steps: {type: integer, minimum: 0}
+        update_every: {type: integer, minimum: 1}
+        checkpoint_every: {type: integer, minimum: 1}

@@ -1,0 +1,494 @@
+"""``hexpipe/HexapodTrajectory-v0``: a CPG-driven hexapod that learns to walk onto and along a goal line.
+
+## Description
+The Fire Ant hexapod (:mod:`hexpipe.robot`) walks with a central pattern generator of six coupled Hopf
+oscillators (:mod:`hexpipe.cpg`). The agent does not command joints: every control step (Ts = 0.025 s)
+it sets the 30 parameters of the mapping functions that turn oscillator states into joint angles, and so
+modulates stride, lift and posture leg by leg to steer. The task (thesis §3.7): starting at a random
+offset from a goal line, walk towards it and along it, fast, level and at the nominal height.
+
+## Action space
+``Box(-1, 1, (30,), float32)``: per leg (LF, LM, LR, RR, RM, RF) the parameters k₀ k₁ k₂ b₁ b₂ of
+eqs. 9–11, mapped linearly to k ∈ [0, 0.3], b ∈ [−0.1, 0.1]. The zero action is the nominal gait.
+
+## Observation space
+``Box(-1, 1, (n,), float32)``: the 73 always-on signals, then the groups chosen by ``observations``
+(any subset of the letters A–G) in letter order. :attr:`observation_structure` gives each slice.
+
+| group | signals | size | normalisation |
+|---|---|---|---|
+| joint_angle | 18 joint angles (nominal space) | 18 | / joint range (0.30, 0.50, 0.275 rad) |
+| joint_velocity | 18 joint angular velocities | 18 | / 3.77 rad/s, saturated |
+| hopf_x | 6 Hopf oscillator x states | 6 | / steady-state max abs x |
+| previous_action | last action | 30 | none (already in [−1, 1]) |
+| offset | signed distance to the goal line Δy | 1 | tanh(Δy / 2 m) |
+| A joint_torque | 18 actuator torques | 18 | / 3.71 N·m, saturated |
+| B body_linear_velocity | vx, vy, vz in the goal-line frame | 3 | / 0.77 m/s, saturated |
+| C body_tilt | orientation quaternion (w, x, y, z) relative to the goal-line frame, w ≥ 0 | 4 | none |
+| D body_angular_velocity | ωx, ωy, ωz in the goal-line frame | 3 | / 3.77 rad/s, saturated |
+| E body_height | torso centre height | 1 | / 0.2097 m, saturated |
+| F ground_contact | tip touched the ground during the control step | 6 | 1 contact, 0 none |
+| G contact_force | normal and friction force magnitude per tip, end of step | 12 | / 14.58 N, saturated |
+
+## Rewards (thesis eq. 12, Table 7 scale factors)
+Per control step, every term in ``info`` under ``reward_*`` (they add up to the reward)::
+
+    reward_forward =  Ts · C₁ · vₓ                        (vₓ: mean speed along the goal line this step, m/s)
+    reward_tilt    = −Ts · C₂ · (roll² + pitch² + yaw²)   (rad, relative to the goal-line frame)
+    reward_offset  = −Ts · C₃ · |Δy|                      (m)
+    reward_height  = −Ts · C₄ · |h − h_ref|               (m)
+    reward_alive   =  C₅ · Ts / T_f                       (T_f: reward horizon, s)
+
+with C = (50, 5, 50, 50, 1000). A full episode of the constant term is worth C₅.
+
+## Starting state
+The torso is dropped ``drop_height`` above standing height, heading along the goal line, at an offset
+Δy ~ U[−``start_offset_range``, +``start_offset_range``] (seeded through ``reset(seed=...)``), joints at
+the nominal gait's first command, oscillators on their locked limit cycle.
+
+## Episode end
+Terminated when |roll| > 90°, |pitch| > 90° or |unwrapped yaw| > 360°; truncated after
+``episode_seconds``.
+
+## Reset options
+``start_offset`` (m) and ``heading`` (rad) fix the start; ``goal_point`` (x, y) and ``goal_direction``
+(rad) place the goal line (offset and heading are measured in its frame); ``episode_seconds`` changes
+the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG gait at run time.
+:meth:`set_goal` moves the goal line during an episode (path following).
+
+## Arguments
+| argument | default | meaning |
+|---|---|---|
+| observations | "" | letters A–G of the observation groups to include |
+| episode_seconds | 15.0 | episode length (s) |
+| control_dt | 0.025 | control sample time Ts (s), a multiple of the physics step |
+| reward_horizon | None | T_f of the constant term (s); None = episode_seconds |
+| start_offset_range | 1.0 | half-width of the uniform start offset (m) |
+| drop_height | 0.02 | start height above standing (m) |
+| gait | "tripod" | CPG gait at reset |
+| reward_weights | (50, 5, 50, 50, 1000) | C₁…C₅ |
+| h_ref | NOMINAL_HEIGHT | reference body height (m): the nominal gait's mean |
+| filter_tau | 0.05 | time constant of each of the two servo input filters (s) |
+| robot, hopf | defaults | :class:`~hexpipe.robot.RobotParams`, :class:`~hexpipe.cpg.HopfParams` |
+| render_mode | None | "rgb_array" renders the tracking camera offscreen |
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from hexpipe import cpg
+from hexpipe.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
+
+#: Observation groups switched by the designed experiment: letter -> (name, size).
+FACTOR_GROUPS: dict[str, tuple[str, int]] = {
+    "A": ("joint_torque", 18),
+    "B": ("body_linear_velocity", 3),
+    "C": ("body_tilt", 4),
+    "D": ("body_angular_velocity", 3),
+    "E": ("body_height", 1),
+    "F": ("ground_contact", 6),
+    "G": ("contact_force", 12),
+}
+#: Always-on observation groups, in order.
+BASE_GROUPS: tuple[tuple[str, int], ...] = (
+    ("joint_angle", 18),
+    ("joint_velocity", 18),
+    ("hopf_x", 6),
+    ("previous_action", 30),
+    ("offset", 1),
+)
+BASE_SIZE = sum(n for _, n in BASE_GROUPS)  # 73
+
+JOINT_VELOCITY_SCALE = 3.77  # rad/s (thesis §3.7.4)
+TORQUE_SCALE = 3.71  # N·m: worst-case moment arm 0.2545 m × weight 14.58 N
+LINEAR_VELOCITY_SCALE = 0.77  # m/s
+ANGULAR_VELOCITY_SCALE = 3.77  # rad/s
+HEIGHT_SCALE = 0.2097  # m: body height at full extension
+FORCE_SCALE = 14.58  # N: robot weight
+OFFSET_SCALE = 2.0  # m, inside tanh
+#: Mean torso height of the nominal gait on flat ground (m), measured with ``hexpipe sim``
+#: (tests/test_env.py checks it against the model).
+NOMINAL_HEIGHT = 0.1313
+#: Version of the observation normalisation above; stored with trained agents.
+OBSERVATION_VERSION = 1
+
+ENV_ID = "hexpipe/HexapodTrajectory-v0"
+
+
+def parse_observations(observations: str | None) -> str:
+    """Validate an observation-set string ("", "none" or letters A–G) and return it in letter order."""
+    if observations is None or observations.lower() == "none":
+        return ""
+    if not isinstance(observations, str):
+        raise ValueError(f"observations must be a string of letters A-G, got {observations!r}")
+    unknown = sorted({c for c in observations if c not in FACTOR_GROUPS})
+    if unknown:
+        raise ValueError(f"unknown observation letter(s) {''.join(unknown)!r} in {observations!r}; use A-G")
+    repeated = sorted({c for c in observations if observations.count(c) > 1})
+    if repeated:
+        raise ValueError(f"repeated observation letter(s) {''.join(repeated)!r} in {observations!r}")
+    return "".join(sorted(observations))
+
+
+def observation_size(observations: str) -> int:
+    return BASE_SIZE + sum(FACTOR_GROUPS[c][1] for c in parse_observations(observations))
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
+
+
+def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in rad of a unit quaternion (w, x, y, z), yaw-pitch-roll convention."""
+    w, x, y, z = quat
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class HexapodTrajectoryEnv(gym.Env):
+    __doc__ = __doc__
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 40}
+
+    def __init__(
+        self,
+        observations: str = "",
+        episode_seconds: float = 15.0,
+        control_dt: float = 0.025,
+        reward_horizon: float | None = None,
+        start_offset_range: float = 1.0,
+        drop_height: float = 0.02,
+        gait: str = "tripod",
+        reward_weights: tuple[float, float, float, float, float] = (50.0, 5.0, 50.0, 50.0, 1000.0),
+        h_ref: float = NOMINAL_HEIGHT,
+        filter_tau: float = 0.05,
+        robot: RobotParams = RobotParams(),
+        hopf: cpg.HopfParams = cpg.HopfParams(),
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+    ):
+        self.observations = parse_observations(observations)
+        if episode_seconds <= 0:
+            raise ValueError(f"episode_seconds must be > 0, got {episode_seconds}")
+        substeps = control_dt / robot.timestep
+        if control_dt <= 0 or abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(
+                f"control_dt {control_dt} s must be a positive multiple of the physics step {robot.timestep} s"
+            )
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if len(reward_weights) != 5:
+            raise ValueError(f"reward_weights needs 5 values C1..C5, got {len(reward_weights)}")
+        if start_offset_range < 0:
+            raise ValueError(f"start_offset_range must be >= 0, got {start_offset_range}")
+
+        self.robot = robot
+        self.control_dt = float(control_dt)
+        self.substeps = int(round(substeps))
+        self.episode_seconds = float(episode_seconds)
+        self.reward_horizon = float(reward_horizon or episode_seconds)
+        self.start_offset_range = float(start_offset_range)
+        self.drop_height = float(drop_height)
+        self.c1, self.c2, self.c3, self.c4, self.c5 = (float(c) for c in reward_weights)
+        self.h_ref = float(h_ref)
+        self.render_mode = render_mode
+        self._width, self._height = width, height
+
+        self.model = build_model(robot)
+        self.data = mujoco.MjData(self.model)
+        self._torso = self.model.body("torso").id
+        self._tip_geoms = np.array([self.model.geom(f"{leg}_tip").id for leg in LEG_NAMES])
+        self._tip_of_geom = {int(g): i for i, g in enumerate(self._tip_geoms)}
+        self._floor = self.model.geom("floor").id
+        self._joint_qpos = np.array([self.model.joint(n).qposadr[0] for n in JOINT_NAMES])
+        self._joint_qvel = np.array([self.model.joint(n).dofadr[0] for n in JOINT_NAMES])
+        self._joint_range = np.array(robot.joint_range * 6)
+        self._linvel_adr = self.model.sensor("body_linvel").adr[0]
+        self._gyro_adr = self.model.sensor("body_gyro").adr[0]
+        self._touch_adr = np.array([self.model.sensor(f"{leg}_touch").adr[0] for leg in LEG_NAMES])
+
+        self.cpg = cpg.HopfCPG(hopf, gait)
+        self._gait = gait
+        self._cpg_x0, self._cpg_y0 = self.cpg.steady_state(robot.timestep)
+        self._cpg_tables: dict[Any, np.ndarray] = {}
+        steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())
+        self.hopf_x_scale = float(np.abs(steady[:, 0]).max())
+        self._filter_gain = 1.0 - math.exp(-robot.timestep / filter_tau)
+
+        self.observation_structure: dict[str, slice] = {}
+        start = 0
+        for name, n in BASE_GROUPS + tuple(FACTOR_GROUPS[c] for c in self.observations):
+            self.observation_structure[name] = slice(start, start + n)
+            start += n
+        self.obs_size = start
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (30,), np.float32)
+        self._renderer = None
+        self._set_goal((0.0, 0.0), 0.0)
+
+    # ------------------------------------------------------------------ goal line frame
+    def _set_goal(self, point, direction: float) -> None:
+        self.goal_point = np.array(point, dtype=float).reshape(2)
+        self.goal_direction = float(direction)
+        c, s = math.cos(direction), math.sin(direction)
+        self._goal_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # goal -> world
+        self._goal_quat_inv = np.array([math.cos(direction / 2), 0.0, 0.0, -math.sin(direction / 2)])
+
+    def set_goal(self, point, direction: float) -> None:
+        """Move the goal line during an episode; heading is then measured from the new line."""
+        self._set_goal(point, direction)
+        self._yaw_unwrapped = self._relative_euler()[2]
+        self._along = self._goal_coords()[0]
+
+    def _goal_coords(self) -> np.ndarray:
+        """Torso (along, offset) in the goal-line frame (m)."""
+        d = self.data.xpos[self._torso, :2] - self.goal_point
+        return self._goal_rot[:2, :2].T @ d
+
+    def _relative_quat(self) -> np.ndarray:
+        q = _quat_mul(self._goal_quat_inv, self.data.xquat[self._torso])
+        return q if q[0] >= 0 else -q
+
+    def _relative_euler(self) -> tuple[float, float, float]:
+        return euler_zyx(self._relative_quat())
+
+    # ------------------------------------------------------------------ CPG
+    def _cpg_table(self, n_steps: int, schedule: tuple) -> np.ndarray:
+        key = (n_steps, schedule, self._gait)
+        if key not in self._cpg_tables:
+            self._cpg_tables[key] = self.cpg.table(
+                n_steps, self.robot.timestep, self._cpg_x0, self._cpg_y0, list(schedule)
+            )
+        return self._cpg_tables[key]
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        known = {"start_offset", "heading", "goal_point", "goal_direction", "episode_seconds", "gait_schedule"}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {sorted(known)}")
+        seconds = float(options.get("episode_seconds", self.episode_seconds))
+        if not seconds > 0:
+            raise ValueError(f"episode_seconds must be > 0, got {seconds}")
+        self._max_steps = int(round(seconds / self.control_dt))
+        schedule = tuple((float(t), g) for t, g in options.get("gait_schedule", ()))
+        for _, g in schedule:
+            cpg.gait_lags(g)
+        self._table = self._cpg_table(self._max_steps * self.substeps, schedule)
+        self._set_goal(options.get("goal_point", (0.0, 0.0)), float(options.get("goal_direction", 0.0)))
+        if "start_offset" in options:
+            offset = float(options["start_offset"])
+        else:
+            offset = float(self.np_random.uniform(-self.start_offset_range, self.start_offset_range))
+        heading = float(options.get("heading", 0.0))
+
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        start = self.goal_point + self._goal_rot[:2, :2] @ np.array([0.0, offset])
+        yaw = self.goal_direction + heading
+        d.qpos[0:3] = start[0], start[1], self.robot.stand_height() + self.drop_height
+        d.qpos[3:7] = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
+        self._params = cpg.actions_to_params(np.zeros(30))
+        x0, y0 = self._table[0]
+        u0 = np.clip(cpg.joint_commands(x0, y0, self._params), -self._joint_range, self._joint_range)
+        d.qpos[self._joint_qpos] = u0
+        self._filter1 = u0.copy()
+        self._filter2 = u0.copy()
+        d.ctrl[:] = u0
+        mujoco.mj_forward(self.model, d)
+
+        self._touch_max = d.sensordata[self._touch_adr].copy()
+        self._k = 0  # physics steps into the CPG table
+        self._steps = 0
+        self._prev_action = np.zeros(30)
+        self._command = u0
+        self._yaw_unwrapped = self._relative_euler()[2]
+        self._along = self._goal_coords()[0]
+        obs = self._observation()
+        return obs, self._info(0.0, {})
+
+    def step(self, action):
+        action = np.asarray(action, dtype=float).reshape(30)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"non-finite action at step {self._steps}: {action}")
+        action = np.clip(action, -1.0, 1.0)
+        self._params = cpg.actions_to_params(action)
+        self._prev_action = action
+
+        n = self.substeps
+        block = self._table[self._k + 1 : self._k + 1 + n]
+        commands = cpg.joint_commands(block[:, 0], block[:, 1], self._params)
+        np.clip(commands, -self._joint_range, self._joint_range, out=commands)
+        self._simulate(commands)
+        self._k += n
+        self._steps += 1
+        self._command = commands[-1]
+
+        along, offset = self._goal_coords()
+        vx = (along - self._along) / self.control_dt
+        self._along = along
+        roll, pitch, yaw = self._relative_euler()
+        self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
+        height = float(self.data.xpos[self._torso, 2])
+        terms = {
+            "reward_forward": self.control_dt * self.c1 * vx,
+            "reward_tilt": -self.control_dt * self.c2 * (roll * roll + pitch * pitch + yaw * yaw),
+            "reward_offset": -self.control_dt * self.c3 * abs(offset),
+            "reward_height": -self.control_dt * self.c4 * abs(height - self.h_ref),
+            "reward_alive": self.c5 * self.control_dt / self.reward_horizon,
+        }
+        reward = float(sum(terms.values()))
+        terminated = bool(
+            abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2 or abs(self._yaw_unwrapped) > 2 * math.pi
+        )
+        truncated = (not terminated) and self._steps >= self._max_steps
+        obs = self._observation()
+        if not np.all(np.isfinite(obs)):
+            raise FloatingPointError(f"non-finite observation at step {self._steps}: the simulation diverged")
+        return obs, reward, terminated, truncated, self._info(vx, terms)
+
+    def _simulate(self, commands: np.ndarray) -> None:
+        """Servo filters (two cascaded first-order low-passes) and physics, one row of commands per step.
+
+        Also latches the tip contact switches: a tip counts as in contact for this control step if it
+        touched the ground at any physics step of it (a 40 Hz sampled, latched contact switch).
+        """
+        m, d, g = self.model, self.data, self._filter_gain
+        f1, f2 = self._filter1, self._filter2
+        touch, adr = self._touch_max, self._touch_adr
+        touch[:] = 0.0
+        for u in commands:
+            f1 += g * (u - f1)
+            f2 += g * (f1 - f2)
+            d.ctrl[:] = f2
+            mujoco.mj_step(m, d)
+            np.maximum(touch, d.sensordata[adr], out=touch)
+
+    # ------------------------------------------------------------------ observations
+    @property
+    def contact_flags(self) -> np.ndarray:
+        """Per tip (6,): 1 if it touched the ground during the last control step, else 0."""
+        return (self._touch_max > 0).astype(float)
+
+    def tip_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per tip, now: contact flag (6,) and [normal, friction] force magnitudes (6, 2) in N."""
+        d = self.data
+        flags = np.zeros(6)
+        forces = np.zeros((6, 2))
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            tip = self._tip_of_geom.get(int(c.geom1), self._tip_of_geom.get(int(c.geom2)))
+            if tip is None:
+                continue
+            mujoco.mj_contactForce(self.model, d, i, f6)
+            flags[tip] = 1.0
+            forces[tip, 0] += abs(f6[0])
+            forces[tip, 1] += math.hypot(f6[1], f6[2])
+        return flags, forces
+
+    def _observation(self) -> np.ndarray:
+        d = self.data
+        parts = [
+            d.qpos[self._joint_qpos] / self._joint_range,
+            d.qvel[self._joint_qvel] / JOINT_VELOCITY_SCALE,
+            self._table[self._k, 0] / self.hopf_x_scale,
+            self._prev_action,
+            [math.tanh(self._goal_coords()[1] / OFFSET_SCALE)],
+        ]
+        letters = self.observations
+        if letters:
+            rot = self._goal_rot.T @ d.xmat[self._torso].reshape(3, 3)  # body -> goal frame
+            if "A" in letters:
+                parts.append(d.actuator_force / TORQUE_SCALE)
+            if "B" in letters:
+                parts.append(rot @ d.sensordata[self._linvel_adr : self._linvel_adr + 3] / LINEAR_VELOCITY_SCALE)
+            if "C" in letters:
+                parts.append(self._relative_quat())
+            if "D" in letters:
+                parts.append(rot @ d.sensordata[self._gyro_adr : self._gyro_adr + 3] / ANGULAR_VELOCITY_SCALE)
+            if "E" in letters:
+                parts.append([d.xpos[self._torso, 2] / HEIGHT_SCALE])
+            if "F" in letters:
+                parts.append(self.contact_flags)
+            if "G" in letters:
+                parts.append(self.tip_contacts()[1].reshape(12) / FORCE_SCALE)
+        obs = np.concatenate(parts)
+        return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)
+
+    def _info(self, vx: float, terms: dict[str, float]) -> dict[str, Any]:
+        along, offset = self._goal_coords()
+        roll, pitch, yaw = self._relative_euler()
+        info = {
+            "x": float(self.data.xpos[self._torso, 0]),
+            "y": float(self.data.xpos[self._torso, 1]),
+            "z": float(self.data.xpos[self._torso, 2]),
+            "yaw": float(euler_zyx(self.data.xquat[self._torso])[2]),
+            "along": float(along),
+            "offset": float(offset),
+            "roll": roll,
+            "pitch": pitch,
+            "heading": yaw,
+            "yaw_unwrapped": float(self._yaw_unwrapped),
+            "forward_velocity": float(vx),
+            "time": self._steps * self.control_dt,
+        }
+        info.update({k: float(v) for k, v in terms.items()})
+        return info
+
+    @property
+    def joint_command(self) -> np.ndarray:
+        """Last unfiltered joint command (rad, nominal space)."""
+        return self._command.copy()
+
+    @property
+    def joint_filtered(self) -> np.ndarray:
+        """Last filtered joint command sent to the servos (rad)."""
+        return self._filter2.copy()
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        return self.data.qpos[self._joint_qpos].copy()
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+        self._renderer.update_scene(self.data, camera="track")
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def make(observations: str = "", **kwargs) -> HexapodTrajectoryEnv:
+    """Construct the env directly (no gymnasium wrappers)."""
+    return HexapodTrajectoryEnv(observations=observations, **kwargs)
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="hexpipe.env:HexapodTrajectoryEnv", disable_env_checker=True)
+

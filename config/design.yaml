@@ -3,6 +3,7 @@
 
 preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
+threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
 
 design:
   factors:                # letter -> observation group (SPEC §4)
@@ -33,8 +34,10 @@ ddpg:                     # SPEC §5; identical for every preset
   buffer_size: 1000000
   ou_theta: 0.15
   ou_sigma: 0.1
-  grad_clip: 1.0
+  ou_dt: 0.025            # OU time step = control sample time Ts (MATLAB's noise uses the agent's Ts)
+  grad_clip: 1.0          # per parameter tensor, L2 norm (MATLAB's GradientThresholdMethod "l2norm")
   actor_preact_penalty: 0.0
+  precision: float32      # float32 | bfloat16 (CPU autocast of the update's matmuls; docs/benchmarks.md)
 
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]

@@ -6,6 +6,7 @@ required: [preset, base_seed, design, analysis, ddpg, test_paths, presets]
 properties:
   preset: {type: string}
   base_seed: {type: integer, minimum: 0}
+  threads: {type: integer, minimum: 1}
   design:
     type: object
     additionalProperties: false
@@ -43,8 +44,10 @@ properties:
       buffer_size: {type: integer, minimum: 1}
       ou_theta: {type: number, minimum: 0}
       ou_sigma: {type: number, minimum: 0}
+      ou_dt: {type: number, exclusiveMinimum: 0}
       grad_clip: {type: number, exclusiveMinimum: 0}
       actor_preact_penalty: {type: number, minimum: 0}
+      precision: {enum: [float32, bfloat16]}
   test_paths:
     type: object
     additionalProperties: false

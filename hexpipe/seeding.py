@@ -1,0 +1,91 @@
+"""Seeds: one integer per training cell, and every random stream of the cell derived from it.
+
+``cell_seed(base_seed, observations, replicant)`` feeds numpy's ``SeedSequence`` with
+``entropy=base_seed`` and ``spawn_key=(mask, replicant)``, where ``mask`` is the observation set as a bit
+mask (A = bit 0 ... G = bit 6; the empty set is 0). SeedSequence hashes these so that neighbouring
+inputs give unrelated seeds, and the result does not depend on the order cells are run in. The cell
+seed is the first 63 bits of the generated state.
+
+From the cell seed, :func:`stream_seed` derives one independent seed per named stream, again through
+``SeedSequence(entropy=cell_seed, spawn_key=(stream id, *extra))``:
+
+========  ===================================================================================
+init      torch generator used only while building the networks (so the initial weights do not
+          depend on anything drawn before them)
+noise     torch's global generator: Ornstein-Uhlenbeck exploration noise
+replay    the replay buffer's own torch generator: minibatch sampling
+env       environment resets: episode ``k`` is reset with ``stream_seed(seed, "env", k)``; the seed is
+          a pure function of (cell seed, episode), so resuming needs no environment RNG state
+numpy     numpy's ``Generator`` for anything else numpy-side in the trainer
+========  ===================================================================================
+
+Changing a budget (e.g. warm-up steps) therefore leaves the initial networks and the start states of
+the episodes unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STREAMS = {"init": 0, "noise": 1, "replay": 2, "env": 3, "numpy": 4}
+_MASK63 = (1 << 63) - 1
+
+
+def canonical_observations(observations: str, letters: str = "ABCDEFG") -> str:
+    """Validate an observation set and return it as letters ("" for the empty set).
+
+    Accepts "" or "none" (any case) for the empty set; otherwise distinct letters of ``letters`` in
+    letter order, e.g. "ABD". Raises ValueError with the rule on anything else.
+    """
+    s = (observations or "").strip()
+    if s.lower() == "none" or s == "":
+        return ""
+    bad = [c for c in s if c not in letters]
+    if bad:
+        raise ValueError(
+            f"observation set {observations!r}: unknown letter(s) {''.join(bad)!r}; use letters of "
+            f"{letters} in order (e.g. ABD), or 'none' for the empty set"
+        )
+    if len(set(s)) != len(s) or "".join(sorted(s, key=letters.index)) != s:
+        raise ValueError(
+            f"observation set {observations!r}: letters must be distinct and in order "
+            f"({''.join(sorted(set(s), key=letters.index))!r}), or 'none' for the empty set"
+        )
+    return s
+
+
+def observation_mask(observations: str) -> int:
+    """Bit mask of a canonical observation set: A = 1, B = 2, C = 4, ... (empty set = 0)."""
+    return sum(1 << (ord(c) - ord("A")) for c in observations)
+
+
+def dir_name(observations: str) -> str:
+    """The observation set as used in directory names and on the command line ("none" if empty)."""
+    return observations or "none"
+
+
+def _seed_from(ss: np.random.SeedSequence) -> int:
+    lo, hi = ss.generate_state(2, np.uint32)
+    return int((int(hi) << 32 | int(lo)) & _MASK63)
+
+
+def cell_seed(base_seed: int, observations: str, replicant: int) -> int:
+    """The seed of one training cell, a non-negative integer below 2**63 (see the module docstring)."""
+    obs = canonical_observations(observations)
+    if int(replicant) < 0 or int(base_seed) < 0:
+        raise ValueError("base seed and replicant must be non-negative")
+    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=(observation_mask(obs), int(replicant)))
+    return _seed_from(ss)
+
+
+def stream_seed(seed: int, stream: str, *extra: int) -> int:
+    """Seed of the named stream of a cell (``extra`` indexes e.g. the episode for ``env``)."""
+    if stream not in STREAMS:
+        raise ValueError(f"unknown random stream {stream!r}; known: {', '.join(STREAMS)}")
+    ss = np.random.SeedSequence(entropy=int(seed), spawn_key=(STREAMS[stream], *map(int, extra)))
+    return _seed_from(ss)
+
+
+def env_reset_seed(seed: int, episode: int) -> int:
+    """Seed passed to ``env.reset`` for ``episode`` (0-based); fits gymnasium's 32-bit range too."""
+    return stream_seed(seed, "env", episode) & 0xFFFFFFFF

@@ -1,0 +1,783 @@
+"""Train one DDPG cell (observation set x replicant) — SPEC §5, issue 3.
+
+    hexpipe train --observations ABCD --replicant 3 --preset demo --out results/cells/ABCD/r3
+
+The loop (:func:`train_cell`) reads top to bottom: act (actor + Ornstein-Uhlenbeck noise), step the
+environment, store the transition in a TorchRL replay buffer, update (both DDPG losses back-propagated
+before either optimizer steps), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
+a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``), the replay buffer and the
+exploration module (``OrnsteinUhlenbeckProcessModule``, reset at each episode start through the
+``is_init`` flag that TorchRL's ``InitTracker`` would write). The environment is driven as a plain
+gymnasium env so that seeded resets and the per-step ``info`` reward terms stay simple.
+
+A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode), ``agent.pt`` (the final
+actor, see :mod:`hexpipe.agent`) and, last, ``cell.json`` — a cell is complete exactly when
+``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
+directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
+there and ends bit-identical to an uninterrupted run on the same machine with the same thread count
+(``wall_seconds`` aside). The checkpoint is removed when the cell completes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexpipe import seeding
+
+HEXAPOD_ENV = "hexpipe/HexapodTrajectory-v0"
+CHECKPOINT_FORMAT = 1
+OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
+RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
+    "reference48": (1e-4, 1e-5, 1e-3, 2e-4),
+    "thesis_text": (1e-3, 2e-4, 1e-4, 1e-5),
+}
+
+
+@dataclass
+class Hyperparameters:
+    """Everything that determines a cell's training; presets fill the budget fields, ``ddpg:`` the rest."""
+
+    # --- identity of the cell
+    env_id: str = HEXAPOD_ENV
+    """gymnasium environment id; any env with a Box action space works (the hexapod gets ``observations``)"""
+    observations: str = "ABCDEFG"
+    """observation-set letters in order ("" = none); only passed to the hexapod env"""
+    replicant: int = 0
+    """replicant number within the observation set (enters the seed)"""
+    base_seed: int = 1234
+    """study-wide base seed; the cell seed is ``seeding.cell_seed(base_seed, observations, replicant)``"""
+    preset: str = "custom"
+    """name of the budget preset (recorded only)"""
+    # --- budget (presets)
+    episodes: int = 60
+    """number of training episodes"""
+    episode_seconds: float = 5.0
+    """episode length in simulated seconds (steps = seconds / env dt)"""
+    window: int = 15
+    """running-average window in episodes; final average reward = mean return of the last ``window``"""
+    minibatch: int = 64
+    """transitions per gradient step"""
+    warmup_steps: int = 1000
+    """environment steps collected (with the noisy actor) before the first gradient step"""
+    update_every: int = 1
+    """one gradient step every this many environment steps (1 = one per step, the thesis)"""
+    checkpoint_every: int = 10
+    """episodes between checkpoints"""
+    # --- algorithm (config ddpg:, identical for every preset)
+    rates: str = "reference48"
+    """learning-rate/L2 set: reference48 (actor 1e-4/1e-5, critic 1e-3/2e-4) or thesis_text (swapped)"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 1e-3
+    """target-network smoothing factor (Polyak)"""
+    buffer_size: int = 1_000_000
+    """replay-buffer capacity in transitions"""
+    ou_theta: float = 0.15
+    """Ornstein-Uhlenbeck mean-attraction constant"""
+    ou_sigma: float = 0.1
+    """Ornstein-Uhlenbeck noise scale (standard deviation per sqrt(second))"""
+    ou_dt: float = 0.025
+    """Ornstein-Uhlenbeck time step in seconds (the control sample time Ts, as MATLAB's noise uses)"""
+    grad_clip: float = 1.0
+    """gradient threshold: each parameter tensor's gradient is scaled to L2 norm <= this (MATLAB's l2norm)"""
+    actor_preact_penalty: float = 0.0
+    """weight of mean(pre-tanh actor output ** 2) added to the actor loss (0 = plain DDPG)"""
+    precision: str = "float32"
+    """matmul precision of the update: float32, or bfloat16 (CPU autocast; weights and Adam stay float32)"""
+    threads: int = 1
+    """torch intra-op threads (bit-identity holds for a fixed thread count)"""
+
+    def rate_values(self) -> tuple[float, float, float, float]:
+        return RATES[self.rates]
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What must match for a checkpoint to be resumed (everything but the thread count)."""
+        d = dataclasses.asdict(self)
+        d.pop("threads")
+        return d
+
+
+# --------------------------------------------------------------------------------------------------
+# configuration -> hyperparameters
+
+
+def hyperparameters_from_config(
+    cfg: dict[str, Any],
+    *,
+    observations: str,
+    replicant: int,
+    preset_name: str | None = None,
+    env_id: str = HEXAPOD_ENV,
+    threads: int | None = None,
+) -> Hyperparameters:
+    """Build the hyperparameters of one cell from a loaded config (``hexpipe.config.load_config``)."""
+    from hexpipe.config import preset as get_preset
+
+    letters = "".join(cfg["design"]["factors"])
+    obs = seeding.canonical_observations(observations, letters)
+    if int(replicant) < 0:
+        raise ValueError(f"replicant must be >= 0, got {replicant}")
+    budget = get_preset(cfg, preset_name)
+    ddpg = dict(cfg.get("ddpg", {}))
+    fields_ = {f.name for f in dataclasses.fields(Hyperparameters)}
+    unknown = set(ddpg) - fields_
+    if unknown:
+        raise ValueError(f"config ddpg: unknown key(s) {sorted(unknown)}")
+    budget_keys = {k: v for k, v in budget.items() if k in fields_ and k not in ("preset",)}
+    hp = Hyperparameters(
+        env_id=env_id,
+        observations=obs,
+        replicant=int(replicant),
+        base_seed=int(cfg["base_seed"]),
+        preset=budget["name"],
+        **budget_keys,
+        **ddpg,
+    )
+    if threads is not None:
+        hp.threads = int(threads)
+    check_hyperparameters(hp)
+    return hp
+
+
+def check_hyperparameters(hp: Hyperparameters) -> None:
+    if hp.rates not in RATES:
+        raise ValueError(f"ddpg.rates must be one of {sorted(RATES)}, got {hp.rates!r}")
+    if hp.precision not in ("float32", "bfloat16"):
+        raise ValueError(f"ddpg.precision must be float32 or bfloat16, got {hp.precision!r}")
+    if hp.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {hp.threads}")
+    for name in ("episodes", "window", "minibatch", "update_every", "checkpoint_every", "buffer_size"):
+        if getattr(hp, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(hp, name)}")
+
+
+# --------------------------------------------------------------------------------------------------
+# the TorchRL pieces
+
+
+def _lazy_torch():
+    import torch  # noqa: F401  (imported lazily: `hexpipe --help` must stay fast)
+
+    return torch
+
+
+def build_loss(obs_dim: int, act_dim: int, hp: Hyperparameters, init_seed: int):
+    """Actor, critic, their targets and the loss, with weights drawn from ``init_seed`` only."""
+    torch = _lazy_torch()
+    from hexpipe.agent import Actor, Critic
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(init_seed)
+        actor, critic = Actor(obs_dim, act_dim), Critic(obs_dim, act_dim)
+    loss = ThesisDDPGLoss(actor, critic, gamma=hp.gamma, preact_penalty=hp.actor_preact_penalty,
+                          precision=hp.precision)
+    return loss
+
+
+def _make_loss_class():
+    torch = _lazy_torch()
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+    from torchrl.objectives import DDPGLoss
+
+    class _ThesisDDPGLoss(DDPGLoss):
+        """TorchRL's DDPGLoss with the thesis's networks, computed in one pass.
+
+        Same losses as :class:`torchrl.objectives.DDPGLoss` (``super().forward`` gives the reference,
+        tested equal): critic ``mean((Q(s,a) - y)^2)`` with ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))``
+        and actor ``-mean(Q(s, mu(s)))`` through a detached copy of the critic. Two savings: the critic's
+        observation branch (which does not depend on the action) is evaluated once and shared by both
+        losses, and the matmuls can run under bfloat16 autocast. Adds the optional pre-tanh penalty
+        ``preact_penalty * mean(mu_pre(s)^2)`` to the actor loss (SPEC §5's prototype evidence).
+        """
+
+        def __init__(self, actor, critic, *, gamma: float, preact_penalty: float = 0.0,
+                     precision: str = "float32"):
+            super().__init__(
+                TensorDictModule(actor, in_keys=["observation"], out_keys=["action"]),
+                TensorDictModule(critic, in_keys=["observation", "action"], out_keys=["state_action_value"]),
+                delay_actor=True,
+                delay_value=True,
+            )
+            self.make_value_estimator(gamma=gamma)
+            self.gamma = float(gamma)
+            self.preact_penalty = float(preact_penalty)
+            self.autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None
+
+        @property
+        def actor(self):
+            return self.actor_network.module
+
+        @property
+        def critic(self):
+            return self.value_network.module
+
+        def forward(self, tensordict):  # noqa: D102
+            obs = tensordict.get("observation")
+            act = tensordict.get("action")
+            nxt = tensordict.get("next")
+            reward = nxt.get("reward").reshape(-1)
+            not_term = (~nxt.get("terminated")).reshape(-1).to(reward.dtype)
+            actor, critic = self.actor, self.critic
+            with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16,
+                                enabled=self.autocast_dtype is not None):
+                with torch.no_grad():
+                    with self.target_actor_network_params.to_module(self.actor_network):
+                        next_act = actor(nxt.get("observation"))
+                    with self.target_value_network_params.to_module(self.value_network):
+                        next_q = critic(nxt.get("observation"), next_act).float().reshape(-1)
+                    target = reward + self.gamma * not_term * next_q
+                # the online networks' parameters *are* actor_network_params / value_network_params
+                features = critic.obs_features(obs)
+                q = critic.head(features, act).float().reshape(-1)
+                preact = actor.preact(obs)
+                with self._cached_detached_value_params.to_module(self.value_network):
+                    q_pi = critic.head(features.detach(), torch.tanh(preact)).float().reshape(-1)
+            loss_value = (q - target).pow(2).mean()
+            loss_actor = -q_pi.mean()
+            if self.preact_penalty:
+                loss_actor = loss_actor + self.preact_penalty * preact.float().pow(2).mean()
+            return TensorDict({"loss_actor": loss_actor, "loss_value": loss_value,
+                               "pred_value": q.detach().mean(), "target_value": target.mean()}, batch_size=[])
+
+        def reference_forward(self, tensordict):
+            """TorchRL's own DDPGLoss.forward (no penalty, float32) — for tests and comparison."""
+            return DDPGLoss.forward(self, tensordict)
+
+    return _ThesisDDPGLoss
+
+
+_LOSS_CLASS = None
+
+
+def ThesisDDPGLoss(*args, **kwargs):  # noqa: N802  (a class factory; torch is imported lazily)
+    """See ``_ThesisDDPGLoss`` in :func:`_make_loss_class`."""
+    global _LOSS_CLASS
+    if _LOSS_CLASS is None:
+        _LOSS_CLASS = _make_loss_class()
+    return _LOSS_CLASS(*args, **kwargs)
+
+
+def make_optimizers(loss, hp: Hyperparameters):
+    """Adam for actor and critic; L2 on weights only (MATLAB's BiasL2Factor is 0); fused kernels."""
+    torch = _lazy_torch()
+    a_lr, a_l2, c_lr, c_l2 = hp.rate_values()
+
+    def groups(params, l2):
+        named = list(params.items(True, True))
+        return [
+            {"params": [p for k, p in named if k[-1] == "weight"], "weight_decay": l2},
+            {"params": [p for k, p in named if k[-1] != "weight"], "weight_decay": 0.0},
+        ]
+
+    actor_opt = torch.optim.Adam(groups(loss.actor_network_params, a_l2), lr=a_lr, fused=True)
+    critic_opt = torch.optim.Adam(groups(loss.value_network_params, c_l2), lr=c_lr, fused=True)
+    return actor_opt, critic_opt
+
+
+def make_target_updater(loss, tau: float):
+    """TorchRL's SoftUpdate, stepped with one fused ``lerp`` over all target tensors."""
+    torch = _lazy_torch()
+    from torchrl.objectives import SoftUpdate
+
+    class _FusedSoftUpdate(SoftUpdate):
+        def step(self) -> None:
+            if not hasattr(self, "_pairs"):
+                src, dst = [], []
+                for key, source in self._sources.items():
+                    target = self._targets.get(f"target_{key}")
+                    for leaf in source.keys(True, True):
+                        src.append(source.get(leaf).data)
+                        dst.append(target.get(leaf).data)
+                self._pairs = (dst, src)
+            torch._foreach_lerp_(self._pairs[0], self._pairs[1], 1.0 - self.eps)
+
+    return _FusedSoftUpdate(loss, tau=tau)
+
+
+def clip_per_parameter_(params: list, max_norm: float) -> None:
+    """Scale each gradient tensor to L2 norm <= max_norm (MATLAB's GradientThresholdMethod "l2norm")."""
+    torch = _lazy_torch()
+    grads = [p.grad for p in params if p.grad is not None]
+    norms = torch.stack(torch._foreach_norm(grads))
+    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    torch._foreach_mul_(grads, list(scale.unbind()))
+
+
+def make_replay_buffer(hp: Hyperparameters, seed: int):
+    torch = _lazy_torch()
+    from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
+
+    gen = torch.Generator().manual_seed(seed)
+    return ReplayBuffer(storage=LazyTensorStorage(hp.buffer_size), sampler=RandomSampler(),
+                        batch_size=hp.minibatch, generator=gen)
+
+
+def make_exploration(act_dim: int, hp: Hyperparameters):
+    """OU noise added to the actor's action, clipped to [-1, 1]; state reset where ``is_init`` is set."""
+    torch = _lazy_torch()
+    from torchrl.data import Bounded
+    from torchrl.modules import OrnsteinUhlenbeckProcessModule
+
+    spec = Bounded(low=-torch.ones(act_dim), high=torch.ones(act_dim), shape=(act_dim,))
+    return OrnsteinUhlenbeckProcessModule(spec=spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1,
+                                          theta=hp.ou_theta, sigma=hp.ou_sigma, dt=hp.ou_dt)
+
+
+# --------------------------------------------------------------------------------------------------
+# environment
+
+
+def make_env(hp: Hyperparameters, **kwargs):
+    """The cell's environment: the hexapod with its observation set, or any gymnasium env id."""
+    import gymnasium as gym
+
+    if hp.env_id.startswith("hexpipe/"):
+        import hexpipe.env  # noqa: F401  (registers the hexapod)
+
+        env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds, **kwargs)
+    else:
+        probe = gym.make(hp.env_id)
+        dt = getattr(probe.unwrapped, "dt", None)
+        probe.close()
+        steps = max(1, round(hp.episode_seconds / dt)) if dt else None
+        env = gym.make(hp.env_id, max_episode_steps=steps, **kwargs) if steps else gym.make(hp.env_id, **kwargs)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(f"{hp.env_id}: DDPG needs a Box action space, got {env.action_space}")
+    return env
+
+
+def normalisation_version(env) -> Any:
+    u = env.unwrapped
+    for name in ("normalisation_version", "normalization_version", "observation_version"):
+        if hasattr(u, name):
+            return getattr(u, name)
+    mod = sys.modules.get(type(u).__module__)
+    for name in ("NORMALISATION_VERSION", "OBSERVATION_VERSION"):
+        if mod is not None and hasattr(mod, name):
+            return getattr(mod, name)
+    return None
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN or infinity in an observation, a reward or a loss."""
+
+
+# --------------------------------------------------------------------------------------------------
+# checkpoints
+
+
+def checkpoint_dir(out: Path) -> Path:
+    return out.parent / f"{out.name}.ckpt"
+
+
+class Checkpointer:
+    """Training state in ``DIR.ckpt``: ``state.pt`` plus replay-buffer chunks ``buffer-<start>-<end>.pt``.
+
+    Chunks hold transitions [start, end) in the order they were added, written once; ``state.pt``
+    (written last, atomically) says how many transitions are valid, so a crash between the two writes
+    is harmless. Chunks wholly overwritten in the ring buffer are pruned.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.committed = 0  # transitions covered by the state.pt on disk
+
+    @property
+    def state_file(self) -> Path:
+        return self.path / "state.pt"
+
+    def exists(self) -> bool:
+        return self.state_file.is_file()
+
+    def chunks(self) -> list[tuple[int, int, Path]]:
+        out = []
+        for p in self.path.glob("buffer-*-*.pt"):
+            try:
+                a, b = (int(x) for x in p.stem.split("-")[1:3])
+            except ValueError:
+                continue
+            out.append((a, b, p))
+        return sorted(out)
+
+    def save(self, state: dict, rb, stored: int, capacity: int) -> None:
+        """Write the transitions added since the last committed state, then ``state.pt``."""
+        torch = _lazy_torch()
+        from hexpipe.io import save_torch
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        for a, b, p in self.chunks():  # leftovers of a crash between a chunk and its state.pt
+            if b > self.committed:
+                p.unlink(missing_ok=True)
+        if stored > self.committed:
+            start = max(self.committed, stored - capacity)
+            idx = torch.arange(start, stored) % capacity
+            save_torch(rb.storage.get(idx).clone(), self.path / f"buffer-{start:012d}-{stored:012d}.pt")
+        save_torch(dict(state, stored=stored), self.state_file)
+        self.committed = stored
+        for a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten
+            if b <= stored - capacity:
+                p.unlink(missing_ok=True)
+
+    def load(self) -> dict:
+        torch = _lazy_torch()
+
+        state = torch.load(self.state_file, map_location="cpu", weights_only=False)
+        self.committed = int(state["stored"])
+        return state
+
+    def restore_buffer(self, rb, stored: int, capacity: int) -> None:
+        """Refill ``rb`` so that transition i sits at ring index i % capacity, as uninterrupted."""
+        torch = _lazy_torch()
+
+        first = max(0, stored - capacity)
+        pos = None
+        for a, b, p in self.chunks():
+            if b <= first or a >= stored:
+                continue
+            data = torch.load(p, map_location="cpu", weights_only=False)
+            lo, hi = max(a, first), min(b, stored)
+            if pos is None:
+                if lo != first:
+                    raise RuntimeError(f"checkpoint {self.path}: replay chunks do not cover [{first}, {stored})")
+                rb._writer._cursor = first % capacity
+            elif lo != pos:
+                raise RuntimeError(f"checkpoint {self.path}: replay chunks have a gap at {pos}")
+            rb.extend(data[lo - a: hi - a])
+            pos = hi
+        if (pos or 0) != stored and stored > 0:
+            raise RuntimeError(f"checkpoint {self.path}: replay chunks end at {pos}, state says {stored}")
+        if hasattr(rb._writer, "_write_count"):
+            rb._writer._write_count = stored
+
+    def remove(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------------------------
+# the training loop
+
+
+@dataclass
+class CellResult:
+    episodes: Any  # pandas.DataFrame
+    final_average_reward: float
+    steps: int
+    wall_seconds: float
+    resumed_from: int | None = None
+    info: dict = field(default_factory=dict)
+
+
+def _progress(hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float,
+              stream=None) -> None:
+    tag = f"[{seeding.dir_name(hp.observations)} r{hp.replicant}]"
+    eta_s = "--" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
+    print(f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "
+          f"return {ret:.1f}  avg({hp.window}) {avg:.1f}", file=stream or sys.stdout, flush=True)
+
+
+def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float = 10.0,
+               stop_after_episodes: int | None = None, quiet: bool = False) -> CellResult | None:
+    """Train one cell into ``out`` (resuming from ``out.ckpt`` if present); see the module docstring.
+
+    ``stop_after_episodes`` (tests) returns ``None`` after that many episodes, checkpoint written and no
+    outputs, as if the process had been killed right after a checkpoint.
+    """
+    torch = _lazy_torch()
+    import pandas as pd
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictSequential
+
+    check_hyperparameters(hp)
+    out = Path(out)
+    torch.set_num_threads(hp.threads)
+    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
+
+    env = make_env(hp)
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(np.prod(env.action_space.shape))
+    low = env.action_space.low.astype(np.float64)
+    high = env.action_space.high.astype(np.float64)
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ValueError(f"{hp.env_id}: action space must be bounded, got {env.action_space}")
+
+    loss = build_loss(obs_dim, act_dim, hp, seeding.stream_seed(seed, "init"))
+    actor_opt, critic_opt = make_optimizers(loss, hp)
+    target_updater = make_target_updater(loss, hp.tau)
+    actor_params = list(loss.actor_network_params.values(True, True))
+    critic_params = list(loss.value_network_params.values(True, True))
+    rb = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
+    exploration = make_exploration(act_dim, hp)
+    policy = TensorDictSequential(loss.actor_network, exploration)
+    torch.manual_seed(seeding.stream_seed(seed, "noise"))
+    np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
+
+    ckpt = Checkpointer(checkpoint_dir(out))
+    rows: list[dict] = []
+    steps = 0
+    wall_before = 0.0
+    start_episode = 0
+    resumed_from = None
+    if ckpt.exists():
+        state = ckpt.load()
+        if state.get("format") != CHECKPOINT_FORMAT or state["fingerprint"] != hp.fingerprint():
+            raise ValueError(
+                f"checkpoint {ckpt.path} belongs to a different configuration (or format); "
+                f"remove it to start this cell afresh"
+            )
+        if state.get("threads") != hp.threads and not quiet:
+            print(f"warning: checkpoint was written with {state.get('threads')} thread(s), resuming with "
+                  f"{hp.threads}: the result may differ in the last bits", file=sys.stderr)
+        with torch.no_grad():
+            for k, v in loss.state_dict().items():
+                v.copy_(state["loss"][k])
+        actor_opt.load_state_dict(state["actor_opt"])
+        critic_opt.load_state_dict(state["critic_opt"])
+        exploration.load_state_dict(state["exploration"])
+        ckpt.restore_buffer(rb, state["stored"], hp.buffer_size)
+        rb._rng.set_state(state["rng"]["replay"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np_rng.bit_generator.state = state["rng"]["numpy"]
+        rows = list(state["rows"])
+        steps = int(state["steps"])
+        wall_before = float(state["wall_seconds"])
+        start_episode = resumed_from = int(state["episode"])
+        if not quiet:
+            print(f"resuming {out} from checkpoint after episode {start_episode}", file=sys.stderr, flush=True)
+
+    def save_checkpoint(done_episodes: int, wall: float) -> None:
+        ckpt.save({
+            "format": CHECKPOINT_FORMAT,
+            "fingerprint": hp.fingerprint(),
+            "threads": hp.threads,
+            "episode": done_episodes,
+            "steps": steps,
+            "wall_seconds": wall,
+            "rows": rows,
+            "loss": loss.state_dict(),
+            "actor_opt": actor_opt.state_dict(),
+            "critic_opt": critic_opt.state_dict(),
+            "exploration": exploration.state_dict(),
+            "rng": {"torch": torch.get_rng_state(), "replay": rb._rng.get_state(),
+                    "numpy": np_rng.bit_generator.state},
+        }, rb, steps, hp.buffer_size)
+
+    def update(ep: int, t: int) -> None:
+        batch = rb.sample()
+        losses = loss(batch)
+        total = losses["loss_value"] + losses["loss_actor"]
+        if not torch.isfinite(total):
+            raise NonFiniteError(
+                f"non-finite loss at episode {ep} step {t} (env step {steps}): critic "
+                f"{losses['loss_value'].item()}, actor {losses['loss_actor'].item()}")
+        actor_opt.zero_grad(set_to_none=True)
+        critic_opt.zero_grad(set_to_none=True)
+        total.backward()  # both losses back-propagated before either optimizer steps
+        clip_per_parameter_(critic_params, hp.grad_clip)
+        clip_per_parameter_(actor_params, hp.grad_clip)
+        critic_opt.step()
+        actor_opt.step()
+        target_updater.step()
+
+    def check_finite(x, what: str, ep: int, t: int) -> None:
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError(f"non-finite {what} at episode {ep} step {t} (env step {steps})")
+
+    t_start = time.perf_counter()
+    steps_at_start = steps
+    last_print = -math.inf
+    scale = (high - low) / 2.0
+    for ep in range(start_episode, hp.episodes):
+        if stop_after_episodes is not None and ep >= stop_after_episodes:
+            return None
+        obs, _ = env.reset(seed=seeding.env_reset_seed(seed, ep))
+        check_finite(obs, "observation", ep, 0)
+        carry = TensorDict({}, batch_size=[])  # OU state travels between steps
+        terms: dict[str, float] = {}
+        ret, t, terminated = 0.0, 0, False
+        while True:
+            # act
+            obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1))
+            td = TensorDict({"observation": obs_t, "is_init": torch.tensor([t == 0])}, batch_size=[])
+            td.update(carry)
+            with torch.no_grad():
+                td = policy(td)
+            carry = td.select("_ou_prev_noise", "_ou_steps")
+            action = td.get("action")
+            # step
+            env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
+            next_obs, reward, terminated, truncated, info = env.step(env_action)
+            t += 1
+            steps += 1
+            check_finite(next_obs, "observation", ep, t)
+            check_finite(reward, "reward", ep, t)
+            ret += float(reward)
+            for k, v in info.items():
+                if k.startswith("reward_"):
+                    terms[k] = terms.get(k, 0.0) + float(v)
+            # store
+            rb.add(TensorDict({
+                "observation": obs_t,
+                "action": action,
+                "next": {"observation": torch.as_tensor(np.asarray(next_obs, dtype=np.float32).reshape(-1)),
+                         "reward": torch.tensor([float(reward)], dtype=torch.float32),
+                         "terminated": torch.tensor([bool(terminated)]),
+                         "done": torch.tensor([bool(terminated or truncated)])},
+            }, batch_size=[]))
+            # update + soft-update
+            if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
+                update(ep, t)
+            obs = next_obs
+            if terminated or truncated:
+                break
+        rets = [r["return"] for r in rows] + [ret]
+        wall = wall_before + (time.perf_counter() - t_start)
+        rows.append({"episode": ep, "return": ret, **terms, "steps": t, "terminated": bool(terminated),
+                     "running_average": float(np.mean(rets[-hp.window:])), "wall_seconds": wall,
+                     "env_steps": steps})
+        now = time.perf_counter()
+        if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
+            last_print = now
+            rate = (steps - steps_at_start) / max(now - t_start, 1e-9)
+            eta = (hp.episodes - ep - 1) * (steps / (ep + 1)) / rate if rate > 0 else math.inf
+            _progress(hp, ep + 1, steps, rate, eta, ret, rows[-1]["running_average"])
+        if (ep + 1) % hp.checkpoint_every == 0 and ep + 1 < hp.episodes:
+            save_checkpoint(ep + 1, wall)
+    env.close()
+
+    wall = wall_before + (time.perf_counter() - t_start)
+    episodes = pd.DataFrame(rows)
+    episodes["terminated"] = episodes["terminated"].astype(bool)
+    final = float(episodes["return"].iloc[-hp.window:].mean())
+    result = CellResult(episodes, final, steps, wall, resumed_from,
+                        info={"obs_dim": obs_dim, "act_dim": act_dim, "seed": seed,
+                              "normalisation": normalisation_version(env)})
+    write_outputs(out, hp, result, loss.actor)
+    ckpt.remove()
+    return result
+
+
+def library_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "numpy", "pandas", "pyarrow"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def git_commit() -> str | None:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (sha + ("-dirty" if dirty else "")) if sha else None
+
+
+def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> None:
+    """episodes.parquet, agent.pt, then cell.json (the completion marker), each atomically."""
+    import torch
+
+    from hexpipe.agent import save_actor
+    from hexpipe.io import write_json, write_parquet
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cell.json").unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
+    write_parquet(result.episodes, out / "episodes.parquet")
+    save_actor(actor, out / "agent.pt", observations=hp.observations, env_id=hp.env_id,
+               normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"])
+    write_json({
+        "observations": hp.observations,
+        "replicant": hp.replicant,
+        "seed": result.info["seed"],
+        "base_seed": hp.base_seed,
+        "preset": hp.preset,
+        "env_id": hp.env_id,
+        "final_average_reward": result.final_average_reward,
+        "window": hp.window,
+        "episodes": len(result.episodes),
+        "steps": result.steps,
+        "wall_seconds": result.wall_seconds,
+        "resumed_from_episode": result.resumed_from,
+        "threads": hp.threads,
+        "torch_threads": torch.get_num_threads(),
+        "obs_dim": result.info["obs_dim"],
+        "act_dim": result.info["act_dim"],
+        "normalisation": result.info["normalisation"],
+        "hyperparameters": dataclasses.asdict(hp),
+        "versions": library_versions(),
+        "git_commit": git_commit(),
+        "host": platform.node(),
+    }, out / "cell.json")
+
+
+# --------------------------------------------------------------------------------------------------
+# command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--observations", required=True,
+                        help="observation-set letters in order, e.g. ABCD; 'none' (or '') for the empty set")
+    parser.add_argument("--replicant", type=int, required=True, help="replicant number (>= 0)")
+    parser.add_argument("--preset", default=None, help="budget preset (default: the config's `preset`)")
+    parser.add_argument("--out", required=True, help="cell directory to write")
+    parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: config, else 1)")
+    parser.add_argument("--env", default=HEXAPOD_ENV, help=f"gymnasium env id (default {HEXAPOD_ENV})")
+    parser.add_argument("--force", action="store_true", help="retrain even if --out holds a complete cell")
+
+
+def check_out_path(out: Path, force: bool) -> None:
+    """Refuse output paths that are files, sit under files, or already hold a complete cell."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"--out {out}: {parent} is not a directory")
+            if not os.access(parent, os.W_OK):
+                raise ValueError(f"--out {out}: {parent} is not writable")
+            break
+    if (out / "cell.json").exists() and not force:
+        raise ValueError(f"--out {out} already holds a complete cell (cell.json); pass --force to retrain it")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hexpipe.config import load_config
+
+    cfg = load_config(args.config)
+    threads = args.threads if args.threads is not None else cfg.get("threads", 1)
+    hp = hyperparameters_from_config(cfg, observations=args.observations, replicant=args.replicant,
+                                     preset_name=args.preset, env_id=args.env, threads=threads)
+    out = Path(args.out)
+    check_out_path(out, args.force)
+    try:
+        result = train_cell(hp, out)
+    except NonFiniteError as exc:
+        print(f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in "
+              f"{checkpoint_dir(out)})", file=sys.stderr)
+        return 3
+    print(json.dumps({"out": str(out), "final_average_reward": result.final_average_reward,
+                      "steps": result.steps, "wall_seconds": round(result.wall_seconds, 1)}), flush=True)
+    return 0

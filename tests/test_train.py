@@ -1,0 +1,301 @@
+"""hexpipe.train / hexpipe.seeding: learning, determinism, kill-and-resume, errors.
+
+Everything runs on Pendulum-v1 (the trainer works on any Box-action gymnasium env), one thread.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import yaml
+
+from hexpipe import seeding
+from hexpipe.agent import load_actor
+from hexpipe.config import DEFAULT_CONFIG, load_config
+from hexpipe.train import (
+    Hyperparameters,
+    NonFiniteError,
+    build_loss,
+    checkpoint_dir,
+    hyperparameters_from_config,
+    train_cell,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = dict(replicants=1, episodes=8, episode_seconds=2.0, window=3, minibatch=32, warmup_steps=64,
+            update_every=1, checkpoint_every=2)
+
+
+def tiny_hp(**kw) -> Hyperparameters:
+    base = dict(env_id="Pendulum-v1", observations="", preset="tiny", threads=1, **TINY)
+    base.pop("replicants")
+    base.update(kw)
+    return Hyperparameters(**base)
+
+
+def episodes_without_wall(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "episodes.parquet").drop(columns="wall_seconds")
+
+
+def actor_state(out: Path) -> dict:
+    actor, _ = load_actor(out / "agent.pt")
+    return actor.state_dict()
+
+
+def assert_same_cell(a: Path, b: Path) -> None:
+    pd.testing.assert_frame_equal(episodes_without_wall(a), episodes_without_wall(b), check_exact=True)
+    sa, sb = actor_state(a), actor_state(b)
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+
+
+@pytest.fixture()
+def config_file(tmp_path) -> Path:
+    cfg = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    cfg["presets"]["tiny"] = dict(TINY)
+    cfg["presets"]["tiny"]["episodes"] = 20
+    p = tmp_path / "design.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "hexpipe", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def digest(path: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(path.iterdir()) if p.is_file()}
+
+
+# ---------------------------------------------------------------------------------------------- seeds
+
+
+def test_cell_seed_is_stable_and_distinct():
+    s = seeding.cell_seed(1234, "ABCD", 3)
+    assert s == seeding.cell_seed(1234, "ABCD", 3)
+    assert 0 <= s < 2**63
+    others = {seeding.cell_seed(1234, obs, r) for obs in ("", "A", "ABCD", "ABCDEFG") for r in range(10)}
+    assert len(others) == 40
+    assert seeding.cell_seed(1234, "none", 0) == seeding.cell_seed(1234, "", 0)
+    assert seeding.cell_seed(1235, "ABCD", 3) != s
+    assert seeding.stream_seed(s, "init") != seeding.stream_seed(s, "noise")
+    assert seeding.env_reset_seed(s, 0) != seeding.env_reset_seed(s, 1)
+
+
+@pytest.mark.parametrize("bad", ["AX", "BA", "AAB", "abc", "H"])
+def test_bad_observation_sets(bad):
+    with pytest.raises(ValueError, match="observation set"):
+        seeding.canonical_observations(bad)
+
+
+def test_hyperparameters_from_config():
+    cfg = load_config()
+    hp = hyperparameters_from_config(cfg, observations="none", replicant=2, preset_name="thesis")
+    assert hp.observations == "" and hp.episodes == 1000 and hp.minibatch == 250 and hp.window == 250
+    assert hp.rate_values() == (1e-4, 1e-5, 1e-3, 2e-4)
+    with pytest.raises(ValueError, match="unknown preset"):
+        hyperparameters_from_config(cfg, observations="A", replicant=0, preset_name="nope")
+
+
+# ---------------------------------------------------------------------------------------------- loss
+
+
+def test_loss_matches_torchrl_ddpgloss():
+    """The one-pass loss equals TorchRL's DDPGLoss in value and in every gradient."""
+    from tensordict import TensorDict
+
+    torch.manual_seed(0)
+    loss = build_loss(11, 3, tiny_hp(), init_seed=5)
+    n = 17
+    td = TensorDict({
+        "observation": torch.randn(n, 11), "action": torch.rand(n, 3) * 2 - 1,
+        "next": {"observation": torch.randn(n, 11), "reward": torch.randn(n, 1),
+                 "terminated": torch.rand(n, 1) < 0.3, "done": torch.rand(n, 1) < 0.5},
+    }, [n])
+    with torch.no_grad():  # make the targets differ from the online networks
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.01)
+    params = list(loss.actor_network_params.values(True, True)) + list(loss.value_network_params.values(True, True))
+    grads = []
+    for fwd in (loss.forward, loss.reference_forward):
+        out = fwd(td.clone())
+        for p in params:
+            p.grad = None
+        (out["loss_actor"] + out["loss_value"]).backward()
+        grads.append(([p.grad.clone() for p in params], out["loss_actor"].item(), out["loss_value"].item()))
+    (g1, a1, v1), (g2, a2, v2) = grads
+    assert a1 == pytest.approx(a2, rel=1e-5) and v1 == pytest.approx(v2, rel=1e-5)
+    for x, y in zip(g1, g2):
+        torch.testing.assert_close(x, y, rtol=1e-4, atol=1e-7)
+
+
+# ---------------------------------------------------------------------------------------------- learning
+
+
+def test_ddpg_learns_pendulum(tmp_path):
+    """Average return of the last 5 episodes far above the random/initial policy (about -1200..-1500)."""
+    hp = tiny_hp(episodes=25, episode_seconds=10.0, window=5, minibatch=64, warmup_steps=500,
+                 checkpoint_every=100, tau=5e-3)
+    res = train_cell(hp, tmp_path / "cell", quiet=True)
+    first = res.episodes["return"].iloc[:3].mean()
+    assert first < -900
+    assert res.final_average_reward > -500, res.episodes["return"].round().tolist()
+    assert res.final_average_reward > first + 600
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+
+def test_outputs_and_determinism(tmp_path):
+    a = train_cell(tiny_hp(), tmp_path / "a", quiet=True)
+    train_cell(tiny_hp(), tmp_path / "b", quiet=True)
+    assert_same_cell(tmp_path / "a", tmp_path / "b")
+    ep = pd.read_parquet(tmp_path / "a" / "episodes.parquet")
+    assert list(ep.columns) == ["episode", "return", "steps", "terminated", "running_average",
+                                "wall_seconds", "env_steps"]
+    assert ep["steps"].tolist() == [40] * 8 and ep["env_steps"].iloc[-1] == 320
+    assert ep["running_average"].iloc[-1] == pytest.approx(ep["return"].iloc[-3:].mean())
+    import json
+
+    cell = json.loads((tmp_path / "a" / "cell.json").read_text())
+    assert cell["final_average_reward"] == pytest.approx(a.final_average_reward)
+    assert cell["steps"] == 320 and cell["seed"] == seeding.cell_seed(1234, "", 0)
+    assert {"torch", "torchrl", "gymnasium"} <= set(cell["versions"])
+    assert not checkpoint_dir(tmp_path / "a").exists()
+    # a different replicant is a different cell
+    train_cell(tiny_hp(replicant=1), tmp_path / "c", quiet=True)
+    assert not episodes_without_wall(tmp_path / "c").equals(episodes_without_wall(tmp_path / "a"))
+
+
+def test_resume_in_process_with_ring_buffer(tmp_path):
+    """Stop after a checkpoint, resume: identical; the buffer (capacity 100 < 320 steps) wraps."""
+    hp = tiny_hp(buffer_size=100)
+    train_cell(hp, tmp_path / "ref", quiet=True)
+    assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=5) is None
+    ck = checkpoint_dir(tmp_path / "cut")
+    assert (ck / "state.pt").exists() and not (tmp_path / "cut" / "cell.json").exists()
+    assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=7) is None  # resume, stop again
+    res = train_cell(hp, tmp_path / "cut", quiet=True)
+    assert res.resumed_from == 6
+    assert_same_cell(tmp_path / "ref", tmp_path / "cut")
+    assert not ck.exists()
+
+
+def test_checkpoint_of_other_configuration_is_refused(tmp_path):
+    train_cell(tiny_hp(), tmp_path / "c", quiet=True, stop_after_episodes=3)
+    with pytest.raises(ValueError, match="different configuration"):
+        train_cell(tiny_hp(gamma=0.9), tmp_path / "c", quiet=True)
+
+
+def test_sigkill_and_resume_identical(tmp_path, config_file):
+    """SIGKILL a real `hexpipe train` twice at different moments; reruns finish identical to one clean run."""
+    args = ["train", "--env", "Pendulum-v1", "--observations", "none", "--replicant", "0", "--preset", "tiny",
+            "--config", str(config_file)]
+    ref = tmp_path / "ref"
+    r = cli(*args, "--out", str(ref))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "cell"
+    ck = checkpoint_dir(out)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    for delay in (0.0, 0.35):
+        proc = subprocess.Popen([sys.executable, "-m", "hexpipe", *args, "--out", str(out)], cwd=ROOT, env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        seen = set(p.name for p in ck.glob("buffer-*")) if ck.exists() else set()
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:  # wait for a new checkpoint, then kill
+            if ck.exists() and set(p.name for p in ck.glob("buffer-*")) - seen and (ck / "state.pt").exists():
+                break
+            time.sleep(0.01)
+        time.sleep(delay)
+        assert proc.poll() is None, "the run finished before it could be killed; make the preset longer"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert not (out / "cell.json").exists()
+    r = cli(*args, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "resuming" in r.stderr
+    assert_same_cell(ref, out)
+    assert not ck.exists()
+
+
+# ---------------------------------------------------------------------------------------------- errors
+
+
+def test_bad_invocations_leave_outputs_alone(tmp_path, config_file):
+    cell = tmp_path / "cell"
+    train_cell(tiny_hp(), cell, quiet=True)
+    before = digest(cell)
+    base = ["train", "--env", "Pendulum-v1", "--replicant", "0", "--config", str(config_file)]
+    cases = [
+        (["--observations", "AX", "--preset", "tiny", "--out", str(cell)], "unknown letter"),
+        (["--observations", "none", "--preset", "nope", "--out", str(cell)], "unknown preset"),
+        (["--observations", "none", "--preset", "tiny", "--out", str(cell)], "already holds a complete cell"),
+        (["--observations", "none", "--preset", "tiny", "--out", str(cell / "cell.json")], "not a directory"),
+        (["--observations", "none", "--preset", "tiny", "--out", str(cell / "cell.json" / "x")], "not a directory"),
+    ]
+    for extra, message in cases:
+        r = cli(*base, *extra)
+        assert r.returncode == 2, (extra, r.stderr)
+        assert message in r.stderr, (extra, r.stderr)
+        assert "Traceback" not in r.stderr
+    assert digest(cell) == before
+    assert not checkpoint_dir(cell).exists()
+
+
+class _BadEnv(gym.Env):
+    """Pendulum-sized env that goes non-finite at a chosen step."""
+
+    observation_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+    action_space = gym.spaces.Box(-2, 2, (1,), np.float32)
+
+    def __init__(self, bad_step=30, mode="nan_obs"):
+        self.bad_step, self.mode, self.t = bad_step, mode, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(3, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+        reward = 0.0
+        if self.t >= self.bad_step and self.mode == "nan_obs":
+            obs[1] = np.nan
+        if self.mode == "huge_reward":
+            reward = 3e38
+        return obs, reward, False, self.t >= 40, {}
+
+
+gym.register("HexpipeTestBad-v0", entry_point=_BadEnv)
+gym.register("HexpipeTestHuge-v0", entry_point=lambda: _BadEnv(mode="huge_reward"))
+
+
+@pytest.mark.parametrize("env_id, what", [("HexpipeTestBad-v0", "observation at episode 0 step 30"),
+                                          ("HexpipeTestHuge-v0", "non-finite loss at episode")])
+def test_non_finite_stops_with_clear_error(tmp_path, env_id, what):
+    with pytest.raises(NonFiniteError, match=what):
+        train_cell(tiny_hp(env_id=env_id, warmup_steps=0, minibatch=4), tmp_path / "c", quiet=True)
+    assert not (tmp_path / "c" / "cell.json").exists()
+    assert not (tmp_path / "c" / "episodes.parquet").exists()
+
+
+def test_progress_lines(tmp_path, capsys):
+    train_cell(tiny_hp(episodes=2), tmp_path / "c", progress_seconds=0.0)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[none r0]")]
+    assert len(lines) == 2 and "episode 2/2" in lines[-1] and "steps/s" in lines[-1] and "ETA" in lines[-1]
+    assert "\r" not in "".join(lines)

@@ -46,6 +46,7 @@ HIP_SIGN = np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
 PARAM_NAMES = ("k0", "k1", "k2", "b1", "b2")
 PARAM_LOW = np.array([0.0, 0.0, 0.0, -0.1, -0.1])
 PARAM_HIGH = np.array([0.3, 0.3, 0.3, 0.1, 0.1])
+_MID, _HALF_SPAN = (PARAM_HIGH + PARAM_LOW) / 2, (PARAM_HIGH - PARAM_LOW) / 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,8 +149,8 @@ class HopfCPG:
 
 def actions_to_params(action: np.ndarray) -> np.ndarray:
     """30 actions in [−1, 1] → (6, 5) mapping parameters k₀ k₁ k₂ b₁ b₂ per leg (clipped to range)."""
-    a = np.clip(np.asarray(action, dtype=float).reshape(6, 5), -1.0, 1.0)
-    return PARAM_LOW + (a + 1.0) * 0.5 * (PARAM_HIGH - PARAM_LOW)
+    a = np.asarray(action, dtype=float).reshape(6, 5)
+    return np.minimum(np.maximum(a * _HALF_SPAN + _MID, PARAM_LOW), PARAM_HIGH)
 
 
 def params_to_actions(params: np.ndarray) -> np.ndarray:

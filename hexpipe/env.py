@@ -140,19 +140,6 @@ def observation_size(observations: str) -> int:
     return BASE_SIZE + sum(FACTOR_GROUPS[c][1] for c in parse_observations(observations))
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
-
-
 def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in rad of a unit quaternion (w, x, y, z), yaw-pitch-roll convention."""
     w, x, y, z = quat
@@ -160,6 +147,45 @@ def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+class ServoFilter:
+    """Two cascaded first-order low-pass filters H(s) = 1/(τs + 1), exact at the physics step.
+
+    Per physics step k: f₁ ← f₁ + g(u_k − f₁), f₂ ← f₂ + g(f₁ − f₂), g = 1 − e^(−dt/τ); f₂ is sent to
+    the servo. For a block of n steps the outputs are linear in the inputs and the start state, so
+    ``run`` computes them as ``P @ U + outer(q₁, f₁) + outer(q₂, f₂)`` with matrices built once here
+    by running the scalar recursion on unit inputs.
+    """
+
+    def __init__(self, tau: float, dt: float, n: int):
+        self.gain = g = 1.0 - math.exp(-dt / tau)
+
+        def response(u, f1, f2):
+            out1, out2 = [], []
+            for uk in u:
+                f1 = f1 + g * (uk - f1)
+                f2 = f2 + g * (f1 - f2)
+                out1.append(f1)
+                out2.append(f2)
+            return np.array(out1), np.array(out2)
+
+        eye = np.eye(n)
+        cols = [response(eye[:, j], 0.0, 0.0) for j in range(n)]
+        self.P = np.array([c[1] for c in cols]).T  # (n, n): second-stage outputs from inputs
+        self.R = np.array([c[0][-1] for c in cols])  # (n,): final first stage from inputs
+        r1, r2 = response(np.zeros(n), 1.0, 0.0), response(np.zeros(n), 0.0, 1.0)
+        # outputs of stage 2 and final values of both stages from a unit start in stage 1 or 2
+        self.Q = np.stack([r1[1], r2[1]], axis=1)  # (n, 2)
+        self.S = np.array([[r1[0][-1], r2[0][-1]], [r1[1][-1], r2[1][-1]]])  # (2, 2) final (f1, f2)
+
+    def run(self, u: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Inputs (n, 18) and state (2, 18) → servo targets (n, 18) and the new state (2, 18)."""
+        targets = self.P @ u + self.Q @ state
+        new_state = self.S @ state
+        new_state[0] += self.R @ u
+        new_state[1] = targets[-1]
+        return targets, new_state
 
 
 class HexapodTrajectoryEnv(gym.Env):
@@ -214,23 +240,28 @@ class HexapodTrajectoryEnv(gym.Env):
         self.model = build_model(robot)
         self.data = mujoco.MjData(self.model)
         self._torso = self.model.body("torso").id
-        self._tip_geoms = np.array([self.model.geom(f"{leg}_tip").id for leg in LEG_NAMES])
-        self._tip_of_geom = {int(g): i for i, g in enumerate(self._tip_geoms)}
-        self._floor = self.model.geom("floor").id
-        self._joint_qpos = np.array([self.model.joint(n).qposadr[0] for n in JOINT_NAMES])
-        self._joint_qvel = np.array([self.model.joint(n).dofadr[0] for n in JOINT_NAMES])
+        self._tip_of_geom = {self.model.geom(f"{leg}_tip").id: i for i, leg in enumerate(LEG_NAMES)}
+        qpos = [self.model.joint(n).qposadr[0] for n in JOINT_NAMES]
+        qvel = [self.model.joint(n).dofadr[0] for n in JOINT_NAMES]
+        touch = [self.model.sensor(f"{leg}_touch").adr[0] for leg in LEG_NAMES]
+        for name, adr in (("joint qpos", qpos), ("joint qvel", qvel), ("touch sensors", touch)):
+            if adr != list(range(adr[0], adr[0] + len(adr))):
+                raise RuntimeError(f"model layout: {name} are not contiguous")  # slices below rely on it
+        self._qpos = slice(qpos[0], qpos[0] + 18)
+        self._qvel = slice(qvel[0], qvel[0] + 18)
+        self._touch = slice(touch[0], touch[0] + 6)
+        self._linvel = slice(self.model.sensor("body_linvel").adr[0], self.model.sensor("body_linvel").adr[0] + 3)
+        self._gyro = slice(self.model.sensor("body_gyro").adr[0], self.model.sensor("body_gyro").adr[0] + 3)
         self._joint_range = np.array(robot.joint_range * 6)
-        self._linvel_adr = self.model.sensor("body_linvel").adr[0]
-        self._gyro_adr = self.model.sensor("body_gyro").adr[0]
-        self._touch_adr = np.array([self.model.sensor(f"{leg}_touch").adr[0] for leg in LEG_NAMES])
+        self._inv_joint_range = 1.0 / self._joint_range
 
         self.cpg = cpg.HopfCPG(hopf, gait)
         self._gait = gait
         self._cpg_x0, self._cpg_y0 = self.cpg.steady_state(robot.timestep)
-        self._cpg_tables: dict[Any, np.ndarray] = {}
-        steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())
+        self._cpg_tables: dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())[0]
         self.hopf_x_scale = float(np.abs(steady[:, 0]).max())
-        self._filter_gain = 1.0 - math.exp(-robot.timestep / filter_tau)
+        self._filter = ServoFilter(filter_tau, robot.timestep, self.substeps)
 
         self.observation_structure: dict[str, slice] = {}
         start = 0
@@ -238,6 +269,8 @@ class HexapodTrajectoryEnv(gym.Env):
             self.observation_structure[name] = slice(start, start + n)
             start += n
         self.obs_size = start
+        self._obs = np.zeros(self.obs_size)
+        self._coef = np.zeros((3, 6, 3))
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (30,), np.float32)
         self._renderer = None
@@ -247,36 +280,58 @@ class HexapodTrajectoryEnv(gym.Env):
     def _set_goal(self, point, direction: float) -> None:
         self.goal_point = np.array(point, dtype=float).reshape(2)
         self.goal_direction = float(direction)
-        c, s = math.cos(direction), math.sin(direction)
+        self._goal_cos, self._goal_sin = math.cos(direction), math.sin(direction)
+        c, s = self._goal_cos, self._goal_sin
         self._goal_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # goal -> world
-        self._goal_quat_inv = np.array([math.cos(direction / 2), 0.0, 0.0, -math.sin(direction / 2)])
+        self._goal_half = (math.cos(direction / 2), math.sin(direction / 2))
 
     def set_goal(self, point, direction: float) -> None:
         """Move the goal line during an episode; heading is then measured from the new line."""
         self._set_goal(point, direction)
-        self._yaw_unwrapped = self._relative_euler()[2]
-        self._along = self._goal_coords()[0]
+        self._measure()
+        self._yaw_unwrapped = self._pose["heading"]
+        self._along = self._pose["along"]
 
-    def _goal_coords(self) -> np.ndarray:
-        """Torso (along, offset) in the goal-line frame (m)."""
-        d = self.data.xpos[self._torso, :2] - self.goal_point
-        return self._goal_rot[:2, :2].T @ d
-
-    def _relative_quat(self) -> np.ndarray:
-        q = _quat_mul(self._goal_quat_inv, self.data.xquat[self._torso])
-        return q if q[0] >= 0 else -q
-
-    def _relative_euler(self) -> tuple[float, float, float]:
-        return euler_zyx(self._relative_quat())
+    def _measure(self) -> None:
+        """Torso pose in the goal-line frame, computed once per step (plain floats: 4-vectors are
+        cheaper in Python than in numpy)."""
+        d, t = self.data, self._torso
+        px, py, pz = d.xpos[t]
+        dx, dy = px - self.goal_point[0], py - self.goal_point[1]
+        c, s = self._goal_cos, self._goal_sin
+        along, offset = c * dx + s * dy, -s * dx + c * dy
+        # relative orientation q_goal⁻¹ ⊗ q_body, q_goal = rotation about z by the goal direction
+        w2, x2, y2, z2 = d.xquat[t]
+        hc, hs = self._goal_half
+        w, x, y, z = hc * w2 + hs * z2, hc * x2 + hs * y2, hc * y2 - hs * x2, hc * z2 - hs * w2
+        if w < 0:
+            w, x, y, z = -w, -x, -y, -z
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        heading = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        self._pose = {
+            "x": float(px), "y": float(py), "z": float(pz), "along": float(along), "offset": float(offset),
+            "quat": (w, x, y, z), "roll": roll, "pitch": pitch, "heading": heading,
+        }
 
     # ------------------------------------------------------------------ CPG
-    def _cpg_table(self, n_steps: int, schedule: tuple) -> np.ndarray:
-        key = (n_steps, schedule, self._gait)
+    def _cpg_table(self, n_steps: int, schedule: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Oscillator states for an episode, and x and y repeated per joint column (hip, knee, ankle)."""
+        key = (n_steps, schedule)
         if key not in self._cpg_tables:
-            self._cpg_tables[key] = self.cpg.table(
-                n_steps, self.robot.timestep, self._cpg_x0, self._cpg_y0, list(schedule)
-            )
+            tab = self.cpg.table(n_steps, self.robot.timestep, self._cpg_x0, self._cpg_y0, list(schedule))
+            per_joint = np.repeat(np.arange(6), 3)
+            self._cpg_tables[key] = (tab, tab[:, 0, per_joint], tab[:, 1, per_joint])
         return self._cpg_tables[key]
+
+    def _command_coefficients(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eqs. 9–11 as command = cx·x + cy·y + c0 per joint column (same as cpg.joint_commands)."""
+        k0, k1, k2, b1, b2 = cpg.actions_to_params(action).T
+        cx, cy, c0 = self._coef  # (3, 6, 3) buffers: [coefficient][leg][hip, knee, ankle]
+        cx[:, 1], cx[:, 2] = k1, k2 * k1
+        cy[:, 0] = cpg.HIP_SIGN * k0
+        c0[:, 1], c0[:, 2] = b1, k2 * b1 + b2
+        return cx.reshape(18), cy.reshape(18), c0.reshape(18)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -293,7 +348,7 @@ class HexapodTrajectoryEnv(gym.Env):
         schedule = tuple((float(t), g) for t, g in options.get("gait_schedule", ()))
         for _, g in schedule:
             cpg.gait_lags(g)
-        self._table = self._cpg_table(self._max_steps * self.substeps, schedule)
+        self._table, self._x18, self._y18 = self._cpg_table(self._max_steps * self.substeps, schedule)
         self._set_goal(options.get("goal_point", (0.0, 0.0)), float(options.get("goal_direction", 0.0)))
         if "start_offset" in options:
             offset = float(options["start_offset"])
@@ -307,54 +362,54 @@ class HexapodTrajectoryEnv(gym.Env):
         yaw = self.goal_direction + heading
         d.qpos[0:3] = start[0], start[1], self.robot.stand_height() + self.drop_height
         d.qpos[3:7] = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
-        self._params = cpg.actions_to_params(np.zeros(30))
         x0, y0 = self._table[0]
-        u0 = np.clip(cpg.joint_commands(x0, y0, self._params), -self._joint_range, self._joint_range)
-        d.qpos[self._joint_qpos] = u0
-        self._filter1 = u0.copy()
-        self._filter2 = u0.copy()
+        u0 = np.clip(cpg.joint_commands(x0, y0, cpg.actions_to_params(np.zeros(30))), -self._joint_range,
+                     self._joint_range)
+        d.qpos[self._qpos] = u0
+        self._filter_state = np.stack([u0, u0])  # (first stage, second stage) outputs
         d.ctrl[:] = u0
         mujoco.mj_forward(self.model, d)
 
-        self._touch_max = d.sensordata[self._touch_adr].copy()
+        self._touch_max = d.sensordata[self._touch].copy()
         self._k = 0  # physics steps into the CPG table
         self._steps = 0
         self._prev_action = np.zeros(30)
         self._command = u0
-        self._yaw_unwrapped = self._relative_euler()[2]
-        self._along = self._goal_coords()[0]
-        obs = self._observation()
-        return obs, self._info(0.0, {})
+        self._measure()
+        self._yaw_unwrapped = self._pose["heading"]
+        self._along = self._pose["along"]
+        return self._observation(), self._info(0.0, {})
 
     def step(self, action):
         action = np.asarray(action, dtype=float).reshape(30)
-        if not np.all(np.isfinite(action)):
+        if not np.isfinite(action).all():
             raise ValueError(f"non-finite action at step {self._steps}: {action}")
         action = np.clip(action, -1.0, 1.0)
-        self._params = cpg.actions_to_params(action)
         self._prev_action = action
+        cx, cy, c0 = self._command_coefficients(action)
 
-        n = self.substeps
-        block = self._table[self._k + 1 : self._k + 1 + n]
-        commands = cpg.joint_commands(block[:, 0], block[:, 1], self._params)
-        np.clip(commands, -self._joint_range, self._joint_range, out=commands)
+        rows = slice(self._k + 1, self._k + 1 + self.substeps)
+        commands = self._x18[rows] * cx + self._y18[rows] * cy + c0
+        np.minimum(commands, self._joint_range, out=commands)
+        np.maximum(commands, -self._joint_range, out=commands)
         self._simulate(commands)
-        self._k += n
+        self._k += self.substeps
         self._steps += 1
         self._command = commands[-1]
 
-        along, offset = self._goal_coords()
-        vx = (along - self._along) / self.control_dt
-        self._along = along
-        roll, pitch, yaw = self._relative_euler()
+        self._measure()
+        pose = self._pose
+        vx = (pose["along"] - self._along) / self.control_dt
+        self._along = pose["along"]
+        roll, pitch, yaw = pose["roll"], pose["pitch"], pose["heading"]
         self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
-        height = float(self.data.xpos[self._torso, 2])
+        ts = self.control_dt
         terms = {
-            "reward_forward": self.control_dt * self.c1 * vx,
-            "reward_tilt": -self.control_dt * self.c2 * (roll * roll + pitch * pitch + yaw * yaw),
-            "reward_offset": -self.control_dt * self.c3 * abs(offset),
-            "reward_height": -self.control_dt * self.c4 * abs(height - self.h_ref),
-            "reward_alive": self.c5 * self.control_dt / self.reward_horizon,
+            "reward_forward": ts * self.c1 * vx,
+            "reward_tilt": -ts * self.c2 * (roll * roll + pitch * pitch + yaw * yaw),
+            "reward_offset": -ts * self.c3 * abs(pose["offset"]),
+            "reward_height": -ts * self.c4 * abs(pose["z"] - self.h_ref),
+            "reward_alive": self.c5 * ts / self.reward_horizon,
         }
         reward = float(sum(terms.values()))
         terminated = bool(
@@ -362,26 +417,27 @@ class HexapodTrajectoryEnv(gym.Env):
         )
         truncated = (not terminated) and self._steps >= self._max_steps
         obs = self._observation()
-        if not np.all(np.isfinite(obs)):
+        if not np.isfinite(obs).all():
             raise FloatingPointError(f"non-finite observation at step {self._steps}: the simulation diverged")
         return obs, reward, terminated, truncated, self._info(vx, terms)
 
     def _simulate(self, commands: np.ndarray) -> None:
-        """Servo filters (two cascaded first-order low-passes) and physics, one row of commands per step.
+        """Servo filters and physics: one row of joint commands per physics step.
 
-        Also latches the tip contact switches: a tip counts as in contact for this control step if it
+        The two filter stages are linear, so their outputs for the whole control step come from one
+        matrix product (:class:`ServoFilter`); the loop only sets the servo targets and steps MuJoCo.
+        It also latches the tip contact switches: a tip counts as in contact for this control step if it
         touched the ground at any physics step of it (a 40 Hz sampled, latched contact switch).
         """
-        m, d, g = self.model, self.data, self._filter_gain
-        f1, f2 = self._filter1, self._filter2
-        touch, adr = self._touch_max, self._touch_adr
+        m, d = self.model, self.data
+        targets, self._filter_state = self._filter.run(commands, self._filter_state)
+        touch, sensors, ctrl, sl = self._touch_max, d.sensordata, d.ctrl, self._touch
         touch[:] = 0.0
-        for u in commands:
-            f1 += g * (u - f1)
-            f2 += g * (f1 - f2)
-            d.ctrl[:] = f2
-            mujoco.mj_step(m, d)
-            np.maximum(touch, d.sensordata[adr], out=touch)
+        step = mujoco.mj_step
+        for target in targets:
+            ctrl[:] = target
+            step(m, d)
+            np.maximum(touch, sensors[sl], out=touch)
 
     # ------------------------------------------------------------------ observations
     @property
@@ -395,9 +451,9 @@ class HexapodTrajectoryEnv(gym.Env):
         flags = np.zeros(6)
         forces = np.zeros((6, 2))
         f6 = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            tip = self._tip_of_geom.get(int(c.geom1), self._tip_of_geom.get(int(c.geom2)))
+        tips = self._tip_of_geom
+        for i, (g1, g2) in enumerate(d.contact.geom.tolist()):
+            tip = tips.get(g1, tips.get(g2))
             if tip is None:
                 continue
             mujoco.mj_contactForce(self.model, d, i, f6)
@@ -407,52 +463,52 @@ class HexapodTrajectoryEnv(gym.Env):
         return flags, forces
 
     def _observation(self) -> np.ndarray:
-        d = self.data
-        parts = [
-            d.qpos[self._joint_qpos] / self._joint_range,
-            d.qvel[self._joint_qvel] / JOINT_VELOCITY_SCALE,
-            self._table[self._k, 0] / self.hopf_x_scale,
-            self._prev_action,
-            [math.tanh(self._goal_coords()[1] / OFFSET_SCALE)],
-        ]
+        d, obs, sl, pose = self.data, self._obs, self.observation_structure, self._pose
+        np.multiply(d.qpos[self._qpos], self._inv_joint_range, out=obs[sl["joint_angle"]])
+        np.multiply(d.qvel[self._qvel], 1.0 / JOINT_VELOCITY_SCALE, out=obs[sl["joint_velocity"]])
+        np.multiply(self._table[self._k, 0], 1.0 / self.hopf_x_scale, out=obs[sl["hopf_x"]])
+        obs[sl["previous_action"]] = self._prev_action
+        obs[sl["offset"]] = math.tanh(pose["offset"] / OFFSET_SCALE)
         letters = self.observations
         if letters:
-            rot = self._goal_rot.T @ d.xmat[self._torso].reshape(3, 3)  # body -> goal frame
+            if "B" in letters or "D" in letters:
+                rot = self._goal_rot.T @ d.xmat[self._torso].reshape(3, 3)  # body -> goal frame
             if "A" in letters:
-                parts.append(d.actuator_force / TORQUE_SCALE)
+                np.multiply(d.actuator_force, 1.0 / TORQUE_SCALE, out=obs[sl["joint_torque"]])
             if "B" in letters:
-                parts.append(rot @ d.sensordata[self._linvel_adr : self._linvel_adr + 3] / LINEAR_VELOCITY_SCALE)
+                obs[sl["body_linear_velocity"]] = rot @ d.sensordata[self._linvel] / LINEAR_VELOCITY_SCALE
             if "C" in letters:
-                parts.append(self._relative_quat())
+                obs[sl["body_tilt"]] = pose["quat"]
             if "D" in letters:
-                parts.append(rot @ d.sensordata[self._gyro_adr : self._gyro_adr + 3] / ANGULAR_VELOCITY_SCALE)
+                obs[sl["body_angular_velocity"]] = rot @ d.sensordata[self._gyro] / ANGULAR_VELOCITY_SCALE
             if "E" in letters:
-                parts.append([d.xpos[self._torso, 2] / HEIGHT_SCALE])
+                obs[sl["body_height"]] = pose["z"] / HEIGHT_SCALE
             if "F" in letters:
-                parts.append(self.contact_flags)
+                obs[sl["ground_contact"]] = self._touch_max > 0
             if "G" in letters:
-                parts.append(self.tip_contacts()[1].reshape(12) / FORCE_SCALE)
-        obs = np.concatenate(parts)
-        return np.clip(obs, -1.0, 1.0, out=obs).astype(np.float32)
+                obs[sl["contact_force"]] = self.tip_contacts()[1].reshape(12) / FORCE_SCALE
+        out = obs.astype(np.float32)
+        np.minimum(out, 1.0, out=out)
+        return np.maximum(out, -1.0, out=out)
 
     def _info(self, vx: float, terms: dict[str, float]) -> dict[str, Any]:
-        along, offset = self._goal_coords()
-        roll, pitch, yaw = self._relative_euler()
+        pose = self._pose
+        w, x, y, z = self.data.xquat[self._torso]
         info = {
-            "x": float(self.data.xpos[self._torso, 0]),
-            "y": float(self.data.xpos[self._torso, 1]),
-            "z": float(self.data.xpos[self._torso, 2]),
-            "yaw": float(euler_zyx(self.data.xquat[self._torso])[2]),
-            "along": float(along),
-            "offset": float(offset),
-            "roll": roll,
-            "pitch": pitch,
-            "heading": yaw,
+            "x": pose["x"],
+            "y": pose["y"],
+            "z": pose["z"],
+            "yaw": math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+            "along": pose["along"],
+            "offset": pose["offset"],
+            "roll": pose["roll"],
+            "pitch": pose["pitch"],
+            "heading": pose["heading"],
             "yaw_unwrapped": float(self._yaw_unwrapped),
             "forward_velocity": float(vx),
             "time": self._steps * self.control_dt,
         }
-        info.update({k: float(v) for k, v in terms.items()})
+        info.update(terms)
         return info
 
     @property
@@ -463,11 +519,11 @@ class HexapodTrajectoryEnv(gym.Env):
     @property
     def joint_filtered(self) -> np.ndarray:
         """Last filtered joint command sent to the servos (rad)."""
-        return self._filter2.copy()
+        return self._filter_state[1].copy()
 
     @property
     def joint_angles(self) -> np.ndarray:
-        return self.data.qpos[self._joint_qpos].copy()
+        return self.data.qpos[self._qpos].copy()
 
     # ------------------------------------------------------------------ rendering
     def render(self):

@@ -1,0 +1,235 @@
+"""HexapodTrajectory-v0: the robot stands and walks, observations, reward, termination, determinism."""
+
+import itertools
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import hexpipe.env as henv
+from hexpipe.robot import RobotParams, build_model
+
+
+@pytest.fixture(scope="module")
+def walk30():
+    """The nominal gait (zero actions) for 30 s from the goal line, all observations on."""
+    env = henv.HexapodTrajectoryEnv("ABCDEFG", episode_seconds=30.0)
+    obs0, _ = env.reset(seed=0, options={"start_offset": 0.0})
+    infos, contacts, obs = [], [], [obs0]
+    while True:
+        o, r, term, trunc, info = env.step(np.zeros(30, dtype=np.float32))
+        info["reward"] = r
+        infos.append(info)
+        contacts.append(env.contact_flags)
+        obs.append(o)
+        if term or trunc:
+            break
+    return env, infos, np.array(contacts), np.array(obs)
+
+
+def test_model_matches_the_fire_ant_numbers():
+    p = RobotParams()
+    m = build_model(p)
+    assert m.opt.timestep <= 0.0025
+    assert p.total_mass == pytest.approx(1.49, abs=0.01)
+    assert sum(m.body_mass) == pytest.approx(p.total_mass, rel=1e-6)
+    assert p.leg_length == pytest.approx(0.385)
+    assert m.nu == 18 and m.njnt == 19  # 18 hinges + the free joint
+    # only tips and the torso can touch the floor
+    colliding = {m.geom(i).name for i in range(m.ngeom) if m.geom_contype[i] or m.geom_conaffinity[i]}
+    assert colliding == {"floor", "torso"} | {f"{leg}_tip" for leg in ("LF", "LM", "LR", "RR", "RM", "RF")}
+
+
+def test_nominal_gait_walks_forward_straight_without_termination(walk30):
+    _, infos, _, _ = walk30
+    last = infos[-1]
+    assert len(infos) == 1200 and last["time"] == pytest.approx(30.0)
+    speed = last["x"] / last["time"]
+    assert 0.1 <= speed <= 0.35
+    assert max(abs(math.degrees(i["yaw_unwrapped"])) for i in infos) < 20
+    assert abs(last["y"]) < 0.5
+
+
+def test_tripod_keeps_three_feet_down(walk30):
+    _, _, contacts, _ = walk30
+    assert (contacts[40:].sum(axis=1) >= 3).mean() >= 0.95
+    # and it is a gait: every leg lifts off for part of the cycle
+    assert (contacts[40:].mean(axis=0) < 0.9).all()
+
+
+def test_stands_without_sinking_or_jitter():
+    """Stepping with all amplitudes at zero: the robot stands still on six tips."""
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=4.0)
+    env.reset(seed=0, options={"start_offset": 0.0})
+    stand = np.array([-1, -1, -1, 0, 0] * 6, dtype=np.float32)  # k = 0: no oscillation, no bias
+    z, xy = [], []
+    for _ in range(160):
+        _, _, term, _, info = env.step(stand)
+        z.append(info["z"])
+        xy.append((info["x"], info["y"]))
+        assert not term
+    z = np.array(z[120:])  # the last second, after the drop and the servo filters have settled
+    assert np.ptp(z) < 1e-4  # no jitter: < 0.1 mm vertical motion
+    tips = [env.model.site(f"{leg}_tip").id for leg in ("LF", "LM", "LR", "RR", "RM", "RF")]
+    penetration = env.robot.tip_radius - env.data.site_xpos[tips, 2]
+    assert (penetration < 0.002).all()  # rubber tips sink < 2 mm into the floor
+    # the rest of the drop below the rigid-leg stand height is servo compliance (kp = 15 N·m/rad)
+    assert env.robot.stand_height() - 0.008 < z.mean() < env.robot.stand_height()
+    assert np.ptp(np.array(xy[120:]), axis=0).max() < 2e-4  # no creeping
+    assert env.contact_flags.sum() == 6
+
+
+def test_nominal_height_constant_is_the_nominal_gaits_mean(walk30):
+    _, infos, _, _ = walk30
+    mean_z = np.mean([i["z"] for i in infos[40:]])
+    assert mean_z == pytest.approx(henv.NOMINAL_HEIGHT, abs=0.002)
+
+
+def test_torques_stay_within_servo_limits(walk30):
+    env, _, _, obs = walk30
+    a = obs[40:, env.observation_structure["joint_torque"]] * henv.TORQUE_SCALE
+    assert np.abs(a).max() <= env.robot.torque_limit + 1e-6
+
+
+def test_reward_terms_add_up(walk30):
+    _, infos, _, _ = walk30
+    for i in infos[::50]:
+        terms = [v for k, v in i.items() if k.startswith("reward_")]
+        assert len(terms) == 5
+        assert sum(terms) == pytest.approx(i["reward"], abs=1e-9)
+    alive = sum(i["reward_alive"] for i in infos)
+    assert alive == pytest.approx(1000.0)  # C5 over a full episode
+    assert infos[100]["reward_forward"] == pytest.approx(0.025 * 50 * infos[100]["forward_velocity"])
+
+
+def test_offset_penalty_and_observation_follow_the_goal_line():
+    env = henv.HexapodTrajectoryEnv("C", episode_seconds=1.0)
+    obs, info = env.reset(seed=0, options={"start_offset": 1.0})
+    assert info["offset"] == pytest.approx(1.0, abs=1e-6)
+    assert obs[env.observation_structure["offset"]][0] == pytest.approx(math.tanh(0.5), abs=1e-6)
+    _, _, _, _, info = env.step(np.zeros(30))
+    assert info["reward_offset"] == pytest.approx(-0.025 * 50 * abs(info["offset"]))
+    # a goal line along +y through (2, 0): offset is measured in its frame
+    obs, info = env.reset(seed=0, options={"goal_point": (2.0, 0.0), "goal_direction": math.pi / 2, "start_offset": 0.3})
+    assert info["x"] == pytest.approx(2.0 - 0.3) and info["y"] == pytest.approx(0.0, abs=1e-9)
+    assert info["offset"] == pytest.approx(0.3) and info["heading"] == pytest.approx(0.0, abs=1e-9)
+    quat = obs[env.observation_structure["body_tilt"]]
+    assert np.allclose(quat, [1, 0, 0, 0], atol=1e-6)  # aligned with the goal line
+
+
+def test_upside_down_robot_terminates():
+    import mujoco
+
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=5.0)
+    env.reset(seed=0)
+    env.data.qpos[2] = 0.3
+    env.data.qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # 180° roll
+    mujoco.mj_forward(env.model, env.data)
+    _, _, terminated, truncated, info = env.step(np.zeros(30))
+    assert terminated and not truncated
+    assert abs(info["roll"]) > math.pi / 2
+
+
+def test_spinning_past_360_degrees_terminates():
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=60.0)
+    env.reset(seed=0, options={"start_offset": 0.0})
+    turn = np.zeros((6, 5))
+    turn[:3] = [0.3, 0.15, 0.15, 0, 0]  # full hip amplitude on the left,
+    turn[3:] = [0.0, 0.15, 0.15, 0, 0]  # none on the right: turns on the spot
+    from hexpipe.cpg import params_to_actions
+
+    a = params_to_actions(turn)
+    for _ in range(2400):
+        _, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    assert term and abs(info["yaw_unwrapped"]) > 2 * math.pi
+
+
+@pytest.mark.parametrize("letters", ["".join(c) for n in range(8) for c in itertools.combinations("ABCDEFG", n)])
+def test_observation_size_for_every_subset(letters):
+    sizes = dict(A=18, B=3, C=4, D=3, E=1, F=6, G=12)
+    assert henv.observation_size(letters) == 73 + sum(sizes[c] for c in letters)
+
+
+@pytest.mark.parametrize("letters", ["", "C", "BCDE", "ABCDEFG"])
+def test_observations_in_bounds_and_structured(letters):
+    env = gym.make(henv.ENV_ID, observations=letters, episode_seconds=2.0)
+    obs, _ = env.reset(seed=3)
+    u = env.unwrapped
+    assert obs.shape == (73 + sum(u.observation_structure[g].stop - u.observation_structure[g].start
+                                  for g in list(u.observation_structure)[5:]),)
+    assert list(u.observation_structure)[:5] == ["joint_angle", "joint_velocity", "hopf_x", "previous_action", "offset"]
+    assert u.observation_structure[list(u.observation_structure)[-1]].stop == u.obs_size
+    rng = np.random.default_rng(0)
+    for _ in range(80):
+        a = rng.uniform(-1, 1, 30).astype(np.float32)
+        obs, _, term, trunc, _ = env.step(a)
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+        assert np.allclose(obs[u.observation_structure["previous_action"]], a, atol=1e-6)
+        if term or trunc:
+            break
+
+
+@pytest.mark.parametrize("letters", ["", "CE", "ABCDEFG"])
+def test_gymnasium_env_checker(letters):
+    check_env(henv.HexapodTrajectoryEnv(letters, episode_seconds=1.0), skip_render_check=True)
+
+
+def test_same_seed_same_trajectory():
+    def rollout(seed):
+        env = henv.HexapodTrajectoryEnv("ABCDEFG", episode_seconds=3.0)
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(1)
+        out = [obs]
+        for _ in range(60):
+            obs, r, *_ = env.step(rng.uniform(-1, 1, 30))
+            out.append(np.append(obs, r))
+        return np.concatenate(out)
+
+    a, b, c = rollout(7), rollout(7), rollout(8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_start_offset_is_uniform_in_range():
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=1.0)
+    offsets = [env.reset(seed=s)[1]["offset"] for s in range(200)]
+    assert min(offsets) >= -1.0 and max(offsets) <= 1.0
+    assert min(offsets) < -0.8 and max(offsets) > 0.8 and abs(np.mean(offsets)) < 0.15
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"observations": "AX"}, "unknown observation letter"),
+        ({"observations": "AAB"}, "repeated observation letter"),
+        ({"control_dt": 0.026}, "multiple of the physics step"),
+        ({"episode_seconds": 0}, "episode_seconds"),
+        ({"render_mode": "human"}, "render_mode"),
+    ],
+)
+def test_bad_arguments_are_value_errors(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        henv.HexapodTrajectoryEnv(**kwargs)
+
+
+def test_bad_reset_option_is_a_value_error():
+    env = henv.HexapodTrajectoryEnv("")
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(seed=0, options={"start_ofset": 0.2})
+    with pytest.raises(ValueError, match="unknown gait"):
+        env.reset(seed=0, options={"gait_schedule": [(1.0, "gallop")]})
+
+
+def test_render_rgb_array():
+    env = henv.HexapodTrajectoryEnv("", render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    try:
+        frame = env.render()
+    except Exception as exc:  # no OpenGL backend on this machine
+        pytest.skip(f"no offscreen GL backend: {exc}")
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 5
+    env.close()

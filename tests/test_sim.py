@@ -1,0 +1,44 @@
+"""`hexpipe sim`: trace and figure of the nominal gait; gait switching; bad input."""
+
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from hexpipe.cli import main
+
+
+def test_sim_writes_trace_and_path_figure(tmp_path):
+    out = tmp_path / "sim"
+    assert main(["sim", "--seconds", "4", "--start-offset", "0.5", "--switch-at", "2", "--out", str(out)]) == 0
+    trace = pd.read_parquet(out / "trace.parquet")
+    assert len(trace) == 160
+    for col in ["time", "x", "y", "z", "roll", "pitch", "yaw", "cmd_LF_knee", "filt_LF_knee", "contact_RM"]:
+        assert col in trace
+    assert trace["y"].iloc[0] == pytest.approx(0.5, abs=0.005)  # first row: after one control step
+    assert trace["x"].iloc[-1] > 0.3
+    assert (out / "path.png").stat().st_size > 10_000 and (out / "path.svg").exists()
+    # the switch to the wave gait changes the phase pattern: LF and LM no longer in antiphase
+    late = trace[trace["time"] > 3.0]
+    early = trace[(trace["time"] > 1.0) & (trace["time"] < 2.0)]
+    anti_early = (early["hopf_x_LF"] * early["hopf_x_LM"] < 0).mean()
+    anti_late = (late["hopf_x_LF"] * late["hopf_x_LM"] < 0).mean()
+    assert anti_early > 0.85 and anti_late < 0.35  # wave: LM lags LF by 60°, opposite signs 1/6 of the time
+
+
+def test_sim_bad_input_exits_nonzero_without_writing(tmp_path):
+    out = tmp_path / "sim"
+    r = subprocess.run(
+        [sys.executable, "-m", "hexpipe", "sim", "--seconds", "2", "--switch-at", "5", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "--switch-at 5" in r.stderr
+    assert not out.exists()
+    r = subprocess.run(
+        [sys.executable, "-m", "hexpipe", "sim", "--observations", "XYZ", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "unknown observation letter" in r.stderr

@@ -233,3 +233,33 @@ def test_render_rgb_array():
         pytest.skip(f"no offscreen GL backend: {exc}")
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 5
     env.close()
+
+
+def test_servo_filter_block_equals_the_step_by_step_recursion():
+    f = henv.ServoFilter(tau=0.05, dt=0.0025, n=10)
+    rng = np.random.default_rng(0)
+    u, state = rng.normal(size=(10, 18)), rng.normal(size=(2, 18))
+    f1, f2, out = state[0].copy(), state[1].copy(), []
+    for uk in u:
+        f1 = f1 + f.gain * (uk - f1)
+        f2 = f2 + f.gain * (f1 - f2)
+        out.append(f2)
+    targets, new = f.run(u, state)
+    assert np.allclose(targets, out, atol=1e-12) and np.allclose(new, [f1, f2], atol=1e-12)
+    # unit step: the two-stage response 1 - (1 + t/τ)e^(-t/τ) of H(s) = 1/(τs+1)², sampled exactly
+    t = 0.0025 * np.arange(1, 11)
+    step, _ = f.run(np.ones((10, 1)), np.zeros((2, 1)))
+    assert np.allclose(step[:, 0], 1 - (1 + t / 0.05) * np.exp(-t / 0.05), atol=0.02)
+
+
+def test_env_commands_match_the_mapping_functions():
+    from hexpipe import cpg
+
+    env = henv.HexapodTrajectoryEnv("")
+    env.reset(seed=0)
+    a = np.random.default_rng(2).uniform(-1, 1, 30)
+    cx, cy, c0 = env._command_coefficients(a)
+    x, y = np.random.default_rng(3).normal(size=(2, 6))
+    ref = cpg.joint_commands(x, y, cpg.actions_to_params(a))
+    per_joint = np.repeat(np.arange(6), 3)
+    assert np.allclose(x[per_joint] * cx + y[per_joint] * cy + c0, ref)

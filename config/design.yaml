@@ -14,18 +14,22 @@ design:
     E: body height
     F: ground contact (binary)
     G: ground contact forces
-  generators: {F: ABCD, G: ABDE}   # Minitab's 2^(7-2), resolution IV
+  generators: {F: ABCD, G: ABDE}   # Minitab's 2^(7-2), resolution IV; {} = full factorial (128 runs);
+                          # "minitab" = Minitab's default generators for `runs` (e.g. 16: E=ABC, F=BCD, G=ACD)
+  # runs: 32              # optional; required with generators: minitab, checked against explicit ones
   model_order: 3          # highest interaction order considered for model terms
 
 analysis:
   trim_worst: 3           # replicants dropped per run ("best 7" of 10)
+  trim_min_keep: 2        # ...but never fewer than this many kept (small presets keep replication)
   transform: exp          # exp | none
   scale: search           # number, or "search" (maximise R^2 of the full model)
-  scale_bounds: [100.0, 1.0e6]
+  scale_bounds: [100.0, 1000000.0]   # log-grid search range for s
   alpha: 0.05             # backward-elimination significance level
   confidence: 0.90        # interval level for the predictions
   top_k: 3                # validation sets
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
+  iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
 
 ddpg:                     # SPEC §5; identical for every preset
   rates: reference48      # reference48 (actor 1e-4, critic 1e-3) | thesis_text (swapped)

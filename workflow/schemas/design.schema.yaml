@@ -18,15 +18,19 @@ properties:
         propertyNames: {pattern: "^[A-Z]$"}
         additionalProperties: {type: string}
       generators:
-        type: object
-        propertyNames: {pattern: "^[A-Z]$"}
-        additionalProperties: {type: string, pattern: "^[A-Z]+$"}
+        oneOf:
+          - type: object
+            propertyNames: {pattern: "^[A-Z]$"}
+            additionalProperties: {type: string, pattern: "^[A-Z]+$"}
+          - const: minitab
+      runs: {type: integer, minimum: 2}
       model_order: {type: integer, minimum: 1, maximum: 7}
   analysis:
     type: object
     additionalProperties: false
     properties:
       trim_worst: {type: integer, minimum: 0}
+      trim_min_keep: {type: integer, minimum: 1}
       transform: {enum: [exp, none]}
       scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}]}
       scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
@@ -34,6 +38,7 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       top_k: {type: integer, minimum: 1}
       bootstrap_reps: {type: integer, minimum: 10}
+      iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
   ddpg:
     type: object
     additionalProperties: false

@@ -1,0 +1,19 @@
+# hexpipe: the designed experiment end to end.  snakemake -j2 report  [--config preset=smoke|demo|thesis]
+# Thin on purpose: every rule calls a `hexpipe ...` subcommand; the logic lives in the hexpipe package.
+
+configfile: "config/design.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/design.smk"
+include: "workflow/rules/train.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/analyze.smk"
+include: "workflow/rules/validate.smk"
+include: "workflow/rules/figures.smk"
+include: "workflow/rules/report.smk"
+
+
+rule all:
+    input:
+        f"{R}/report.html",

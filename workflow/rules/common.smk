@@ -1,0 +1,40 @@
+# Configuration, validation and the names every rule shares.
+import json
+import os
+
+import yaml
+from snakemake.utils import validate
+
+from hexpipe.collect import cell_dirname
+from hexpipe.config import preset as preset_budget, validate_config
+from hexpipe.design import design_from_config
+from hexpipe.io import write_text
+
+validate(config, "../schemas/design.schema.yaml")  # a typo fails here, with the key named
+validate_config(config, source="config (with --config overrides)")
+
+PRESET = config["preset"]
+BUDGET = preset_budget(config)
+REPLICANTS = BUDGET["replicants"]
+R = f"results/{PRESET}"
+CELLS = f"{R}/cells"
+# The effective configuration (config/design.yaml plus --config overrides) is what every stage reads;
+# it is rewritten only when its content changes, so an unchanged rerun touches nothing.
+CFG = f"{R}/config.yaml"
+_cfg_text = yaml.safe_dump(dict(config), sort_keys=True)
+if not os.path.exists(CFG) or open(CFG).read() != _cfg_text:
+    write_text(_cfg_text, CFG)
+
+DESIGN = design_from_config(config["design"]).table()
+DESIGN_SETS = [cell_dirname(o) for o in DESIGN["observations"]]
+# Training depends only on these; changing the analysis settings never retrains a cell.
+TRAIN_PARAMS = {"budget": BUDGET, "ddpg": config["ddpg"], "base_seed": config["base_seed"]}
+
+
+wildcard_constraints:
+    obs="[A-G]+|none",
+    rep=r"\d+",
+
+
+def cell_files(sets, name):
+    return [f"{CELLS}/{o}/rep{k}/{name}" for o in sets for k in range(REPLICANTS)]

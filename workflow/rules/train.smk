@@ -1,0 +1,22 @@
+# One training cell per (observation set, replicant); resumable from its own checkpoint (<cell>.ckpt).
+rule train_cell:
+    output:
+        meta=f"{CELLS}/{{obs}}/rep{{rep}}/cell.json",
+        episodes=f"{CELLS}/{{obs}}/rep{{rep}}/episodes.parquet",
+        agent=f"{CELLS}/{{obs}}/rep{{rep}}/agent.pt",
+    log:
+        f"{R}/logs/train/{{obs}}_rep{{rep}}.log",
+    benchmark:
+        f"{R}/benchmarks/train/{{obs}}_rep{{rep}}.tsv",
+    params:
+        cfg=CFG,
+        preset=PRESET,
+        out=lambda wc: f"{CELLS}/{wc.obs}/rep{wc.rep}",
+        train=TRAIN_PARAMS,
+    threads: 1
+    resources:
+        runtime=lambda wc: {"smoke": 10, "demo": 60}.get(PRESET, 720),
+        mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
+    shell:
+        "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
+        " --config {params.cfg} --threads {threads} --out {params.out} > {log} 2>&1"

@@ -1,0 +1,120 @@
+"""Run a trained cell's final actor on the test paths (SPEC §7 item 8, thesis Figs. 26/28/30/47/48).
+
+    hexpipe evaluate --cell results/cells/ABCD/r3        # writes results/cells/ABCD/r3/paths.parquet
+
+From each start offset in ``test_paths.offsets`` (default 0, ±0.5, ±1.0, ±1.5 m, heading along +x) the
+actor runs deterministically (no exploration noise) for ``test_paths.seconds`` (30 s). ``paths.parquet``
+has one row per pose — ``offset, t, x, y, yaw, success`` — with the start pose at t = 0 when the env's
+``reset`` info reports it. A path is a success when at some time ``t <= seconds`` it is at
+``x > success_x`` with ``|y| <= success_band`` (4 m and 0.25 m); ``success`` repeats that flag on every
+row of its path, and ``terminated`` records whether the robot fell (ended the episode early).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+COLUMNS = ["offset", "t", "x", "y", "yaw", "success", "terminated"]
+
+
+def path_success(t, x, y, *, success_x: float, success_band: float, seconds: float) -> bool:
+    """True when the path is at some time t <= seconds at x > success_x with |y| <= success_band."""
+    t, x, y = (np.asarray(v, dtype=float) for v in (t, x, y))
+    if not (t.shape == x.shape == y.shape):
+        raise ValueError("t, x and y must have the same length")
+    ok = (t <= seconds + 1e-9) & (x > success_x) & (np.abs(y) <= success_band)
+    return bool(ok.any())
+
+
+def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[str, Any]:
+    """One deterministic rollout from ``offset``; returns arrays t, x, y, yaw and ``terminated``."""
+    import torch
+
+    obs, info = env.reset(seed=seed, options={"start_offset": float(offset), "heading": 0.0,
+                                              "episode_seconds": float(seconds)})
+    u = env.unwrapped
+    dt = float(getattr(u, "control_dt", getattr(u, "dt", 0.025)))
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    ts, xs, ys, yaws = [], [], [], []
+    if all(k in info for k in ("x", "y", "yaw")):
+        ts.append(0.0)
+        xs.append(float(info["x"]))
+        ys.append(float(info["y"]))
+        yaws.append(float(info["yaw"]))
+    n_steps = int(round(seconds / dt))
+    terminated = False
+    with torch.no_grad():
+        for k in range(1, n_steps + 1):
+            a = actor(torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1)))[0].numpy()
+            env_a = (low + (a.astype(np.float64) + 1.0) * (high - low) / 2.0).astype(env.action_space.dtype)
+            obs, _, terminated, truncated, info = env.step(env_a)
+            ts.append(k * dt)
+            xs.append(float(info["x"]))
+            ys.append(float(info["y"]))
+            yaws.append(float(info["yaw"]))
+            if terminated or truncated:
+                break
+    return {"t": np.array(ts), "x": np.array(xs), "y": np.array(ys), "yaw": np.array(yaws),
+            "terminated": bool(terminated)}
+
+
+def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | None = None):
+    """All test paths of one cell as a DataFrame (columns :data:`COLUMNS`)."""
+    import gymnasium as gym
+    import pandas as pd
+    import torch
+
+    from hexpipe.agent import load_actor
+
+    torch.set_num_threads(1)
+    cell = Path(cell)
+    actor, meta = load_actor(cell / "agent.pt")
+    env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"
+    seconds = float(test_paths["seconds"])
+    if env_id.startswith("hexpipe/"):
+        import hexpipe.env  # noqa: F401
+
+        env = gym.make(env_id, observations=meta.get("observations", ""), episode_seconds=seconds)
+    else:
+        env = gym.make(env_id)
+    n = int(np.prod(env.observation_space.shape))
+    if n != meta["obs_dim"]:
+        raise ValueError(f"{cell}: the actor expects {meta['obs_dim']} observations, {env_id} gives {n}")
+    frames = []
+    for offset in test_paths["offsets"]:
+        p = run_path(env, actor, offset, seconds)
+        ok = path_success(p["t"], p["x"], p["y"], success_x=test_paths["success_x"],
+                          success_band=test_paths["success_band"], seconds=seconds)
+        frames.append(pd.DataFrame({"offset": float(offset), "t": p["t"], "x": p["x"], "y": p["y"],
+                                    "yaw": p["yaw"], "success": ok, "terminated": p["terminated"]}))
+    env.close()
+    return pd.concat(frames, ignore_index=True)[COLUMNS]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cell", required=True, help="a complete cell directory (from `hexpipe train`)")
+    parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
+    parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
+    parser.add_argument("--env", default=None, help="env id (default: the one the cell was trained on)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hexpipe.config import load_config
+    from hexpipe.io import write_parquet
+
+    cfg = load_config(args.config)
+    cell = Path(args.cell)
+    if not (cell / "cell.json").is_file() or not (cell / "agent.pt").is_file():
+        raise ValueError(f"--cell {cell}: not a complete cell (needs cell.json and agent.pt)")
+    out = Path(args.out) if args.out else cell / "paths.parquet"
+    if out.exists() and out.is_dir():
+        raise ValueError(f"--out {out}: is a directory")
+    df = evaluate_cell(cell, cfg["test_paths"], env_id=args.env)
+    write_parquet(df, out)
+    per_path = df.groupby("offset", sort=False)["success"].first()
+    print(f"{cell}: {int(per_path.sum())}/{len(per_path)} test paths succeed -> {out}", flush=True)
+    return 0

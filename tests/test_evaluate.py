@@ -1,0 +1,107 @@
+"""hexpipe.evaluate: the test-path success rule, and a whole evaluation on a kinematic stand-in env."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from hexpipe.agent import Actor, save_actor
+from hexpipe.cli import main
+from hexpipe.config import load_config
+from hexpipe.evaluate import COLUMNS, evaluate_cell, path_success
+
+RULE = dict(success_x=4.0, success_band=0.25, seconds=30.0)
+
+
+def straight(y0, y1, x1=5.0, seconds=30.0, n=121):
+    t = np.linspace(0, seconds, n)
+    return t, np.linspace(0, x1, n), np.linspace(y0, y1, n)
+
+
+def test_success_rule_on_hand_made_paths():
+    assert path_success(*straight(0.0, 0.0), **RULE)  # straight along the line
+    assert path_success(*straight(-1.0, 0.0), **RULE)  # converges onto the line before x = 4
+    assert not path_success(*straight(1.0, 1.0), **RULE)  # parallel, 1 m off
+    assert not path_success(*straight(0.0, 0.0, x1=3.9), **RULE)  # too slow: never past 4 m
+    assert not path_success(*straight(0.0, 0.0, x1=4.0), **RULE)  # x must exceed 4 m strictly
+    t, x, y = straight(0.0, 0.0, x1=8.0, seconds=60.0)
+    # reaches 4 m only after 30 s (4 m at t = 30 s, 8 m at 60 s)
+    assert not path_success(t, x, y, **RULE)
+    # inside the band exactly at the boundary counts; just outside does not
+    t, x, y = straight(0.25, 0.25)
+    assert path_success(t, x, y, **RULE)
+    assert not path_success(t, x, y + 0.01, **RULE)
+    # a path that passes through the success area and leaves it still succeeded
+    t, x, _ = straight(0, 0)
+    y = np.where(np.abs(x - 4.5) < 0.1, 0.1, 1.0)
+    assert path_success(t, x, y, **RULE)
+    with pytest.raises(ValueError):
+        path_success([0, 1], [0, 1, 2], [0, 0], **RULE)
+
+
+class Kinematic(gym.Env):
+    """Unicycle at 0.2 m/s; action = yaw rate. Speaks the hexapod's reset options and pose info."""
+
+    observation_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+    control_dt = 0.05
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        o = options or {}
+        self.x, self.y, self.yaw = 0.0, float(o.get("start_offset", 0.0)), float(o.get("heading", 0.0))
+        self.steps, self.max_steps = 0, int(round(o.get("episode_seconds", 15.0) / self.control_dt))
+        return self._obs(), self._info()
+
+    def _obs(self):
+        return np.array([np.tanh(self.y / 2), np.sin(self.yaw), np.cos(self.yaw)], np.float32)
+
+    def _info(self):
+        return {"x": self.x, "y": self.y, "yaw": self.yaw}
+
+    def step(self, action):
+        self.yaw += 0.5 * float(action[0]) * self.control_dt
+        self.x += 0.2 * np.cos(self.yaw) * self.control_dt
+        self.y += 0.2 * np.sin(self.yaw) * self.control_dt
+        self.steps += 1
+        return self._obs(), 0.0, False, self.steps >= self.max_steps, self._info()
+
+
+gym.register("HexpipeTestKinematic-v0", entry_point=Kinematic)
+
+
+@pytest.fixture()
+def cell(tmp_path):
+    torch.manual_seed(0)
+    save_actor(Actor(3, 1), tmp_path / "agent.pt", observations="", env_id="HexpipeTestKinematic-v0")
+    (tmp_path / "cell.json").write_text(json.dumps({"observations": ""}))
+    return tmp_path
+
+
+def test_evaluate_cell(cell):
+    tp = load_config()["test_paths"]
+    df = evaluate_cell(cell, tp)
+    assert list(df.columns) == COLUMNS
+    assert sorted(df["offset"].unique()) == sorted(tp["offsets"])
+    per = df.groupby("offset")
+    assert (per["t"].min() == 0).all() and per["t"].max().round(6).eq(30.0).all()
+    assert (per.size() == 601).all()  # the start pose + 600 steps of 0.05 s
+    # the near-zero initial policy walks almost straight: ~6 m in 30 s; only the 0 m start is in the band
+    success = per["success"].first()
+    assert success[0.0] and not success[[-1.5, -1.0, -0.5, 0.5, 1.0, 1.5]].any()
+    for off, p in per:
+        assert p["success"].iloc[0] == path_success(p["t"], p["x"], p["y"], seconds=tp["seconds"],
+                                                    success_x=tp["success_x"], success_band=tp["success_band"])
+    # deterministic
+    pd.testing.assert_frame_equal(df, evaluate_cell(cell, tp))
+
+
+def test_evaluate_cli(cell, tmp_path, capsys):
+    assert main(["evaluate", "--cell", str(cell)]) == 0
+    df = pd.read_parquet(cell / "paths.parquet")
+    assert len(df) == 7 * 601 and "1/7 test paths succeed" in capsys.readouterr().out
+    assert main(["evaluate", "--cell", str(tmp_path / "nothing")]) == 2
+    assert "not a complete cell" in capsys.readouterr().err

@@ -1,0 +1,1081 @@
+"""The designed-experiment analysis (SPEC §7, thesis §5.2–5.4), Minitab-equivalent, on statsmodels OLS.
+
+Input: one row per training cell with ``observations`` (the letters switched on, ``""`` for none),
+``replicant`` and ``final_average_reward``; extra columns are carried along and ignored. Cells are
+matched to design runs by their observation set. The steps, each a small function below:
+
+1. :func:`run_summary` – per run: mean, SD and standard error over all replicants, and the same for the
+   best ``k`` (thesis Table 17).
+2. :func:`trim_worst` – drop the ``trim_worst`` lowest replicants of each run (thesis: 3 of 10), never
+   leaving fewer than ``trim_min_keep``.
+3. :func:`search_scale` – Y' = exp(Y/s): ``s`` fixed, or chosen on a log grid refined by a bounded
+   scalar search to maximise R² of the full model; the curve is reported.
+4. :func:`fit_model` – OLS in coded ±1 units: effect = 2·coefficient, SE, t, p, VIF; R², adjusted R²,
+   predicted R² (PRESS from the hat matrix).
+5. :func:`backward_eliminate` – drop the removable term of highest p while that p > α and refit; main
+   effects are never removed; a term that is part of a kept higher-order term is not removable
+   (hierarchy). Every step is recorded.
+6. :func:`stage_table` – R², adjusted R², predicted R² per stage (thesis Tables 19, 20, 22, 23).
+7. :func:`prediction_table` – all 2^k combinations from the final model with confidence intervals for
+   the mean and prediction intervals for one new cell, back-transformed Y = s·ln(Y'), ranked; the top
+   ``top_k`` are the validation sets (thesis Table 25).
+8. :func:`iqm_table` / :func:`iqm_factor_table` – interquartile mean per run and per factor level with
+   stratified-bootstrap 95 % intervals (:mod:`hexpipe.robust`), and the same model fitted to the run
+   IQMs (:func:`fit_known_variance`: OLS with the bootstrap variances as known error variances, z-tests),
+   untransformed, reduced by the same rule.
+
+The validation table (thesis Table 26) is :mod:`hexpipe.validation`.
+
+``hexpipe analyze --cells CELLS.parquet --config config/design.yaml --out DIR`` writes into DIR:
+``run_summary``, ``stages``, ``terms_<stage>`` for each stage, ``elimination``, ``scale_search``,
+``predictions``, ``top_k``, ``iqm``, ``iqm_factors``, ``iqm_predictions``, ``residuals`` (all
+``.parquet``) and ``model.json``. Stages: ``all_replicants``, ``best_k``, ``transformed`` (absent when
+``transform: none``), ``reduced``, ``iqm_full``, ``iqm_reduced``.
+
+``hexpipe predict --coefficients FILE.json [--scale S|none] [--top N] [--out FILE]`` ranks all
+combinations from a coefficient table (a ``model.json`` or a plain ``{"term": coefficient}`` JSON), so a
+published model such as thesis eq. 26 can be checked without the data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import pandas as pd
+import statsmodels.api as sm
+from scipy import optimize, stats
+
+from hexpipe import robust
+from hexpipe.design import CONSTANT, Design, canonical_observations, design_from_config
+
+RESPONSE = "final_average_reward"
+STAGE_LABELS = {
+    "all_replicants": "All replicants model",
+    "best_k": "Best {k} replicants model",
+    "transformed": "Model using transformed data",
+    "reduced": "Final reduced model",
+    "iqm_full": "Run IQMs, full model",
+    "iqm_reduced": "Run IQMs, reduced model",
+}
+_CONSTANT_ALIASES = {"1", "i", "constant", "const", "intercept", ""}
+_SCALE_GRID_POINTS = 61
+_MAX_EXPONENT = 700.0  # exp(700) ~ 1e304: keep Y/s below this so exp cannot overflow
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The ``analysis:`` section of the config with its defaults."""
+
+    trim_worst: int = 3
+    trim_min_keep: int = 2
+    transform: str = "exp"
+    scale: float | str = "search"
+    scale_bounds: tuple[float, float] = (100.0, 1.0e6)
+    alpha: float = 0.05
+    confidence: float = 0.90
+    top_k: int = 3
+    bootstrap_reps: int = 2000
+    iqm_confidence: float = 0.95
+    seed: int = 0
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> "Settings":
+        a = dict(cfg.get("analysis", {}))
+        if "scale_bounds" in a:
+            a["scale_bounds"] = tuple(float(b) for b in a["scale_bounds"])
+        s = cls(seed=int(cfg.get("base_seed", 0)), **a)
+        lo, hi = s.scale_bounds
+        if not 0 < lo < hi:
+            raise ValueError(f"analysis.scale_bounds must be 0 < low < high, got {list(s.scale_bounds)}")
+        return s
+
+
+# ----------------------------------------------------------------------------------------------------
+# Cells
+# ----------------------------------------------------------------------------------------------------
+
+
+def prepare_cells(cells: pd.DataFrame, design: Design) -> pd.DataFrame:
+    """Validate the cell table and attach each cell's design run and ±1 factor levels.
+
+    Returns columns ``run, observations, replicant, y`` plus one column per factor, sorted by run then
+    replicant. Refused: missing columns, missing rewards, an observation set that is not a design run,
+    a design run without cells, and a (run, replicant) pair given twice.
+    """
+    missing = [c for c in ("observations", "replicant", RESPONSE) if c not in cells.columns]
+    if missing:
+        raise ValueError(f"cells table lacks column(s) {missing}; it has {list(cells.columns)}")
+    table = design.table()
+    run_of = dict(zip(table["observations"], table["run"], strict=True))
+    obs = [canonical_observations(o, design.factors) for o in cells["observations"]]
+    unknown = sorted({o for o in obs if o not in run_of}, key=lambda o: (len(o), o))
+    if unknown:
+        shown = ", ".join(repr(o) for o in unknown[:8])
+        raise ValueError(f"observation set(s) not in the {design.runs}-run design: {shown}")
+    y = pd.to_numeric(cells[RESPONSE], errors="coerce").to_numpy(dtype=float)
+    if not np.isfinite(y).all():
+        bad = [o for o, v in zip(obs, y, strict=True) if not np.isfinite(v)][:8]
+        raise ValueError(f"{RESPONSE} missing or not finite for cells of {bad}")
+    out = pd.DataFrame(
+        {
+            "run": [run_of[o] for o in obs],
+            "observations": obs,
+            "replicant": cells["replicant"].astype("int64").to_numpy(),
+            "y": y,
+        }
+    )
+    dup = out.duplicated(["run", "replicant"])
+    if dup.any():
+        first = out[dup].iloc[0]
+        raise ValueError(f"replicant {first.replicant} of run {first.run} ({first.observations!r}) given twice")
+    absent = sorted(set(table["run"]) - set(out["run"]))
+    if absent:
+        names = ", ".join(f"{r} ({table.observations[r - 1]!r})" for r in absent[:8])
+        raise ValueError(f"{len(absent)} design run(s) have no cells: {names}")
+    levels = table.set_index("run")[list(design.factors)]
+    out = out.join(levels, on="run")
+    return out.sort_values(["run", "replicant"], kind="stable").reset_index(drop=True)
+
+
+def n_dropped(n: int, trim_worst: int, min_keep: int) -> int:
+    """How many of a run's ``n`` replicants are dropped: ``min(trim_worst, max(n - min_keep, 0))``."""
+    return int(min(trim_worst, max(n - min_keep, 0)))
+
+
+def trim_worst(cells: pd.DataFrame, trim: int, min_keep: int = 2) -> pd.DataFrame:
+    """Drop the ``trim`` lowest-reward replicants of each run (ties: the lower replicant id goes first)."""
+
+    def keep(group: pd.DataFrame) -> pd.DataFrame:
+        ordered = group.sort_values(["y", "replicant"], kind="stable")
+        return ordered.iloc[n_dropped(len(group), trim, min_keep) :]
+
+    parts = [keep(g) for _, g in cells.groupby("run", sort=True)]
+    return pd.concat(parts).sort_values(["run", "replicant"], kind="stable").reset_index(drop=True)
+
+
+def run_summary(cells: pd.DataFrame, design: Design, trim: int, min_keep: int = 2) -> pd.DataFrame:
+    """Thesis Table 17 and more: per run n, mean, SD, SE = SD/√n, and the same for the best replicants."""
+    kept = trim_worst(cells, trim, min_keep)
+
+    def describe(df: pd.DataFrame, prefix: str) -> pd.DataFrame:
+        g = df.groupby("run")["y"]
+        out = pd.DataFrame({f"{prefix}n": g.size(), f"{prefix}mean": g.mean(), f"{prefix}sd": g.std(ddof=1)})
+        out[f"{prefix}se"] = out[f"{prefix}sd"] / np.sqrt(out[f"{prefix}n"])
+        return out
+
+    table = design.table().set_index("run")
+    summary = table.join(describe(cells, "")).join(describe(kept, "best_"))
+    return summary.reset_index()
+
+
+# ----------------------------------------------------------------------------------------------------
+# Model fitting
+# ----------------------------------------------------------------------------------------------------
+
+
+def term_column(levels: pd.DataFrame, term: str) -> np.ndarray:
+    """The coded column of a term: the product of its factors' ±1 levels (ones for the constant)."""
+    if term == CONSTANT:
+        return np.ones(len(levels))
+    return np.prod([levels[c].to_numpy(dtype=float) for c in term], axis=0)
+
+
+def model_matrix(levels: pd.DataFrame, terms: list[str]) -> pd.DataFrame:
+    """Columns of ``terms`` (named by term) for the factor levels in ``levels``."""
+    factors = sorted({c for t in terms if t != CONSTANT for c in t})
+    x = {f: levels[f].to_numpy(dtype=float) for f in factors}
+    ones = np.ones(len(levels))
+    cols = {t: ones if t == CONSTANT else np.prod([x[c] for c in t], axis=0) for t in terms}
+    return pd.DataFrame(cols, index=levels.index)
+
+
+def hat_diagonal(X: np.ndarray) -> np.ndarray:
+    """Leverages h_ii = diag(X (X'X)⁻¹ X'), computed as the row sums of Q² from X = QR."""
+    q, _ = np.linalg.qr(np.asarray(X, dtype=float))
+    return (q**2).sum(axis=1)
+
+
+@dataclass
+class Fit:
+    """A least-squares fit of ``response`` on the coded ``terms``.
+
+    ``cov`` is Cov(b); ``sigma2`` the variance of one new observation (for prediction intervals);
+    ``test_df`` the Student-t degrees of freedom of tests and intervals (``None``: standard normal).
+    ``rows`` says which run (and replicant) each response value belongs to. For cell-level fits
+    ``result`` holds statsmodels' OLS results.
+    """
+
+    stage: str
+    terms: list[str]
+    rows: pd.DataFrame
+    X: np.ndarray
+    response: np.ndarray
+    params: np.ndarray
+    cov: np.ndarray
+    sigma2: float
+    test_df: float | None
+    alpha: float = 0.05
+    result: Any = None
+
+    # -- sizes and fit statistics ---------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.response)
+
+    @property
+    def df_resid(self) -> int:
+        return self.n - len(self.terms)
+
+    @property
+    def fitted(self) -> np.ndarray:
+        return self.X @ self.params
+
+    @property
+    def resid(self) -> np.ndarray:
+        return self.response - self.fitted
+
+    @functools.cached_property
+    def hat(self) -> np.ndarray:
+        return hat_diagonal(self.X)
+
+    @property
+    def sse(self) -> float:
+        return float(self.resid @ self.resid)
+
+    @property
+    def sst(self) -> float:
+        return float(np.sum((self.response - self.response.mean()) ** 2))
+
+    @property
+    def r2(self) -> float:
+        """R² = 1 − SSE/SST."""
+        return 1 - self.sse / self.sst
+
+    @property
+    def r2_adj(self) -> float:
+        """Adjusted R² = 1 − (1 − R²)(n − 1)/(n − p), p = number of terms incl. the constant."""
+        return 1 - (1 - self.r2) * (self.n - 1) / self.df_resid if self.df_resid > 0 else math.nan
+
+    @property
+    def press(self) -> float:
+        """PRESS = Σ (e_i / (1 − h_ii))², the leave-one-out residual sum of squares."""
+        h = self.hat
+        if np.any(h > 1 - 1e-10):
+            return math.nan
+        return float(np.sum((self.resid / (1 - h)) ** 2))
+
+    @property
+    def r2_pred(self) -> float:
+        """Predicted R² = 1 − PRESS/SST."""
+        return 1 - self.press / self.sst
+
+    @property
+    def s(self) -> float:
+        """S = √sigma2: Minitab's S = √(SSE/(n − p)) for cell-level fits."""
+        return math.sqrt(self.sigma2)
+
+    # -- coefficients ---------------------------------------------------------------------------------
+    @property
+    def coefficients(self) -> dict[str, float]:
+        return {t: float(b) for t, b in zip(self.terms, self.params, strict=True)}
+
+    @property
+    def se(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.cov))
+
+    @property
+    def tvalues(self) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self.params / self.se
+
+    @property
+    def pvalues(self) -> dict[str, float]:
+        """Two-sided p = 2·P(T > |t|), T ~ t(test_df) (or N(0, 1) when test_df is None)."""
+        dist = stats.norm if self.test_df is None else stats.t(self.test_df)
+        p = 2 * dist.sf(np.abs(self.tvalues))
+        return {t: float(v) for t, v in zip(self.terms, p, strict=True)}
+
+    def quantile(self, confidence: float) -> float:
+        """The (1 + confidence)/2 quantile of the reference distribution."""
+        q = (1 + confidence) / 2
+        return float(stats.norm.ppf(q) if self.test_df is None else stats.t.ppf(q, self.test_df))
+
+    # -- tables ---------------------------------------------------------------------------------------
+    def term_table(self) -> pd.DataFrame:
+        """Minitab's coded-coefficients table: term, order, effect (= 2·coef), coef, SE, t, p, VIF.
+
+        VIF_j = [(X'X)⁻¹]_jj · Σ_i (x_ij − x̄_j)²; it is 1 for every term of a balanced orthogonal design.
+        """
+        xtx_inv = np.linalg.inv(self.X.T @ self.X)
+        ss = ((self.X - self.X.mean(axis=0)) ** 2).sum(axis=0)
+        p = self.pvalues
+        table = pd.DataFrame(
+            {
+                "stage": self.stage,
+                "term": self.terms,
+                "order": [0 if t == CONSTANT else len(t) for t in self.terms],
+                "effect": [math.nan if t == CONSTANT else 2 * b for t, b in zip(self.terms, self.params, strict=True)],
+                "coef": self.params,
+                "se_coef": self.se,
+                "t": self.tvalues,
+                "p": [p[t] for t in self.terms],
+                "vif": [math.nan if t == CONSTANT else xtx_inv[j, j] * ss[j] for j, t in enumerate(self.terms)],
+            }
+        )
+        table["significant"] = table["p"] <= self.alpha
+        return table
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "stage": self.stage,
+            "n_obs": self.n,
+            "n_terms": len(self.terms),
+            "df_resid": self.df_resid,
+            "S": self.s,
+            "r2": self.r2,
+            "r2_adj": self.r2_adj,
+            "r2_pred": self.r2_pred,
+            "press": self.press,
+        }
+
+    def residual_table(self) -> pd.DataFrame:
+        """Per response value: stage, run, replicant (NA for run-level fits), observations, response,
+        fitted, residual, leverage."""
+        r = self.rows
+        replicant = r["replicant"] if "replicant" in r else pd.Series(pd.NA, index=r.index)
+        return pd.DataFrame(
+            {
+                "stage": self.stage,
+                "run": r["run"].to_numpy(),
+                "replicant": pd.array(replicant.to_numpy(), dtype="Int64"),
+                "observations": r["observations"].to_numpy(),
+                "response": self.response,
+                "fitted": self.fitted,
+                "residual": self.resid,
+                "leverage": self.hat,
+            }
+        )
+
+    def interval_frame(self, levels: pd.DataFrame, confidence: float) -> pd.DataFrame:
+        """Fit, SE of fit, confidence interval for the mean and prediction interval at ``levels``."""
+        X0 = model_matrix(levels, self.terms).to_numpy()
+        return intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence))
+
+
+def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:
+    """Refuse a rank-deficient model matrix (from the QR decomposition); return the leverages."""
+    q, r = np.linalg.qr(X)
+    d = np.abs(np.diag(r))
+    if d.size < len(terms) or d.min() <= 1e-9 * max(d.max(), 1.0):
+        raise ValueError(f"{stage}: the model's {len(terms)} terms are not estimable from these data")
+    return (q**2).sum(axis=1)
+
+
+def fit_model(cells: pd.DataFrame, terms: list[str], response, stage: str, alpha: float = 0.05) -> Fit:
+    """Cell-level OLS (statsmodels) of ``response`` on the coded ``terms``, as Minitab fits it.
+
+    b = (X'X)⁻¹X'y, S² = SSE/(n − p), Cov(b) = S²(X'X)⁻¹, t-tests with n − p degrees of freedom.
+    Refused: terms not estimable from the cells, or no residual degrees of freedom.
+    """
+    X = model_matrix(cells, terms)
+    if len(cells) <= len(terms):
+        raise ValueError(
+            f"{stage}: {len(cells)} cells for {len(terms)} terms leaves no residual degrees of freedom; "
+            "more replicants (or a lower model_order, or trim_worst 0) are needed"
+        )
+    y = np.asarray(response, dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # rank deficiency is reported below, in words
+        result = sm.OLS(y, X).fit()
+    if result.model.rank < len(terms):
+        raise ValueError(f"{stage}: the model's {len(terms)} terms are not estimable from these data")
+    x = X.to_numpy()
+    rows = cells[["run", "replicant", "observations"]].reset_index(drop=True)
+    fit = Fit(
+        stage, list(terms), rows, x, y, result.params.to_numpy(), result.cov_params().to_numpy(),
+        float(result.mse_resid), float(result.df_resid), alpha, result,
+    )  # fmt: skip
+    fit.hat = np.einsum("ij,ji->i", x, result.model.pinv_wexog)  # h_ii = diag(X X⁺), X⁺ from the same SVD
+    return fit
+
+
+def fit_known_variance(
+    runs: pd.DataFrame, terms: list[str], response, variance, stage: str, alpha: float = 0.05
+) -> Fit:
+    """OLS of one estimate per run (e.g. its IQM) whose sampling variances ``variance`` are known.
+
+    b = (X'X)⁻¹X'y with the sandwich Cov(b) = (X'X)⁻¹ X'VX (X'X)⁻¹, V = diag(variance); for a balanced
+    ±1 design every coefficient's variance is mean(variance)/N. Tests and intervals use the standard
+    normal; ``sigma2`` (for prediction intervals of a new run's estimate) is mean(variance). This stays
+    valid when the model is saturated (as many terms as runs), so the full model can be tested.
+    """
+    X = model_matrix(runs, terms).to_numpy()
+    hat = _check_estimable(X, terms, stage)
+    v = np.asarray(variance, dtype=float)
+    if not (np.isfinite(v).all() and v.mean() > 0):
+        raise ValueError(f"{stage}: the run estimates need positive, finite variances")
+    y = np.asarray(response, dtype=float)
+    xtx_inv = np.linalg.inv(X.T @ X)
+    params = xtx_inv @ X.T @ y
+    cov = xtx_inv @ (X.T * v) @ X @ xtx_inv
+    rows = runs[["run", "observations"]].reset_index(drop=True)
+    fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None, alpha)
+    fit.hat = hat
+    return fit
+
+
+def intervals(X0: np.ndarray, beta: np.ndarray, cov: np.ndarray, sigma2: float, q: float) -> pd.DataFrame:
+    """ŷ₀ = x₀'b; SE_fit = √(x₀' Cov(b) x₀); CI = ŷ₀ ± q·SE_fit; PI = ŷ₀ ± q·√(σ² + SE_fit²).
+
+    ``q`` is the (1 + confidence)/2 quantile of Student's t with the residual degrees of freedom (or
+    of the normal); σ² the variance of one new observation (S² for OLS).
+    """
+    fit = X0 @ beta
+    se = np.sqrt(np.einsum("ij,jk,ik->i", X0, cov, X0))
+    half_pi = q * np.sqrt(sigma2 + se**2)
+    return pd.DataFrame(
+        {
+            "fit": fit,
+            "se_fit": se,
+            "ci_lower": fit - q * se,
+            "ci_upper": fit + q * se,
+            "pi_lower": fit - half_pi,
+            "pi_upper": fit + half_pi,
+        }
+    )
+
+
+# ----------------------------------------------------------------------------------------------------
+# Transformation
+# ----------------------------------------------------------------------------------------------------
+
+
+def exp_transform(y, scale: float) -> np.ndarray:
+    """Y' = exp(Y / s) (thesis eq. 23, s = 7500 there)."""
+    return np.exp(np.asarray(y, dtype=float) / scale)
+
+
+def back_transform(y_prime, scale: float | None) -> np.ndarray:
+    """Y = s·ln(Y'); NaN where Y' ≤ 0 (e.g. a lower interval bound below zero). Identity for None."""
+    y_prime = np.asarray(y_prime, dtype=float)
+    if scale is None:
+        return y_prime
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(y_prime > 0, scale * np.log(np.where(y_prime > 0, y_prime, 1.0)), np.nan)
+
+
+def r2_of_scale(q: np.ndarray, y: np.ndarray, scale: float) -> float:
+    """R² of the full model for Y' = exp(Y/s), given Q of the model matrix's QR decomposition.
+
+    exp(Y/s − c) is used with c = max(Y)/s: R² does not change when Y' is multiplied by a constant, and
+    the shift keeps exp from overflowing.
+    """
+    z = y / scale
+    yt = np.exp(z - z.max())
+    resid = yt - q @ (q.T @ yt)
+    return 1 - float(resid @ resid) / float(((yt - yt.mean()) ** 2).sum())
+
+
+def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, float]):
+    """Choose s in ``bounds`` maximising R² of the full model on exp(Y/s).
+
+    A log-spaced grid of ``_SCALE_GRID_POINTS`` values gives the curve; the best grid point is refined
+    by a bounded scalar search on log s between its neighbours. The lower bound is raised, if needed, so
+    that max(Y)/s stays below 700 (no overflow when the final model is fitted). Returns ``(s, curve)``;
+    ``curve`` has columns ``scale, r2, chosen``.
+    """
+    y = cells["y"].to_numpy(dtype=float)
+    lo, hi = bounds
+    if y.max() > 0:
+        lo = max(lo, y.max() / _MAX_EXPONENT)
+    if lo >= hi:
+        raise ValueError(f"scale_bounds {list(bounds)} too small for rewards up to {y.max():g}")
+    q, _ = np.linalg.qr(model_matrix(cells, terms).to_numpy())
+    grid = np.geomspace(lo, hi, _SCALE_GRID_POINTS)
+    r2 = np.array([r2_of_scale(q, y, s) for s in grid])
+    i = int(np.nanargmax(r2))
+    a, b = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, len(grid) - 1)])
+    best_s, best_r2 = float(grid[i]), float(r2[i])
+    if b > a:
+        res = optimize.minimize_scalar(lambda u: -r2_of_scale(q, y, math.exp(u)), bounds=(a, b), method="bounded")
+        if -res.fun > best_r2:
+            best_s, best_r2 = math.exp(res.x), float(-res.fun)
+    curve = pd.DataFrame({"scale": np.append(grid, best_s), "r2": np.append(r2, best_r2)})
+    curve["chosen"] = False
+    curve.loc[len(curve) - 1, "chosen"] = True
+    curve = curve.sort_values("scale", kind="stable").drop_duplicates("scale", keep="last")
+    return best_s, curve.reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Backward elimination
+# ----------------------------------------------------------------------------------------------------
+
+
+def removable_terms(terms: list[str]) -> list[str]:
+    """Terms elimination may drop: interactions (≥ 2 letters) that are not part of another kept term.
+
+    The constant and main effects are never removable; hierarchy keeps every term whose letters are a
+    proper subset of a term still in the model (ACE keeps AC, AE and CE).
+    """
+    letters = [frozenset(t) for t in terms if t != CONSTANT]
+    return [t for t in terms if len(t) >= 2 and t != CONSTANT and not any(frozenset(t) < u for u in letters)]
+
+
+def backward_eliminate(
+    fitter: Callable[[list[str]], Fit], terms: list[str], alpha: float, model: str
+) -> tuple[Fit, pd.DataFrame]:
+    """Repeat: fit; among :func:`removable_terms` take the one of highest p; stop if p ≤ α, else drop it.
+
+    ``fitter(terms)`` refits the model on the same data. Ties in p drop the higher-order, later term.
+    Returns the final fit and one row per step (step 0 = the full model): ``model, step, removed,
+    p_removed, n_terms, df_resid, S, r2, r2_adj, r2_pred``.
+    """
+    current = list(terms)
+    fit = fitter(current)
+    steps = [_step_row(model, 0, None, math.nan, fit)]
+    while True:
+        candidates = removable_terms(current)
+        if not candidates:
+            break
+        p = fit.pvalues
+        worst = max(candidates, key=lambda t: (p[t], len(t), current.index(t)))
+        if p[worst] <= alpha:
+            break
+        current.remove(worst)
+        fit = fitter(current)
+        steps.append(_step_row(model, len(steps), worst, p[worst], fit))
+    return fit, pd.DataFrame(steps)
+
+
+def _step_row(model: str, step: int, removed: str | None, p: float, fit: Fit) -> dict[str, Any]:
+    s = fit.summary()
+    return {
+        "model": model,
+        "step": step,
+        "removed": removed,
+        "p_removed": p,
+        "n_terms": s["n_terms"],
+        "df_resid": s["df_resid"],
+        "S": s["S"],
+        "r2": s["r2"],
+        "r2_adj": s["r2_adj"],
+        "r2_pred": s["r2_pred"],
+    }
+
+
+# ----------------------------------------------------------------------------------------------------
+# Predictions
+# ----------------------------------------------------------------------------------------------------
+
+
+def all_combinations(design: Design) -> pd.DataFrame:
+    """All 2^k factor combinations in standard order, with the design run each one is (or NA)."""
+    full = Design.create(design.factors, {}).table().drop(columns="run")
+    run_of = dict(zip(design.table()["observations"], design.table()["run"], strict=True))
+    full["design_run"] = pd.array([run_of.get(o) for o in full["observations"]], dtype="Int64")
+    return full
+
+
+def rank_predictions(levels: pd.DataFrame, frame: pd.DataFrame, scale: float | None) -> pd.DataFrame:
+    """Attach back-transformed reward columns, sort by predicted reward (stable), number the ranks."""
+    out = pd.concat([levels.reset_index(drop=True), frame.reset_index(drop=True)], axis=1)
+    for col in ("fit", "ci_lower", "ci_upper", "pi_lower", "pi_upper"):
+        if col in out:
+            name = "reward" if col == "fit" else f"reward_{col}"
+            out[name] = back_transform(out[col], scale)
+    out = out.sort_values("fit", ascending=False, kind="stable").reset_index(drop=True)
+    out.insert(0, "rank", np.arange(1, len(out) + 1))
+    return out
+
+
+def prediction_table(fit: Fit, design: Design, scale: float | None, confidence: float) -> pd.DataFrame:
+    """Every combination's predicted response with CI and PI, back-transformed and ranked (Table 25)."""
+    combos = all_combinations(design)
+    frame = fit.interval_frame(combos, confidence)
+    return rank_predictions(combos, frame, scale)
+
+
+def top_k(predictions: pd.DataFrame, k: int) -> pd.DataFrame:
+    out = predictions.head(k).copy()
+    out.insert(0, "solution", np.arange(1, len(out) + 1))
+    return out.reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Robust statistics
+# ----------------------------------------------------------------------------------------------------
+
+
+def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float, seed: int) -> pd.DataFrame:
+    """Per run: IQM of all replicants, its bootstrap percentile interval (one stratum per run) and the
+    bootstrap variance ``iqm_var`` (the IQM model's known variance), plus the ±1 factor levels.
+
+    Each run draws from its own stream ``default_rng([seed, 4, run])``, so the table does not depend on
+    which other runs are present.
+    """
+    rows = []
+    for run, g in cells.groupby("run", sort=True):
+        est = robust.iqm_interval([g["y"].to_numpy()], reps, confidence, np.random.default_rng([seed, 4, run]))
+        rows.append(
+            {"run": run, "iqm": est.estimate, "iqm_lower": est.lower, "iqm_upper": est.upper, "iqm_var": est.variance}
+        )
+    table = design.table().merge(pd.DataFrame(rows), on="run")
+    table["confidence"] = confidence
+    return table
+
+
+def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float, seed: int) -> pd.DataFrame:
+    """Robust main effects: per factor, IQM of all cells with it off and on, and on − off.
+
+    The bootstrap is stratified by run (each run one stratum, as rliable stratifies by task); the off
+    and on groups are resampled independently, so the difference's replicates are the differences of
+    theirs.
+    """
+    rows = []
+    for j, f in enumerate(design.factors):
+        rng = np.random.default_rng([seed, 5, j])
+        groups = {}
+        for level, name in ((-1, "off"), (1, "on")):
+            sub = cells[cells[f] == level]
+            strata = [g["y"].to_numpy() for _, g in sub.groupby("run", sort=True)]
+            groups[name] = (
+                robust.iqm(sub["y"].to_numpy()),
+                robust.stratified_bootstrap(strata, reps=reps, rng=rng),
+            )
+        row: dict[str, Any] = {"factor": f}
+        for name, (point, boot) in groups.items():
+            lo, hi = robust.percentile_interval(boot, confidence)
+            row.update({f"iqm_{name}": point, f"iqm_{name}_lower": lo, f"iqm_{name}_upper": hi})
+        diff = groups["on"][1] - groups["off"][1]
+        lo, hi = robust.percentile_interval(diff, confidence)
+        row.update({"difference": groups["on"][0] - groups["off"][0], "difference_lower": lo, "difference_upper": hi})
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    table["confidence"] = confidence
+    return table
+
+
+# ----------------------------------------------------------------------------------------------------
+# The whole analysis
+# ----------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class AnalysisResult:
+    """Everything :func:`analyze` computed; each table is a DataFrame a user can inspect."""
+
+    design: Design
+    settings: Settings
+    terms: list[str]
+    cells: pd.DataFrame
+    kept: pd.DataFrame
+    run_summary: pd.DataFrame
+    fits: dict[str, Fit]
+    scale: float | None
+    scale_curve: pd.DataFrame
+    elimination: pd.DataFrame
+    predictions: pd.DataFrame
+    top_k: pd.DataFrame
+    iqm: pd.DataFrame
+    iqm_factors: pd.DataFrame
+    iqm_predictions: pd.DataFrame
+    stages: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+    @property
+    def final(self) -> Fit:
+        return self.fits["reduced"]
+
+    @property
+    def scale_at_bound(self) -> bool:
+        """Whether the searched s sits on an end of ``scale_bounds`` (the optimum may lie beyond)."""
+        if self.scale is None or self.settings.scale != "search" or self.scale_curve.empty:
+            return False
+        lo, hi = self.scale_curve["scale"].min(), self.scale_curve["scale"].max()
+        return bool(np.isclose(self.scale, lo) or np.isclose(self.scale, hi))
+
+    @property
+    def residuals(self) -> pd.DataFrame:
+        return pd.concat([f.residual_table() for f in self.fits.values()], ignore_index=True)
+
+    def term_tables(self) -> dict[str, pd.DataFrame]:
+        return {stage: fit.term_table() for stage, fit in self.fits.items()}
+
+    def tables(self) -> dict[str, pd.DataFrame]:
+        """File stem -> table, as :func:`write_outputs` writes them."""
+        out = {
+            "run_summary": self.run_summary,
+            "stages": self.stages,
+            "elimination": self.elimination,
+            "scale_search": self.scale_curve,
+            "predictions": self.predictions,
+            "top_k": self.top_k,
+            "iqm": self.iqm,
+            "iqm_factors": self.iqm_factors,
+            "iqm_predictions": self.iqm_predictions,
+            "residuals": self.residuals,
+        }
+        out.update({f"terms_{stage}": t for stage, t in self.term_tables().items()})
+        return out
+
+    def model_document(self) -> dict[str, Any]:
+        """The content of ``model.json``: the final model and enough to recompute its intervals."""
+        f, s = self.final, self.settings
+        iqm_fit = self.fits["iqm_reduced"]
+        return {
+            "factors": list(self.design.factors),
+            "generators": dict(self.design.generators),
+            "design": self.design.describe(),
+            "model_order_terms": self.terms,
+            "terms": f.terms,
+            "coefficients": f.coefficients,
+            "transform": "exp" if self.scale is not None else "none",
+            "s": self.scale,
+            "scale_at_bound": self.scale_at_bound,
+            "alpha": s.alpha,
+            "confidence": s.confidence,
+            "trim_worst": s.trim_worst,
+            "trim_min_keep": s.trim_min_keep,
+            "residual_std": f.s,
+            "df_resid": f.df_resid,
+            "n_obs": f.n,
+            "cov_params": {
+                a: dict(zip(f.terms, row, strict=True)) for a, row in zip(f.terms, f.cov.tolist(), strict=True)
+            },
+            "stages": self.stages.to_dict(orient="records"),
+            "top_k": self.top_k["observations"].tolist(),
+            "top_k_reward": self.top_k["reward"].tolist(),
+            "iqm": {
+                "terms": iqm_fit.terms,
+                "coefficients": iqm_fit.coefficients,
+                "top_k": self.iqm_predictions["observations"].head(s.top_k).tolist(),
+            },
+        }
+
+
+def stage_table(fits: Mapping[str, Fit], scale: float | None, best_k_label: str) -> pd.DataFrame:
+    """One row per model stage: R², adjusted R², predicted R² and the rest of :meth:`Fit.summary`."""
+    rows = []
+    for stage, fit in fits.items():
+        label = STAGE_LABELS[stage].format(k=best_k_label)
+        if stage.startswith("iqm"):
+            response = "IQM of Y per run"
+        elif scale is not None and stage in ("transformed", "reduced"):
+            response = f"exp(Y/{scale:.6g})"
+        else:
+            response = "Y"
+        rows.append({"label": label, "response": response, **fit.summary()})
+    cols = [
+        "stage",
+        "label",
+        "response",
+        "n_obs",
+        "n_terms",
+        "df_resid",
+        "S",
+        "r2",
+        "r2_adj",
+        "r2_pred",
+        "press",
+    ]
+    return pd.DataFrame(rows)[cols]
+
+
+def choose_scale(kept: pd.DataFrame, terms: list[str], settings: Settings):
+    """(s or None, search curve) from ``transform``/``scale``: none, a fixed s, or the R² search."""
+    empty = pd.DataFrame({"scale": pd.Series(dtype=float), "r2": pd.Series(dtype=float), "chosen": False})
+    if settings.transform == "none" or settings.scale == "none":
+        return None, empty.astype({"chosen": bool})
+    s_search, curve = search_scale(kept, terms, settings.scale_bounds)
+    if settings.scale == "search":
+        return s_search, curve
+    s = float(settings.scale)
+    if kept["y"].max() / s > _MAX_EXPONENT:
+        raise ValueError(f"scale {s:g} is too small for rewards up to {kept['y'].max():g} (exp overflows)")
+    curve["chosen"] = False
+    q, _ = np.linalg.qr(model_matrix(kept, terms).to_numpy())
+    fixed = pd.DataFrame({"scale": [s], "r2": [r2_of_scale(q, kept["y"].to_numpy(), s)], "chosen": [True]})
+    return s, pd.concat([curve, fixed], ignore_index=True).sort_values("scale", kind="stable").reset_index(drop=True)
+
+
+def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None = None) -> AnalysisResult:
+    """Run SPEC §7 steps 1–6 on a cell table with the ``design:``/``analysis:`` settings of ``cfg``."""
+    design = design or design_from_config(cfg["design"])
+    settings = Settings.from_config(cfg)
+    order = int(cfg["design"].get("model_order", 3))
+    terms = design.model_terms(order)
+    cells = prepare_cells(cells, design)
+    kept = trim_worst(cells, settings.trim_worst, settings.trim_min_keep)
+    a = settings.alpha
+
+    fits: dict[str, Fit] = {
+        "all_replicants": fit_model(cells, terms, cells["y"], "all_replicants", a),
+        "best_k": fit_model(kept, terms, kept["y"], "best_k", a),
+    }
+    scale, curve = choose_scale(kept, terms, settings)
+    response = exp_transform(kept["y"], scale) if scale is not None else kept["y"].to_numpy()
+    if scale is not None:
+        fits["transformed"] = fit_model(kept, terms, response, "transformed", a)
+    fits["reduced"], steps = backward_eliminate(lambda t: fit_model(kept, t, response, "reduced", a), terms, a, "main")
+
+    iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
+
+    def fit_iqm(t: list[str], stage: str = "iqm_reduced") -> Fit:
+        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a)
+
+    fits["iqm_full"] = fit_iqm(terms, "iqm_full")
+    fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")
+
+    predictions = prediction_table(fits["reduced"], design, scale, settings.confidence)
+    kept_n = sorted(set(kept.groupby("run").size()))
+    result = AnalysisResult(
+        design=design,
+        settings=settings,
+        terms=terms,
+        cells=cells,
+        kept=kept,
+        run_summary=run_summary(cells, design, settings.trim_worst, settings.trim_min_keep),
+        fits=fits,
+        scale=scale,
+        scale_curve=curve,
+        elimination=pd.concat([steps, iqm_steps], ignore_index=True),
+        predictions=predictions,
+        top_k=top_k(predictions, settings.top_k),
+        iqm=iqm,
+        iqm_factors=iqm_factor_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed),
+        iqm_predictions=prediction_table(fits["iqm_reduced"], design, None, settings.confidence),
+    )
+    result.stages = stage_table(fits, scale, "/".join(str(n) for n in kept_n))
+    return result
+
+
+def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
+    """Write every table as ``OUT/<name>.parquet`` and ``OUT/model.json`` (atomically); return the paths."""
+    from hexpipe.io import write_json, write_parquet
+
+    out = Path(out)
+    paths = []
+    for name, table in result.tables().items():
+        write_parquet(table, out / f"{name}.parquet")
+        paths.append(out / f"{name}.parquet")
+    write_json(result.model_document(), out / "model.json")
+    return paths + [out / "model.json"]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Predicting from a published coefficient table
+# ----------------------------------------------------------------------------------------------------
+
+
+def canonical_term(name: str, factors: list[str] | None = None) -> str:
+    """``"A*C"``, ``"a:c"``, ``"AC"`` -> ``"AC"``; any spelling of the constant -> ``"1"``."""
+    text = str(name).strip()
+    if text.lower() in _CONSTANT_ALIASES:
+        return CONSTANT
+    letters = [c for c in text.upper() if c not in " *:·_-"]
+    if not all("A" <= c <= "Z" for c in letters) or len(set(letters)) != len(letters):
+        raise ValueError(f"term {name!r} is not a product of distinct factor letters")
+    if factors is not None:
+        unknown = [c for c in letters if c not in factors]
+        if unknown:
+            raise ValueError(f"term {name!r} uses unknown factor(s) {''.join(unknown)}")
+        return "".join(f for f in factors if f in letters)
+    return "".join(sorted(letters))
+
+
+def load_coefficients(path: str | Path) -> dict[str, Any]:
+    """Read a coefficient JSON: ``model.json`` (``{"coefficients": {...}, ...}``) or plain ``{term: c}``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"coefficient file not found: {path}")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a JSON object of term -> coefficient")
+    if "coefficients" not in doc:
+        doc = {"coefficients": doc}
+    if not isinstance(doc["coefficients"], dict) or not doc["coefficients"]:
+        raise ValueError(f"{path}: 'coefficients' must be a non-empty object of term -> number")
+    return doc
+
+
+def predict_from_coefficients(
+    coefficients: Mapping[str, float],
+    factors: list[str] | None = None,
+    scale: float | None = None,
+    confidence: float | None = None,
+    residual_std: float | None = None,
+    df_resid: int | None = None,
+    n_obs: int | None = None,
+    cov_params: Mapping[str, Mapping[str, float]] | None = None,
+) -> pd.DataFrame:
+    """Rank all 2^k combinations by Ŷ' = Σ coefficient·term, back-transformed Y = s·ln(Ŷ') when s is set.
+
+    Intervals are added when the uncertainty is known: from ``cov_params`` (Cov(b) as
+    ``{term: {term: value}}``, as ``model.json`` stores it), or, for a published model that only states
+    S, from ``residual_std``, ``df_resid`` and ``n_obs`` assuming an orthogonal, balanced ±1 design
+    (Cov(b) = S²/N · I). Both use Student's t with ``df_resid`` degrees of freedom.
+    """
+    names = list(coefficients)
+    if factors is None:
+        letters = sorted({c for n in names for c in canonical_term(n)} - {CONSTANT})
+        factors = letters
+    terms = [canonical_term(n, factors) for n in names]
+    if len(set(terms)) != len(terms):
+        raise ValueError("a term is given twice (after normalising its spelling)")
+    beta = np.array([float(coefficients[n]) for n in names])
+    combos = Design.create(factors, {}).table().drop(columns="run")
+    X0 = model_matrix(combos, terms).to_numpy()
+    cov = None
+    if cov_params is not None:
+        cov = _cov_matrix(cov_params, terms, factors)
+    elif residual_std is not None and n_obs is not None:
+        cov = np.eye(len(terms)) * residual_std**2 / n_obs
+    if cov is not None and confidence is not None and residual_std is not None and df_resid is not None:
+        q = float(stats.t.ppf((1 + confidence) / 2, int(df_resid)))
+        frame = intervals(X0, beta, cov, residual_std**2, q)
+    else:
+        frame = pd.DataFrame({"fit": X0 @ beta})
+    return rank_predictions(combos, frame, scale)
+
+
+def _cov_matrix(cov_params: Mapping[str, Mapping[str, float]], terms: list[str], factors) -> np.ndarray:
+    """The covariance matrix in the order of ``terms`` from a ``{term: {term: value}}`` mapping."""
+    table = {
+        canonical_term(a, factors): {canonical_term(b, factors): float(v) for b, v in row.items()}
+        for a, row in cov_params.items()
+    }
+    try:
+        return np.array([[table[a][b] for b in terms] for a in terms])
+    except KeyError as exc:
+        raise ValueError(f"cov_params lacks term {exc.args[0]!r}") from None
+
+
+# ----------------------------------------------------------------------------------------------------
+# CLI
+# ----------------------------------------------------------------------------------------------------
+
+
+def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cells", required=True, help="cells table (Parquet): observations, replicant, reward")
+    parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--scale", default=None, help="override analysis.scale: a number, 'search' or 'none'")
+    parser.add_argument("--runs", type=int, default=None, help="design with Minitab's default generators")
+
+
+def run_analyze(args: argparse.Namespace) -> int:
+    from hexpipe.config import load_config
+
+    cfg = load_config(args.config)
+    if args.scale is not None:
+        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=_parse_scale_option(args.scale, allow_search=True))
+    design = design_from_config(cfg["design"], runs=args.runs)
+    cells_path = Path(args.cells)
+    if not cells_path.is_file():
+        raise FileNotFoundError(f"cells table not found: {cells_path}")
+    result = analyze(pd.read_parquet(cells_path), cfg, design)
+    write_outputs(result, args.out)
+    _print_stages(result)
+    return 0
+
+
+def _print_stages(result: AnalysisResult) -> None:
+    st = result.stages
+    for row in st.itertuples():
+        fit = "  ".join(f"{name} {_pct(v)}" for name, v in (("R²", row.r2), ("adj", row.r2_adj), ("pred", row.r2_pred)))
+        print(f"{row.label:32s} {fit}  ({row.n_terms} terms)")
+    if result.scale is not None:
+        note = " (at a bound of scale_bounds: exp(Y/s) is then nearly linear or extreme)"
+        print(f"scale s = {result.scale:.6g}" + (note if result.scale_at_bound else ""))
+    print("final model: " + " + ".join(result.final.terms[1:]))
+    print(
+        "top sets: "
+        + ", ".join(
+            f"{o or '(none)'} ({r:.0f})" for o, r in zip(result.top_k.observations, result.top_k.reward, strict=True)
+        )
+    )
+
+
+def _pct(value: float) -> str:
+    return "      —" if not np.isfinite(value) else f"{value:7.1%}"
+
+
+def _parse_scale_option(text: str, allow_search: bool = False) -> float | str:
+    t = str(text).strip().lower()
+    if t == "none" or (allow_search and t == "search"):
+        return t
+    try:
+        s = float(t)
+    except ValueError:
+        raise ValueError(f"--scale must be a positive number{', search' if allow_search else ''} or none") from None
+    if not s > 0:
+        raise ValueError("--scale must be positive")
+    return s
+
+
+def add_predict_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--coefficients", required=True, help="JSON: model.json or {term: coefficient}")
+    parser.add_argument("--scale", default=None, help="back-transform Y = s*ln(Y'): a number, or 'none'")
+    parser.add_argument("--top", type=int, default=10, help="rows to print (default 10)")
+    parser.add_argument("--factors", default=None, help="factor letters (default: from the JSON or its terms)")
+    parser.add_argument("--confidence", type=float, default=None, help="interval level (default: JSON or 0.90)")
+    parser.add_argument("--out", default=None, help="write the full ranking (.parquet, .csv or .json)")
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    doc = load_coefficients(args.coefficients)
+    if args.scale is not None:
+        s = _parse_scale_option(args.scale)
+        scale = None if s == "none" else float(s)
+    else:
+        scale = None if doc.get("transform") == "none" else doc.get("s")
+    factors = list(args.factors) if args.factors else doc.get("factors")
+    confidence = args.confidence if args.confidence is not None else doc.get("confidence", 0.90)
+    ranking = predict_from_coefficients(
+        doc["coefficients"],
+        factors=factors,
+        scale=scale,
+        confidence=confidence,
+        residual_std=doc.get("residual_std"),
+        df_resid=doc.get("df_resid"),
+        n_obs=doc.get("n_obs"),
+        cov_params=doc.get("cov_params"),
+    )
+    if args.top < 1:
+        raise ValueError("--top must be at least 1")
+    shown = ranking.head(args.top)
+    cols = ["rank", "observations", "fit", "reward"] + [c for c in ("reward_ci_lower", "reward_ci_upper") if c in shown]
+    print(shown[cols].assign(observations=shown.observations.replace("", "(none)")).to_string(index=False))
+    if args.out:
+        _write_table(ranking, Path(args.out))
+    return 0
+
+
+def _write_table(table: pd.DataFrame, path: Path) -> None:
+    from hexpipe.io import write_json, write_parquet, write_text
+
+    suffix = path.suffix.lower()
+    if suffix == ".parquet":
+        write_parquet(table, path)
+    elif suffix == ".csv":
+        write_text(table.to_csv(index=False), path)
+    elif suffix == ".json":
+        write_json(json.loads(table.to_json(orient="records")), path)
+    else:
+        raise ValueError(f"--out must end in .parquet, .csv or .json, got {path.name}")
+
+
+# default entry points (cli falls back to these names)
+add_arguments = add_analyze_arguments
+run = run_analyze

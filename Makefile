@@ -5,6 +5,8 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PRESET  ?= demo
 JOBS    ?= 2
+# rules call `hexpipe ...`: the venv's bin must be on PATH for snakemake and every job it starts
+export PATH := $(abspath $(BIN)):$(PATH)
 
 .PHONY: venv report test lint bench clean-venv
 
@@ -18,7 +20,7 @@ $(STAMP): environment.lock pyproject.toml
 venv: $(STAMP)
 
 report: $(STAMP)
-	$(BIN)/snakemake -j$(JOBS) --config preset=$(PRESET) -- report
+	snakemake -j$(JOBS) --config preset=$(PRESET) -- report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

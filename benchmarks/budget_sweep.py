@@ -1,0 +1,102 @@
+"""How much training does a cell need before observation sets separate? (issue 6)
+
+    .venv/bin/python benchmarks/budget_sweep.py --sets ,C,CE,BCDE,FG,ADFG --replicants 3 \
+        --episodes 200 --episode-seconds 5 --jobs 2 --out results/budget_sweep
+
+Trains each observation set × replicant once for the largest budget (cells run in parallel worker
+processes, one torch thread each) with the ``demo`` preset's algorithm settings, and reads the
+learning curves at smaller budgets from the same runs: the final average reward a budget of N episodes
+would have given is the mean return of episodes N−w+1…N (w = ``--window``). Writes the curves
+(``curves.parquet``), a table of reward by set and budget with the between-set spread
+(``budgets.parquet``), and prints it. The sets default to ones the thesis found far apart: run 10 ADFG
+(−10 328), run 1 FG (−8048), run 21 CE and run 31 BCDE (both among the best), body tilt alone (C) and
+no factor at all ("").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def _train(job: dict) -> pd.DataFrame:
+    from hexpipe.config import load_config
+    from hexpipe.train import hyperparameters_from_config, train_cell
+
+    cfg = load_config(job["config"])
+    hp = hyperparameters_from_config(cfg, observations=job["obs"], replicant=job["rep"], preset_name=job["preset"])
+    hp.episodes = job["episodes"]
+    hp.episode_seconds = job["episode_seconds"]
+    hp.checkpoint_every = job["episodes"] + 1
+    for k, v in job.get("overrides", {}).items():
+        setattr(hp, k, type(getattr(hp, k))(v))
+    out = Path(job["out"]) / (job["obs"] or "none") / f"rep{job['rep']}"
+    t = time.perf_counter()
+    res = train_cell(hp, out, quiet=True)
+    ep = res.episodes.copy()
+    ep["observations"], ep["replicant"] = job["obs"], job["rep"]
+    ep["cell_wall_seconds"] = time.perf_counter() - t
+    return ep
+
+
+def budget_table(curves: pd.DataFrame, budgets: list[int], window: int) -> pd.DataFrame:
+    rows = []
+    for (obs, rep), g in curves.groupby(["observations", "replicant"]):
+        r = g.sort_values("episode")["return"].to_numpy()
+        for b in budgets:
+            if b <= len(r):
+                rows.append({"observations": obs, "replicant": rep, "episodes": b,
+                             "final_average_reward": float(r[max(0, b - window):b].mean())})
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sets", default=",C,CE,BCDE,FG,ADFG", help="comma-separated sets ('' = none)")
+    p.add_argument("--replicants", type=int, default=3)
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--episode-seconds", type=float, default=5.0)
+    p.add_argument("--window", type=int, default=15)
+    p.add_argument("--budgets", default="25,50,100,150,200")
+    p.add_argument("--preset", default="demo")
+    p.add_argument("--config", default="config/design.yaml")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a hyperparameter (e.g. tau=0.005, actor_preact_penalty=1.0, minibatch=64)")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--out", default="results/budget_sweep")
+    args = p.parse_args()
+    sets = [s.strip() for s in args.sets.split(",")]
+    overrides = dict(kv.split("=", 1) for kv in args.set)
+    jobs = [{"obs": s, "rep": r, "episodes": args.episodes, "episode_seconds": args.episode_seconds,
+             "preset": args.preset, "config": args.config, "out": args.out, "overrides": overrides}
+            for r in range(args.replicants) for s in sets]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.jobs) as pool:
+        curves = pd.concat(list(pool.map(_train, jobs)), ignore_index=True)
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    curves.to_parquet(out / "curves.parquet", index=False)
+    budgets = [int(b) for b in args.budgets.split(",")]
+    table = budget_table(curves, budgets, args.window)
+    table.to_parquet(out / "budgets.parquet", index=False)
+    summary = table.groupby(["episodes", "observations"])["final_average_reward"].agg(["mean", "std", "count"])
+    pd.set_option("display.width", 160)
+    print(summary.unstack("observations").round(1).to_string())
+    steps = curves.groupby(["observations", "replicant"])["env_steps"].max()
+    cell_wall = curves.groupby(["observations", "replicant"])["cell_wall_seconds"].first()
+    info = {"wall_seconds": wall, "cells": len(jobs), "jobs": args.jobs, "overrides": overrides,
+            "steps_per_cell": float(steps.mean()), "cell_wall_median_s": float(np.median(cell_wall)),
+            "steps_per_second_per_cell": float(steps.sum() / cell_wall.sum())}
+    (out / "sweep.json").write_text(json.dumps(info, indent=2))
+    print(json.dumps(info, indent=2))
+
+
+if __name__ == "__main__":
+    main()

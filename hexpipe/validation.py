@@ -21,9 +21,11 @@ writes one Parquet table, best first, with columns:
 The printed summary states the thesis's success criterion: a predicted set scores at least as high as
 every design run (its ``rank`` is 1 among all rows).
 
-Validation cells for a set that is also a design run form a separate ``validation`` row (a re-run);
-validation cells for a set that is not among the top k are ranked too (labelled by their set). A
-top-k set that is neither a design run nor in the validation cells is an error.
+Validation cells for a set that is also a design run are the design run's own cells when the
+workflow reuses them (cells are keyed by observation set): identical rewards are then shown once, as
+the design run. Different rewards (a genuine re-run) form a separate ``validation`` row. Validation
+cells for a set that is not among the top k are ranked too (labelled by their set). A top-k set that
+is neither a design run nor in the validation cells is an error.
 """
 
 from __future__ import annotations
@@ -91,6 +93,7 @@ def validation_table(
 
     design = score_sets(cells, factors, trim, keep).assign(source="design")
     valid = score_sets(validation, factors, trim, keep).assign(source="validation")
+    valid = valid[~valid["observations"].isin(_reused_sets(cells, validation, factors))]
     pred = predictions.set_index("observations")
     run_of = pred["design_run"].dropna().astype(int).to_dict() if "design_run" in pred else {}
     missing = [o for o in top if o not in set(valid["observations"]) and o not in set(design["observations"])]
@@ -115,6 +118,18 @@ def validation_table(
     cols = ["rank", "label", "source", "run", "observations", "solution", "n", "n_best", "mean_all"]
     cols += ["best_mean", "best_se", "predicted", "predicted_lower", "predicted_upper", "within_ci"]
     return table[cols]
+
+
+def _reused_sets(cells: pd.DataFrame, validation: pd.DataFrame, factors: list[str]) -> set[str]:
+    """Observation sets whose validation rewards are exactly the design cells' rewards (reused cells)."""
+
+    def rewards(df: pd.DataFrame) -> dict[str, np.ndarray]:
+        obs = [canonical_observations(o, factors) for o in df["observations"]]
+        y = pd.to_numeric(df[RESPONSE], errors="coerce").to_numpy(dtype=float)
+        return {o: np.sort(y[np.array(obs) == o]) for o in set(obs)}
+
+    design, valid = rewards(cells), rewards(validation)
+    return {o for o, y in valid.items() if o in design and len(design[o]) == len(y) and np.allclose(design[o], y)}
 
 
 def _label(row) -> str:

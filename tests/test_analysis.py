@@ -536,6 +536,13 @@ def test_validation_ranks_solutions_among_runs(pipeline, tmp_path, capsys):
     assert row["predicted"] == pytest.approx(result.top_k.loc[0, "reward"])
     assert row["within_ci"] == (row["predicted_lower"] <= row["best_mean"] <= row["predicted_upper"])
     assert va.summary_lines(table)[-1].startswith("model validated")
+    # the workflow reuses a design run's cells for a top-k set that is a run: shown once, as the run
+    run_set = TABLE["observations"][30]
+    reused = pd.concat([vcells, design_cells[design_cells.observations == run_set]], ignore_index=True)
+    same = va.validation_table(design_cells, reused, model, predictions)
+    assert same["observations"].tolist() == table["observations"].tolist()
+    rerun = reused.assign(final_average_reward=reused.final_average_reward + 1.0)
+    assert len(va.validation_table(design_cells, rerun, model, predictions)) == len(table) + 1
     worse = va.validation_table(design_cells, validation_cells(new, best_run - 500.0), model, predictions)
     assert worse.set_index("observations").loc[new[0], "rank"] > 1 or top[0] not in new
     if set(top) <= set(new):  # every solution had to be re-trained, and each lost to the best run

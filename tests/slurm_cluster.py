@@ -73,12 +73,23 @@ def ensure_installed(timeout: float = 900) -> str:
                               f"{' '.join(PACKAGES)}")
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
     log = []
-    for cmd in (["apt-get", "update", "-q"],
-                ["apt-get", "install", "-y", "-q", "--no-install-recommends", *PACKAGES]):
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-        log.append(f"$ {' '.join(cmd)}  (rc={p.returncode})\n{p.stdout[-4000:]}{p.stderr[-4000:]}")
-        if p.returncode != 0:
-            raise SlurmStartError("installing SLURM failed:\n" + "\n".join(log))
+    # Debian's way to keep package scripts from starting the system munge/slurm services: a
+    # policy-rc.d that says "no" (Docker-style images already have one; then it is left alone).
+    policy = Path("/usr/sbin/policy-rc.d")
+    own_policy = not policy.exists()
+    if own_policy:
+        policy.write_text("#!/bin/sh\n# tests/slurm_cluster.py: no service starts during its install\nexit 101\n")
+        policy.chmod(0o755)
+    try:
+        for cmd in (["apt-get", "update", "-q"],
+                    ["apt-get", "install", "-y", "-q", "--no-install-recommends", *PACKAGES]):
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+            log.append(f"$ {' '.join(cmd)}  (rc={p.returncode})\n{p.stdout[-4000:]}{p.stderr[-4000:]}")
+            if p.returncode != 0:
+                raise SlurmStartError("installing SLURM failed:\n" + "\n".join(log))
+    finally:
+        if own_policy:
+            policy.unlink(missing_ok=True)
     still = missing_binaries()
     if still:
         raise SlurmStartError(f"still missing after install: {still}\n" + "\n".join(log))
@@ -400,7 +411,8 @@ if __name__ == "__main__":  # bring a cluster up by hand: python tests/slurm_clu
     c = SlurmCluster.create()
     try:
         c.start()
-        print(f"cluster up under {c.root}\n  export SLURM_CONF={c.conf}\n{c.scontrol('show', 'node')}")
+        print(f"cluster up under {c.root}; in another shell:\n  export SLURM_CONF={c.conf} "
+              f"PATH={c.bin_dir}:$PATH HEXPIPE_SLURM_PARTITION={c.partition}\n{c.scontrol('show', 'node')}")
         print("Ctrl-C to stop")
         signal.pause()
     except SlurmStartError as e:
@@ -411,3 +423,4 @@ if __name__ == "__main__":  # bring a cluster up by hand: python tests/slurm_clu
     finally:
         c.stop()
         print("stopped; still alive:", c.running_daemons() or "none")
+        c.cleanup()

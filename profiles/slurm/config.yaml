@@ -69,9 +69,9 @@ set-resources:
     runtime: 60
     mem_mb: 4000
     cpus_per_task: 1
-  select_validation:
+  collect_validation:
     runtime: 10
-    mem_mb: 1000
+    mem_mb: 2000
     cpus_per_task: 1
   validate:
     runtime: 30

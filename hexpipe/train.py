@@ -201,7 +201,8 @@ def _make_loss_class():
         tested equal): critic ``mean((Q(s,a) - y)^2)`` with ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))``
         and actor ``-mean(Q(s, mu(s)))`` through a detached copy of the critic. Two savings: the critic's
         observation branch (which does not depend on the action) is evaluated once and shared by both
-        losses, and the matmuls can run under bfloat16 autocast. Adds the optional pre-tanh penalty
+        losses, and the hidden layers' matmuls can run under bfloat16 autocast (output layers stay
+        float32). Adds the optional pre-tanh penalty
         ``preact_penalty * mean(mu_pre(s)^2)`` to the actor loss (SPEC §5's prototype evidence).
         """
 
@@ -233,24 +234,35 @@ def _make_loss_class():
             reward = nxt.get("reward").reshape(-1)
             not_term = (~nxt.get("terminated")).reshape(-1).to(reward.dtype)
             actor, critic = self.actor, self.critic
-            with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16,
-                                enabled=self.autocast_dtype is not None):
+            amp = self.autocast_dtype is not None
+
+            def q_head(features, a):  # output layer in float32 (Q needs more than bf16's 3 digits)
+                h = torch.relu(features + critic.act_fc(a))
+                with torch.autocast("cpu", enabled=False):
+                    return critic.out(h.float()).reshape(-1)
+
+            def pre_tanh(o):  # likewise the actor's output layer
+                h = torch.relu(actor.fc2(torch.relu(actor.fc1(o))))
+                with torch.autocast("cpu", enabled=False):
+                    return actor.out(h.float())
+
+            with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16, enabled=amp):
                 with torch.no_grad():
                     with self.target_actor_network_params.to_module(self.actor_network):
-                        next_act = actor(nxt.get("observation"))
+                        next_act = torch.tanh(pre_tanh(nxt.get("observation")))
                     with self.target_value_network_params.to_module(self.value_network):
-                        next_q = critic(nxt.get("observation"), next_act).float().reshape(-1)
+                        next_q = q_head(critic.obs_features(nxt.get("observation")), next_act)
                     target = reward + self.gamma * not_term * next_q
                 # the online networks' parameters *are* actor_network_params / value_network_params
                 features = critic.obs_features(obs)
-                q = critic.head(features, act).float().reshape(-1)
-                preact = actor.preact(obs)
+                q = q_head(features, act)
+                preact = pre_tanh(obs)
                 with self._cached_detached_value_params.to_module(self.value_network):
-                    q_pi = critic.head(features.detach(), torch.tanh(preact)).float().reshape(-1)
+                    q_pi = q_head(features.detach(), torch.tanh(preact))
             loss_value = (q - target).pow(2).mean()
             loss_actor = -q_pi.mean()
             if self.preact_penalty:
-                loss_actor = loss_actor + self.preact_penalty * preact.float().pow(2).mean()
+                loss_actor = loss_actor + self.preact_penalty * preact.pow(2).mean()
             return TensorDict({"loss_actor": loss_actor, "loss_value": loss_value,
                                "pred_value": q.detach().mean(), "target_value": target.mean()}, batch_size=[])
 
@@ -500,7 +512,6 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     torch = _lazy_torch()
     import pandas as pd
     from tensordict import TensorDict
-    from tensordict.nn import TensorDictSequential
 
     check_hyperparameters(hp)
     out = Path(out)
@@ -522,7 +533,9 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     critic_params = list(loss.value_network_params.values(True, True))
     rb = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
     exploration = make_exploration(act_dim, hp)
-    policy = TensorDictSequential(loss.actor_network, exploration)
+    actor = loss.actor
+    explore = TensorDict({"action": torch.zeros(act_dim), "is_init": torch.ones(1, dtype=torch.bool)}, [])
+    IS_INIT, NOT_INIT = torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.bool)  # noqa: N806
     torch.manual_seed(seeding.stream_seed(seed, "noise"))
     np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
 
@@ -606,18 +619,16 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
             return None
         obs, _ = env.reset(seed=seeding.env_reset_seed(seed, ep))
         check_finite(obs, "observation", ep, 0)
-        carry = TensorDict({}, batch_size=[])  # OU state travels between steps
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
         while True:
-            # act
+            # act: deterministic actor, then OU noise (its state lives in `explore`; is_init resets it)
             obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1))
-            td = TensorDict({"observation": obs_t, "is_init": torch.tensor([t == 0])}, batch_size=[])
-            td.update(carry)
             with torch.no_grad():
-                td = policy(td)
-            carry = td.select("_ou_prev_noise", "_ou_steps")
-            action = td.get("action")
+                explore.set("action", actor(obs_t))
+                explore.set("is_init", IS_INIT if t == 0 else NOT_INIT)
+                exploration(explore)
+            action = explore.get("action").clone()
             # step
             env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
             next_obs, reward, terminated, truncated, info = env.step(env_action)

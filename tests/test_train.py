@@ -299,3 +299,19 @@ def test_progress_lines(tmp_path, capsys):
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[none r0]")]
     assert len(lines) == 2 and "episode 2/2" in lines[-1] and "steps/s" in lines[-1] and "ETA" in lines[-1]
     assert "\r" not in "".join(lines)
+
+
+def test_bfloat16_update_stays_close_to_float32():
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(3)
+    n = 64
+    td = TensorDict({
+        "observation": torch.rand(n, 11, generator=g) * 2 - 1, "action": torch.rand(n, 3, generator=g) * 2 - 1,
+        "next": {"observation": torch.rand(n, 11, generator=g) * 2 - 1, "reward": torch.randn(n, 1, generator=g),
+                 "terminated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)},
+    }, [n])
+    out = {p: build_loss(11, 3, tiny_hp(precision=p), init_seed=5)(td) for p in ("float32", "bfloat16")}
+    for k in ("loss_value", "loss_actor"):
+        assert out["bfloat16"][k].dtype == torch.float32
+        assert out["bfloat16"][k].item() == pytest.approx(out["float32"][k].item(), rel=0.05, abs=1e-3)

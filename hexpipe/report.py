@@ -1,0 +1,914 @@
+"""``hexpipe report``: one self-contained HTML page of the whole study, in place of the thesis's Chapter 5.
+
+    hexpipe report --results results/demo --config results/demo/config.yaml --out results/demo/report.html
+
+The page holds the design and alias tables, the run summary (thesis Table 17), every analysis stage
+with its fit statistics and residual plots, the term table (Table 21), the final model equation, the
+top predictions with intervals (Table 25), the validation ranking (Table 26), test-path success counts,
+path following, the CPG figures and the provenance (preset, full config, seeds, library versions, git
+commit, per-stage wall times). Every figure of ``figures.json`` (``hexpipe figures``) is embedded as a
+base64 PNG, so the file needs nothing else: it can be mailed, archived or opened offline.
+
+Each section starts with a short narrative; every number in it is computed from the results (the
+thesis's own findings are quoted as such, for comparison). The file is written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import datetime as _dt
+import html
+import json
+import math
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+import pandas as pd
+
+from hexpipe import io
+
+CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;max-width:1180px;
+margin:0 auto;padding:1em 2em 4em;color:#1d1d1f;line-height:1.45}
+h1{border-bottom:3px solid #1f77b4;padding-bottom:.3em}
+h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2.2em}
+h3{margin-top:1.6em}
+nav ol{columns:2;font-size:.95em}
+table.tbl{border-collapse:collapse;margin:.8em 0 1.2em;font-size:.86em}
+table.tbl th,table.tbl td{border:1px solid #d0d0d0;padding:.22em .55em;text-align:right}
+table.tbl th{background:#eef3f8;position:sticky;top:0}
+table.tbl td.txt,table.tbl th.txt{text-align:left}
+table.tbl tr.bold td{font-weight:700}
+table.tbl tr.hl td{background:#fff4d6}
+table.tbl caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:.3em}
+figure{margin:1.4em 0;padding:.6em;border:1px solid #e3e3e3;border-radius:6px;background:#fff}
+figure img{max-width:100%;height:auto;display:block;margin:0 auto}
+figcaption{font-size:.9em;color:#333;margin-top:.5em}
+.eq{font-family:"STIX Two Math","Cambria Math",serif;font-size:1.05em;background:#f6f8fa;padding:.7em 1em;
+border-left:4px solid #1f77b4;overflow-x:auto}
+.note{background:#f6f8fa;border-left:4px solid #2ca02c;padding:.5em 1em}
+.warn{background:#fff4f4;border-left:4px solid #d62728;padding:.5em 1em}
+pre{background:#f6f8fa;padding:.8em;overflow-x:auto;font-size:.82em}
+details{margin:.6em 0}
+.small{font-size:.85em;color:#555}
+.cols{display:flex;gap:2.5em;align-items:flex-start;flex-wrap:wrap}
+"""
+
+
+# ----------------------------------------------------------------------------------------------------
+# HTML helpers
+# ----------------------------------------------------------------------------------------------------
+
+
+def esc(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def fmt_num(v: Any, digits: int = 1) -> str:
+    """A number for a table cell: fixed decimals, '' for missing, integers without decimals."""
+    if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA:
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if not math.isfinite(f):
+        return "n/a" if math.isnan(f) else ("∞" if f > 0 else "−∞")
+    return f"{f:,.{digits}f}".replace("-", "−")
+
+
+def pct(v: Any) -> str:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return ""
+    return "n/a" if not math.isfinite(f) else f"{100 * f:.1f} %"
+
+
+def table(
+    df: pd.DataFrame,
+    columns: dict[str, str] | None = None,
+    formats: dict[str, Callable[[Any], str]] | None = None,
+    digits: int = 1,
+    bold: Iterable[bool] | None = None,
+    highlight: Iterable[bool] | None = None,
+    caption: str | None = None,
+    text_cols: Iterable[str] = (),
+) -> str:
+    """An HTML table of ``df``: ``columns`` maps column -> header (and picks/orders them)."""
+    columns = columns or {c: c for c in df.columns}
+    formats = formats or {}
+    text_cols = set(text_cols)
+    bold = list(bold) if bold is not None else [False] * len(df)
+    highlight = list(highlight) if highlight is not None else [False] * len(df)
+    out = ['<table class="tbl">']
+    if caption:
+        out.append(f"<caption>{caption}</caption>")
+    out.append(
+        "<thead><tr>"
+        + "".join(f'<th class="{"txt" if c in text_cols else ""}">{esc(h)}</th>' for c, h in columns.items())
+        + "</tr></thead>"
+    )
+    out.append("<tbody>")
+    for i, (_, row) in enumerate(df.iterrows()):
+        cls = " ".join(k for k, on in (("bold", bold[i]), ("hl", highlight[i])) if on)
+        cells = []
+        for c in columns:
+            v = row.get(c)
+            if c in formats:
+                text = formats[c](v)
+            elif isinstance(v, str) or c in text_cols:
+                text = esc(v if v is not None and not (isinstance(v, float) and math.isnan(v)) else "")
+            else:
+                text = esc(fmt_num(v, digits))
+            cells.append(f'<td class="{"txt" if c in text_cols or isinstance(v, str) else ""}">{text}</td>')
+        out.append(f'<tr class="{cls}">' + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def obs_label(o: Any) -> str:
+    return esc(o) if isinstance(o, str) and o else "none"
+
+
+def pm(v: Any) -> str:
+    return "+" if int(v) > 0 else "−"
+
+
+# ----------------------------------------------------------------------------------------------------
+# The report
+# ----------------------------------------------------------------------------------------------------
+
+
+class Report:
+    """Builds the HTML page from a :class:`hexpipe.figures.Results` and its figure manifest."""
+
+    def __init__(self, res, manifest: list[dict[str, Any]], figures_dir: Path):
+        self.res = res
+        self.manifest = manifest
+        self.fig_dir = Path(figures_dir)
+        self.by_id = {m["id"]: m for m in manifest}
+        self.used: set[str] = set()
+        self.sections: list[tuple[str, str, str]] = []  # (anchor, title, html)
+
+    # -- figures ---------------------------------------------------------------------------------------
+    def figure(self, fig_id: str) -> str:
+        m = self.by_id.get(fig_id)
+        if m is None or fig_id in self.used:
+            return ""
+        self.used.add(fig_id)
+        data = base64.b64encode((self.fig_dir / m["png"]).read_bytes()).decode("ascii")
+        return (
+            f'<figure id="fig-{esc(fig_id)}"><img src="data:image/png;base64,{data}" alt="{esc(m["title"])}">'
+            f"<figcaption><b>{esc(m['title'])}.</b> {esc(m['caption'])}</figcaption></figure>"
+        )
+
+    def figures(self, ids: Iterable[str]) -> str:
+        return "\n".join(self.figure(i) for i in ids)
+
+    def rest_of(self, section: str) -> str:
+        """Every figure of ``section`` not shown yet, in manifest order."""
+        return self.figures(m["id"] for m in self.manifest if m["section"] == section and m["id"] not in self.used)
+
+    def add(self, anchor: str, title: str, body: str) -> None:
+        self.sections.append((anchor, title, body))
+
+    # -- sections --------------------------------------------------------------------------------------
+    def build(self) -> str:
+        self.sec_summary()
+        self.sec_design()
+        self.sec_experiment()
+        self.sec_learning()
+        self.sec_analysis()
+        self.sec_validation()
+        self.sec_robust()
+        self.sec_deployment()
+        self.sec_cpg()
+        leftover = [m["id"] for m in self.manifest if m["id"] not in self.used]
+        if leftover:
+            self.add("other", "Other figures", self.figures(leftover))
+        self.sec_provenance()
+        return self.page()
+
+    def page(self) -> str:
+        r = self.res
+        nav = "".join(f'<li><a href="#{a}">{esc(t)}</a></li>' for a, t, _ in self.sections)
+        body = "\n".join(f'<section id="{a}"><h2>{esc(t)}</h2>\n{h}\n</section>' for a, t, h in self.sections)
+        title = f"hexpipe report — preset {r.cfg.get('preset', '?')}"
+        stale = ""
+        man, model = self.fig_dir / "figures.json", r.root / "analysis" / "model.json"
+        if man.is_file() and model.is_file() and man.stat().st_mtime < model.stat().st_mtime:
+            stale = (
+                '<p class="warn">The figures are older than the analysis (analysis/model.json); rerun '
+                "<code>hexpipe figures</code> so they show the current results.</p>\n"
+            )
+        return (
+            f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{esc(title)}</title><style>{CSS}</style></head><body>\n"
+            f"<h1>Selecting reinforcement-learning observations for a hexapod by a fractional factorial "
+            f'experiment</h1>\n<p class="small">{esc(title)} · results: <code>{esc(r.root)}</code> · generated '
+            f"{esc(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}</p>\n"
+            f"{stale}<nav><b>Contents</b><ol>{nav}</ol></nav>\n{body}\n</body></html>\n"
+        )
+
+    # 1 --------------------------------------------------------------------------------------------------
+    def sec_summary(self) -> None:
+        r, m = self.res, self.res.model
+        s = r.summary()
+        n_cells = len(r.cells)
+        reps = r.cells.groupby("observations").size()
+        parts = [
+            f"<p>A MuJoCo hexapod walks with a central pattern generator; a DDPG agent modulates the gait to walk "
+            f"onto and along a goal line. Seven observation groups A–G were switched on and off by a "
+            f"{esc(m.get('design', r.design_obj.describe()))} design: {len(s)} runs × {reps.max()} replicants = "
+            f"{n_cells} training cells (preset <b>{esc(r.cfg.get('preset'))}</b>). Each cell's response is its final "
+            f"average reward.</p>",
+            "<ul>" + "".join(f"<li>{x}</li>" for x in self.findings()) + "</ul>",
+        ]
+        self.add("summary", "Summary of findings", "\n".join(parts))
+
+    def findings(self) -> list[str]:
+        from hexpipe.figures import main_effects_table
+
+        r, m = self.res, self.res.model
+        out = []
+        me = main_effects_table(r).pivot(index="factor", columns="level", values="mean")
+        diff = (me["on"] - me["off"]).reindex(r.factors)
+        top = diff.abs().idxmax()
+        out.append(
+            f"Largest main effect: <b>{top}</b> ({esc(r.factor_names.get(top, top))}), mean final reward "
+            f"{fmt_num(me.loc[top, 'off'])} off → {fmt_num(me.loc[top, 'on'])} on "
+            f"({'+' if diff[top] >= 0 else ''}{fmt_num(diff[top])}). "
+            "The thesis found body tilt C had by far the largest effect."
+        )
+        s = r.summary()
+        full = "".join(r.factors)
+        row_all = s[s["observations"] == full]
+        if len(row_all):
+            ra = row_all.iloc[0]
+            better = s[s["mean"] > ra["mean"]]
+            rank = int((s["best_mean"] > ra["best_mean"]).sum()) + 1
+            out.append(
+                f"Run {int(ra['run'])} with all seven groups ({full}) averages {fmt_num(ra['mean'])} over all "
+                f"replicants; {len(better)} of {len(s)} runs with fewer observations do better, and it ranks {rank} "
+                f"by the best-replicant mean. The thesis found the same lesson: more observations is not better "
+                f"(its run 32 was beaten by 9 runs)."
+            )
+        best = s.sort_values("best_mean", ascending=False).iloc[0]
+        out.append(
+            f"Best design run: run {int(best['run'])} ({obs_label(best['observations'])}), best-replicant mean "
+            f"{fmt_num(best['best_mean'])}."
+        )
+        st = r.analysis("stages")
+        if st is not None:
+            chain = "; ".join(
+                f"{esc(x.label)} {pct(x.r2)} / {pct(x.r2_adj)} / {pct(x.r2_pred)}"
+                for x in st.itertuples()
+                if not x.stage.startswith("iqm")
+            )
+            out.append(f"Model fit, R² / adjusted / predicted: {chain}.")
+        terms = [t for t in m.get("terms", []) if t != "1"]
+        inter = [t for t in terms if len(t) > 1]
+        out.append(
+            f"Final model: the {len([t for t in terms if len(t) == 1])} main effects plus "
+            f"{', '.join(inter) if inter else 'no interactions'}."
+        )
+        topk = m.get("top_k", [])
+        rewards = m.get("top_k_reward", [])
+        out.append(
+            "Predicted best observation sets: "
+            + ", ".join(f"<b>{obs_label(o)}</b> ({fmt_num(y)})" for o, y in zip(topk, rewards, strict=False))
+            + "."
+        )
+        v = r.table("tables/validation.parquet")
+        if v is not None and v["solution"].notna().any():
+            from hexpipe.validation import summary_lines
+
+            out.append("Validation: " + esc(summary_lines(v)[-1]) + ".")
+        su = r.successes()
+        if su is not None:
+            out.append(
+                f"Test paths: {int(su['successes'].sum())} of {int(su['n_paths'].sum())} reached the success area."
+            )
+        return out
+
+    # 2 --------------------------------------------------------------------------------------------------
+    def sec_design(self) -> None:
+        r = self.res
+        d = r.design.copy()
+        for f in r.factors:
+            d[f] = d[f].map(pm)
+        d["observations"] = [o or "none" for o in d["observations"]]
+        names = ", ".join(f"{f} = {esc(n)}" for f, n in r.factor_names.items())
+        text = (
+            f"<p>{esc(r.design_obj.describe())}. Factors: {names}. Runs are in Minitab's standard order; '+' "
+            "means the observation group is part of the agent's input. Every cell also observes the 73 always-on "
+            "signals (joint angles and velocities, Hopf x states, previous actions and the offset).</p>"
+        )
+        tables = [
+            table(
+                d,
+                {"run": "run", **{f: f for f in r.factors}, "observations": "observations"},
+                text_cols=["observations"],
+                caption="Design runs",
+            )
+        ]
+        al = r.table("design/aliases.parquet")
+        if al is not None:
+            n_alias = max(len(c.split(" + ")) for c in al["chain"]) - 1
+            text += (
+                f"<p>Because the design is a fraction, every estimable term is confounded with {n_alias} others "
+                "(thesis Appendix A: groups of four); the model estimates the first of each chain.</p>"
+            )
+            al = al.copy()
+            al["term"] = al["term"].replace({"1": "constant"})
+            cols = {"term": "term", "in_model": "in model", "chain": "alias chain"}
+            tables.append(table(al, cols, text_cols=["term", "chain"], caption="Alias structure (thesis Appendix A)"))
+        self.add("design", "Design and alias structure", text + '<div class="cols">' + "".join(tables) + "</div>")
+
+    # 3 --------------------------------------------------------------------------------------------------
+    def sec_experiment(self) -> None:
+        r = self.res
+        s = r.summary().copy()
+        full = "".join(r.factors)
+        ref = s.loc[s["observations"] == full, "mean"]
+        bold = (s["mean"] > ref.iloc[0]).tolist() if len(ref) else [False] * len(s)
+        s["observations"] = [o or "none" for o in s["observations"]]
+        su = r.successes()
+        cols = {
+            "run": "run",
+            "observations": "observations",
+            "n": "n",
+            "mean": "mean (all)",
+            "sd": "SD",
+            "se": "SE",
+            "best_n": "n best",
+            "best_mean": "mean (best)",
+            "best_se": "SE (best)",
+        }
+        if su is not None:
+            s = s.merge(su[["run", "successes", "n_paths"]], on="run", how="left")
+            cols.update({"successes": "successful paths", "n_paths": "paths"})
+        body = [
+            f"<p>Final average reward per run over all its replicants and over the best ones after dropping the "
+            f"{int(r.model.get('trim_worst', 3))} worst (the thesis's “best 7 of 10”). Bold: runs whose mean beats the "
+            f"run with all seven observations ({len([b for b in bold if b])} runs; the thesis had 9).</p>",
+            table(s, cols, bold=bold, text_cols=["observations"], caption="Run summary (thesis Table 17)"),
+            self.figures(["fig31_reward_histogram", "fig32_main_effects"]),
+            self.rest_of("experiment"),
+        ]
+        self.add("experiment", "Designed experiment results", "\n".join(body))
+
+    def sec_learning(self) -> None:
+        if not any(m["section"] == "learning" for m in self.manifest):
+            return
+        body = [
+            "<p>What the response means: a cell's learning curve (episode reward and its running average, whose "
+            "last value is the final average reward) and the paths its final agent walks from seven start "
+            "offsets. The thesis found learning often has a “point of discovery” after which the reward climbs, "
+            "and that replicants of one run can differ widely — a few fail outright, the reason the worst "
+            "replicants are dropped before modelling.</p>",
+            self.rest_of("learning"),
+        ]
+        self.add("learning", "Learning curves and test paths", "\n".join(body))
+
+    # 4 --------------------------------------------------------------------------------------------------
+    def sec_analysis(self) -> None:
+        r, m = self.res, self.res.model
+        st = r.analysis("stages")
+        body = []
+        if st is None:
+            self.add("analysis", "Regression analysis", '<p class="warn">No analysis tables found.</p>')
+            return
+        body.append(
+            "<p>The analysis follows the thesis (§5.3): fit the full model to all replicants, drop the worst "
+            "replicants of each run, transform the response Y' = exp(Y/s), and reduce the model by backward "
+            f"elimination at α = {m.get('alpha', 0.05):g} keeping every main effect and the hierarchy. R² measures "
+            "the fit, adjusted R² penalises terms, predicted R² (leave-one-out) detects overfitting.</p>"
+        )
+        cols = {
+            "label": "stage",
+            "response": "response",
+            "n_obs": "n",
+            "n_terms": "terms",
+            "df_resid": "df",
+            "S": "S",
+            "r2": "R²",
+            "r2_adj": "adjusted R²",
+            "r2_pred": "predicted R²",
+        }
+        pf = {c: pct for c in ("r2", "r2_adj", "r2_pred")}
+        pf["S"] = lambda v: f"{float(v):.4g}"
+        body.append(
+            table(
+                st,
+                cols,
+                formats=pf,
+                text_cols=["label", "response"],
+                caption="Fit of each model stage (thesis Tables 19, 20, 22, 23)",
+            )
+        )
+        body.append(self.figures(["stages_r2", "scale_search"]))
+        if r.scale is None:
+            body.append(
+                '<p class="note">The configuration uses <code>transform: none</code>, so there is no '
+                "transformed stage and the reduced model is fitted to Y itself.</p>"
+            )
+        else:
+            body.append(f"<p>Chosen scale s = {r.scale:.6g} (the thesis used s = 7500 for its rewards).</p>")
+        for row in st.itertuples():
+            fig = self.figure(f"residuals_{row.stage}")
+            note = self.stage_note(row)
+            if fig or note:
+                body.append(f"<h3>{esc(row.label)}</h3><p>{note}</p>{fig}")
+        body.append(self.term_section())
+        body.append(self.equation())
+        body.append(self.figure("fig46_interactions"))
+        body.append(self.rest_of("analysis"))
+        self.add("analysis", "Regression analysis", "\n".join(body))
+
+    def stage_note(self, row) -> str:
+        thesis = {
+            "all_replicants": "The thesis's full model on all 320 cells fitted poorly (R² 35 %, predicted 20 %): "
+            "a long left tail of failed replicants skews the residuals.",
+            "best_k": "Dropping the three worst replicants of each run more than doubled the thesis's R² (73 %), "
+            "but the residuals-vs-fits plot showed a horn shape.",
+            "transformed": "The exponential transform made the thesis's residuals more normal (R² 77 %).",
+            "reduced": "The thesis's reduced model: R² 75 %, adjusted 73 %, predicted 72 % — less overfitting.",
+            "iqm_full": "Beyond the thesis: the same model fitted to each run's interquartile mean, with bootstrap "
+            "variances as known error variances; saturated (as many terms as runs), so it has no residuals.",
+            "iqm_reduced": "Beyond the thesis: the IQM model reduced by the same rule.",
+        }.get(row.stage, "")
+        ours = (
+            f"Here: {int(row.n_obs)} observations, {int(row.n_terms)} terms, R² {pct(row.r2)}, adjusted "
+            f"{pct(row.r2_adj)}, predicted {pct(row.r2_pred)}."
+        )
+        return f"{ours} {thesis}"
+
+    def term_section(self) -> str:
+        r, m = self.res, self.res.model
+        stage = "transformed" if r.analysis("terms_transformed") is not None else "best_k"
+        t = r.analysis(f"terms_{stage}")
+        out = []
+        final = set(m.get("terms", []))
+        if t is not None:
+            t = t.copy()
+            t["in_final"] = t["term"].isin(final)
+            t["term"] = t["term"].replace({"1": "constant"})
+            t.loc[t["term"] == "constant", "in_final"] = True
+            nd = 5 if t["coef"].abs().max() < 10 else 2
+            cols = {
+                "term": "term",
+                "effect": "effect",
+                "coef": "coefficient",
+                "se_coef": "SE coef",
+                "t": "t",
+                "p": "p",
+                "vif": "VIF",
+                "in_final": "in final model",
+            }
+            fm = {c: (lambda v, nd=nd: fmt_num(v, nd)) for c in ("effect", "coef", "se_coef")}
+            fm.update({"t": lambda v: fmt_num(v, 2), "p": lambda v: fmt_num(v, 3), "vif": lambda v: fmt_num(v, 2)})
+            label = dict(transformed="the transformed response", best_k="the best replicants")[stage]
+            out.append(
+                f"<h3>Terms of the full model</h3><p>Effect (= 2 × coefficient), coefficient, standard error, t and "
+                f"p of all {len(t)} terms fitted to {label} in coded ±1 units. <b>Bold</b>: significant at α = "
+                f"{m.get('alpha', 0.05):g}; the last column says which terms survive backward elimination (main "
+                "effects always do; a kept interaction keeps its lower-order parts).</p>"
+            )
+            out.append(
+                table(
+                    t,
+                    cols,
+                    formats=fm,
+                    bold=t["significant"].tolist(),
+                    text_cols=["term"],
+                    caption=f"Terms of the full model on {label} (thesis Table 21)",
+                )
+            )
+        el = r.analysis("elimination")
+        if el is not None:
+            el = el[el["model"] == "main"]
+            cols = {
+                "step": "step",
+                "removed": "term removed",
+                "p_removed": "its p",
+                "n_terms": "terms left",
+                "r2": "R²",
+                "r2_adj": "adjusted R²",
+                "r2_pred": "predicted R²",
+            }
+            fm = {c: pct for c in ("r2", "r2_adj", "r2_pred")}
+            fm["p_removed"] = lambda v: fmt_num(v, 3)
+            fm["removed"] = lambda v: esc(v) if isinstance(v, str) else "(full model)"
+            out.append(table(el, cols, formats=fm, caption="Backward elimination, step by step"))
+        tr = r.analysis("terms_reduced")
+        if tr is not None:
+            tr = tr.copy()
+            tr["term"] = tr["term"].replace({"1": "constant"})
+            nd = 5 if tr["coef"].abs().max() < 10 else 2
+            cols = {"term": "term", "effect": "effect", "coef": "coefficient", "se_coef": "SE coef", "p": "p"}
+            fm = {c: (lambda v, nd=nd: fmt_num(v, nd)) for c in ("effect", "coef", "se_coef")}
+            fm["p"] = lambda v: fmt_num(v, 3)
+            out.append(
+                table(
+                    tr,
+                    cols,
+                    formats=fm,
+                    bold=tr["significant"].tolist(),
+                    text_cols=["term"],
+                    caption="Terms of the final reduced model",
+                )
+            )
+        return "\n".join(out)
+
+    def equation(self) -> str:
+        r, m = self.res, self.res.model
+        terms, coef = m.get("terms", []), m.get("coefficients", {})
+        if not terms:
+            return ""
+        mx = max(abs(float(coef[t])) for t in terms)
+        nd = max(0, 4 - int(math.floor(math.log10(mx)))) if mx > 0 else 2
+        lhs = "Y′" if r.scale is not None else "Ŷ"
+        pieces = []
+        for i, t in enumerate(terms):
+            c = float(coef[t])
+            name = "" if t == "1" else " " + "·".join(t)
+            if i == 0:
+                pieces.append(f"{c:.{nd}f}{name}".replace("-", "−"))
+            else:
+                pieces.append(f" {'−' if c < 0 else '+'} {abs(c):.{nd}f}{name}")
+        eq = f"{lhs} = " + "".join(pieces)
+        extra = ""
+        if r.scale is not None:
+            extra = f"<br>Y = {r.scale:.6g} · ln(Y′)   (back-transformation of Y′ = exp(Y / {r.scale:.6g}))"
+        s_line = f"S = {float(m.get('residual_std', float('nan'))):.5g} on {m.get('df_resid', '?')} degrees of freedom"
+        return (
+            "<h3>Final model</h3><p>In coded units (each letter is +1 when its observation group is on, −1 when "
+            f"off), from <code>model.json</code>; {esc(s_line)}. The thesis's eq. 26 kept the seven main effects, "
+            "AC, AE, BC, CE and ACE.</p>"
+            f'<div class="eq">{esc(eq)}{extra}</div>'
+        )
+
+    # 5 --------------------------------------------------------------------------------------------------
+    def sec_validation(self) -> None:
+        r, m = self.res, self.res.model
+        body = []
+        tk = r.analysis("top_k")
+        conf = float(m.get("confidence", 0.9))
+        if tk is not None:
+            tk = tk.copy()
+            for f in r.factors:
+                tk[f] = tk[f].map(pm)
+            tk["observations"] = [o or "none" for o in tk["observations"]]
+            cols = {
+                "solution": "solution",
+                **{f: f for f in r.factors},
+                "observations": "observations",
+                "design_run": "design run",
+                "fit": "Y′ fit" if r.scale else "fit",
+            }
+            nd = 5 if r.scale else 1
+            fm = {"fit": lambda v: fmt_num(v, nd)}
+            if "ci_lower" in tk:
+                tk["ci"] = [
+                    f"[{fmt_num(a, nd)}, {fmt_num(b, nd)}]" for a, b in zip(tk["ci_lower"], tk["ci_upper"], strict=True)
+                ]
+                cols["ci"] = f"{100 * conf:.0f} % CI"
+            cols["reward"] = "predicted reward"
+            if "reward_ci_lower" in tk:
+                tk["rci"] = [
+                    f"[{fmt_num(a)}, {fmt_num(b)}]"
+                    for a, b in zip(tk["reward_ci_lower"], tk["reward_ci_upper"], strict=True)
+                ]
+                tk["rpi"] = [
+                    f"[{fmt_num(a)}, {fmt_num(b)}]"
+                    for a, b in zip(tk["reward_pi_lower"], tk["reward_pi_upper"], strict=True)
+                ]
+                cols["rci"] = f"reward {100 * conf:.0f} % CI"
+                cols["rpi"] = f"reward {100 * conf:.0f} % PI (one new cell)"
+            body.append(
+                f"<p>The final model predicts all {2 ** len(r.factors)} combinations; the top {len(tk)} are trained "
+                "again to validate it. The thesis predicted ABCD (711), ABCDE (680) and BCDE = run 31 (656), with "
+                "overlapping intervals.</p>"
+            )
+            body.append(
+                table(
+                    tk,
+                    cols,
+                    formats=fm,
+                    text_cols=["observations", "ci", "rci", "rpi"],
+                    caption="Top predicted observation sets (thesis Table 25)",
+                )
+            )
+        body.append(self.figure("predictions_top"))
+        v = r.table("tables/validation.parquet")
+        if v is not None:
+            from hexpipe.validation import summary_lines
+
+            v = v.copy()
+            v["observations"] = [o or "none" for o in v["observations"]]
+            cols = {
+                "rank": "rank",
+                "label": "label",
+                "observations": "observations",
+                "source": "source",
+                "n": "n",
+                "n_best": "n best",
+                "mean_all": "mean (all)",
+                "best_mean": "mean (best)",
+                "best_se": "SE (best)",
+                "predicted": "predicted",
+                "predicted_lower": "CI low",
+                "predicted_upper": "CI high",
+                "within_ci": "within CI",
+            }
+            body.append(
+                "<p>Every design run and validation set ranked by the mean of its best replicants (thesis Table 26). "
+                "The thesis counts the model validated when a predicted set scores at least as high as every "
+                "design run; its solution 2 (ABCDE) did, at 585.</p>"
+            )
+            body.append('<div class="note">' + "<br>".join(esc(x) for x in summary_lines(v)) + "</div>")
+            body.append(
+                table(
+                    v,
+                    cols,
+                    highlight=v["solution"].notna().tolist(),
+                    text_cols=["label", "observations", "source"],
+                    caption="Validation ranking (thesis Table 26); highlighted: the predicted sets",
+                )
+            )
+        else:
+            body.append('<p class="warn">No validation table (tables/validation.parquet) yet.</p>')
+        body.append(self.figure("validation_ranking"))
+        su = r.successes()
+        if su is not None:
+            su = su.copy()
+            su["rate"] = su["successes"] / su["n_paths"]
+            tp = r.test_paths
+            body.append(
+                f"<h3>Test-path success</h3><p>Every cell's final agent walked {tp.get('seconds', 30):g} s from each "
+                f"of {len(tp.get('offsets', []))} start offsets; a path succeeds when it reaches x > "
+                f"{tp.get('success_x', 4):g} m within |y| ≤ {tp.get('success_band', 0.25):g} m (thesis Table 24).</p>"
+            )
+            su["observations"] = [o or "none" for o in su["observations"]]
+            body.append(
+                table(
+                    su,
+                    {
+                        "run": "run",
+                        "observations": "observations",
+                        "successes": "successful paths",
+                        "n_paths": "paths",
+                        "rate": "rate",
+                    },
+                    formats={"rate": pct},
+                    text_cols=["observations"],
+                    caption="Successful test paths per run",
+                )
+            )
+        body.append(self.figures(["fig47_success_area", "fig48_reward_vs_success"]))
+        body.append(self.rest_of("validation"))
+        self.add("validation", "Predictions and validation", "\n".join(body))
+
+    def sec_robust(self) -> None:
+        r = self.res
+        iqm = r.analysis("iqm")
+        if iqm is None:
+            return
+        iqm = iqm.copy()
+        conf = float(iqm["confidence"].iloc[0]) if "confidence" in iqm else 0.95
+        iqm["observations"] = [o or "none" for o in iqm["observations"]]
+        body = [
+            "<p>Beyond the thesis: with few replicants per run, Agarwal et al. (2021) recommend the interquartile "
+            "mean (IQM) with stratified-bootstrap confidence intervals over the mean or a one-sided trim. The IQM "
+            "drops a quarter of the replicants from each end instead of the worst ones only.</p>",
+            self.figure("iqm_vs_trimmed_mean"),
+        ]
+        itk = r.model.get("iqm", {}).get("top_k", [])
+        if itk:
+            same = set(itk) & set(r.model.get("top_k", []))
+            body.append(
+                f"<p>The IQM model's top sets: {', '.join(f'<b>{obs_label(o)}</b>' for o in itk)} "
+                f"({len(same)} in common with the main analysis).</p>"
+            )
+        body.append(
+            table(
+                iqm,
+                {
+                    "run": "run",
+                    "observations": "observations",
+                    "iqm": "IQM",
+                    "iqm_lower": f"{100 * conf:.0f} % CI low",
+                    "iqm_upper": "CI high",
+                },
+                text_cols=["observations"],
+                caption="IQM per run",
+            )
+        )
+        body.append(self.rest_of("robust"))
+        self.add("robust", "Robust statistics (beyond the thesis)", "\n".join(body))
+
+    def sec_deployment(self) -> None:
+        r = self.res
+        if not any(m["section"] == "deployment" for m in self.manifest):
+            return
+        info = ""
+        fj = r.root / "follow" / "follow.json"
+        if fj.is_file():
+            meta = json.loads(fj.read_text())
+            info = (
+                f" The agent is the best validation cell, <code>{esc(meta.get('cell', '?'))}</code> "
+                f"(observations {obs_label(meta.get('observations', ''))})."
+            )
+        body = [
+            "<p>Trained on one straight goal line, the agent can follow any path a planner hands it as a sequence "
+            f"of goal lines (thesis §5.5).{info} Unlike the thesis, which switched goals at fixed times, the "
+            "goal here switches by the robot's position along the path.</p>",
+            self.rest_of("deployment"),
+        ]
+        self.add("deployment", "Path following", "\n".join(body))
+
+    def sec_cpg(self) -> None:
+        if not any(m["section"] == "cpg" for m in self.manifest):
+            return
+        body = [
+            "<p>The controller underneath: six Hopf oscillators (one per leg, leader–follower coupled), mapping "
+            "functions from oscillator states to joint angles whose 30 parameters the agent sets, and the servo "
+            "model. These figures reproduce the thesis's characterisation (§3.5–3.7) with hexpipe's code.</p>",
+            self.rest_of("cpg"),
+        ]
+        self.add("cpg", "Central pattern generator and environment", "\n".join(body))
+
+    # 6 --------------------------------------------------------------------------------------------------
+    def sec_provenance(self) -> None:
+        r = self.res
+        body = [
+            f"<p>Preset <b>{esc(r.cfg.get('preset'))}</b>, base seed {esc(r.cfg.get('base_seed'))}; every cell's "
+            "seed is derived from (base seed, observation set, replicant).</p>"
+        ]
+        cell = self.cell_meta()
+        lib = {"python": platform.python_version()}
+        for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):
+            try:
+                lib[mod] = __import__(mod).__version__
+            except Exception:  # noqa: BLE001
+                pass
+        rows = []
+        if cell is not None:
+            path, meta = cell
+            body.append(
+                f"<p>Training environment, from <code>{esc(path.relative_to(r.root))}</code>: git commit "
+                f"<code>{esc(meta.get('git_commit', '?'))}</code>.</p>"
+            )
+            rows += [
+                {"library": k, "version": v, "where": "training (cell.json)"}
+                for k, v in sorted(meta.get("versions", {}).items())
+            ]
+        rows += [{"library": k, "version": v, "where": "analysis/report (this run)"} for k, v in lib.items()]
+        commit = git_commit()
+        body.append(f"<p>Report generated from git commit <code>{esc(commit)}</code>.</p>")
+        body.append(table(pd.DataFrame(rows), text_cols=["library", "version", "where"], caption="Library versions"))
+        body.append(self.wall_times())
+        if "seed" in r.cells:
+            c = r.cells[["observations", "replicant", "seed"]].copy()
+            c["observations"] = [o or "none" for o in c["observations"]]
+            c["seed"] = c["seed"].astype(str)
+            body.append(
+                "<details><summary>Cell seeds</summary>" + table(c, text_cols=["observations", "seed"]) + "</details>"
+            )
+        cfg_path = r.root / "config.yaml"
+        import yaml
+
+        text = cfg_path.read_text() if cfg_path.is_file() else yaml.safe_dump(r.cfg, sort_keys=True)
+        body.append(f"<details open><summary>Effective configuration</summary><pre>{esc(text)}</pre></details>")
+        self.add("provenance", "Provenance", "\n".join(body))
+
+    def cell_meta(self) -> tuple[Path, dict] | None:
+        cells = self.res.root / "cells"
+        if not cells.is_dir():
+            return None
+        for p in sorted(cells.glob("*/rep*/cell.json")):
+            try:
+                return p, json.loads(p.read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+        return None
+
+    def wall_times(self) -> str:
+        r = self.res
+        bench = r.root / "benchmarks"
+        rows = []
+        if bench.is_dir():
+            for p in sorted(bench.rglob("*.tsv")):
+                try:
+                    b = pd.read_csv(p, sep="\t")
+                except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError):
+                    continue
+                if "s" not in b or b.empty:
+                    continue
+                rel = p.relative_to(bench)
+                stage = rel.parts[0] if len(rel.parts) > 1 else p.stem
+                rows.append(
+                    {
+                        "stage": stage,
+                        "s": float(b["s"].iloc[-1]),
+                        "cpu": float(b["cpu_time"].iloc[-1]) if "cpu_time" in b else np.nan,
+                        "rss": float(b["max_rss"].iloc[-1]) if "max_rss" in b else np.nan,
+                    }
+                )
+        if rows:
+            df = pd.DataFrame(rows)
+            df["rss"] = pd.to_numeric(df["rss"], errors="coerce")
+            g = df.groupby("stage", sort=False).agg(
+                jobs=("s", "size"),
+                total=("s", "sum"),
+                mean=("s", "mean"),
+                max=("s", "max"),
+                cpu=("cpu", "sum"),
+                rss=("rss", "max"),
+            )
+            g = g.reset_index()
+            cols = {
+                "stage": "stage",
+                "jobs": "jobs",
+                "total": "wall total (s)",
+                "mean": "mean (s)",
+                "max": "max (s)",
+                "cpu": "CPU total (s)",
+                "rss": "max RSS (MB)",
+            }
+            return (
+                "<h3>Wall time per stage</h3><p>From Snakemake's benchmark files (<code>benchmarks/</code>); "
+                f"{fmt_num(g['total'].sum())} s of jobs in total.</p>"
+                + table(g, cols, text_cols=["stage"], caption="Per-stage wall times")
+            )
+        rows = []
+        for name, df in (
+            ("train (design cells)", r.cells),
+            ("train (validation cells)", r.table("tables/validation_cells.parquet")),
+        ):
+            if df is not None and "wall_seconds" in df and len(df):
+                w = df["wall_seconds"].astype(float)
+                rows.append({"stage": name, "jobs": len(w), "total": w.sum(), "mean": w.mean(), "max": w.max()})
+        if not rows:
+            return "<p>No wall-time records found.</p>"
+        cols = {"stage": "stage", "jobs": "cells", "total": "wall total (s)", "mean": "mean (s)", "max": "max (s)"}
+        return (
+            "<h3>Wall time per stage</h3><p>No Snakemake benchmark files; training wall times from the cells "
+            "table.</p>" + table(pd.DataFrame(rows), cols, text_cols=["stage"])
+        )
+
+
+def git_commit() -> str:
+    """The repository's HEAD commit (with '-dirty' when tracked files changed), or 'unknown'."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def build_report(results: str | Path, config: str | Path | None = None, figures: str | Path | None = None) -> str:
+    """The report's HTML for a results directory (figures from ``figures``, default RESULTS/figures)."""
+    from hexpipe.figures import load_manifest, load_results
+
+    res = load_results(results, config)
+    fig_dir = Path(figures) if figures else Path(results) / "figures"
+    manifest = load_manifest(fig_dir)
+    return Report(res, manifest, fig_dir).build()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--results", required=True, type=Path, help="results directory (results/<preset>)")
+    p.add_argument("--config", type=Path, default=None, help="effective config (default RESULTS/config.yaml)")
+    p.add_argument("--figures", type=Path, default=None, help="figures directory (default RESULTS/figures)")
+    p.add_argument("--out", type=Path, default=None, help="output HTML file (default RESULTS/report.html)")
+
+
+def run(args: argparse.Namespace) -> int:
+    out = args.out or Path(args.results) / "report.html"
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"--out must be an .html file, got {out}")
+    text = build_report(args.results, args.config, args.figures)
+    io.write_text(text, out)
+    print(f"hexpipe report: {len(text) / 1e6:.1f} MB -> {out}")
+    return 0

@@ -1,0 +1,272 @@
+"""hexpipe.report: the self-contained HTML report, checked as text and rendered in headless Chromium.
+
+The results come from ``tests/test_figures.py``'s synthetic builder (one build per session, shared).
+Chromium is Debian's ``chromium`` package; the session fixture installs it (as root, apt-get) where
+``/usr/bin/chromium`` is missing, so ``make test`` needs nothing else.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import html
+import io as _io
+import json
+import os
+import re
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from test_figures import PNG_MAGIC, built_results
+
+from hexpipe import io
+from hexpipe.analysis import analyze, write_outputs
+from hexpipe.cli import main
+from hexpipe.config import load_config
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+@pytest.fixture(scope="session")
+def report(tmp_path_factory) -> Path:
+    root = built_results(tmp_path_factory)
+    out = root / "report.html"
+    assert main(["report", "--results", str(root), "--config", str(root / "config.yaml"), "--out", str(out)]) == 0
+    return out
+
+
+class _Images(HTMLParser):
+    """Collects <img src>, external references and figure ids from an HTML document."""
+
+    def __init__(self):
+        super().__init__()
+        self.images: list[str] = []
+        self.external: list[str] = []
+        self.figures: list[str] = []
+        self.scripts = 0
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(a.get("src", ""))
+        if tag == "figure" and a.get("id"):
+            self.figures.append(a["id"])
+        if tag == "script":
+            self.scripts += 1
+        for key in ("src", "href"):
+            v = a.get(key) or ""
+            if re.match(r"^(https?:)?//", v) or (key == "src" and v and not v.startswith("data:")):
+                self.external.append(v)
+
+
+def _parse(text: str) -> _Images:
+    p = _Images()
+    p.feed(text)
+    return p
+
+
+def _decode_png(src: str):
+    from PIL import Image
+
+    assert src.startswith("data:image/png;base64,"), src[:60]
+    data = base64.b64decode(src.split(",", 1)[1], validate=True)
+    assert data[:8] == PNG_MAGIC
+    im = Image.open(_io.BytesIO(data))
+    im.verify()
+    return data
+
+
+# ----------------------------------------------------------------------------------------------------
+# The HTML itself
+# ----------------------------------------------------------------------------------------------------
+
+
+def test_report_embeds_every_figure_and_nothing_external(report):
+    root = report.parent
+    text = report.read_text()
+    manifest = json.loads((root / "figures/figures.json").read_text())
+    doc = _parse(text)
+    assert doc.external == [] and 'src="http' not in text and "<link" not in text and doc.scripts == 0
+    assert sorted(doc.figures) == sorted(f"fig-{m['id']}" for m in manifest), "every figure embedded exactly once"
+    assert len(doc.images) == len(manifest)
+    by_bytes = {(root / "figures" / m["png"]).read_bytes() for m in manifest}
+    for src in doc.images:
+        assert _decode_png(src) in by_bytes  # the exact PNG hexpipe figures wrote
+    for m in manifest:  # every title and caption is there, HTML-escaped
+        assert html.escape(m["title"]) in text and html.escape(m["caption"]) in text, m["id"]
+
+
+def test_report_content_comes_from_the_data(report):
+    root = report.parent
+    text = report.read_text()
+    model = json.loads((root / "analysis/model.json").read_text())
+    # the top-3 sets, with their predicted rewards, in the summary and in Table 25
+    for obs, y in zip(model["top_k"], model["top_k_reward"], strict=True):
+        assert f"<b>{obs}</b> ({y:,.1f})".replace("-", "−") in text
+    assert "Top predicted observation sets (thesis Table 25)" in text
+    # the final model equation: every term of model.json with its coefficient
+    eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
+    assert eq.startswith("Y′ = ") and f"Y = {model['s']:.6g} · ln(Y′)" in eq
+    for term in model["terms"][1:]:
+        assert " " + "·".join(term) in eq
+    # Table 21: significant terms bold; Table 26 and 17 present; stage table rows
+    terms = pd.read_parquet(root / "analysis/terms_transformed.parquet")
+    t21 = text[text.index("(thesis Table 21)") :]
+    t21 = t21[: t21.index("</table>")]
+    bold_terms = re.findall(r'<tr class="bold"><td class="txt">([^<]+)</td>', t21)
+    expected = [("constant" if t == "1" else t) for t in terms.loc[terms["significant"], "term"]]
+    assert bold_terms == expected and len(expected) > 0
+    val = pd.read_parquet(root / "tables/validation.parquet")
+    assert "Validation ranking (thesis Table 26)" in text
+    for label in val["label"]:
+        assert f">{label}<" in text
+    stages = pd.read_parquet(root / "analysis/stages.parquet")
+    for row in stages.itertuples():
+        assert f">{row.label}<" in text and f"{100 * row.r2:.1f} %" in text
+    # the narrative numbers: main effect of C and the run with all seven observations
+    cells = pd.read_parquet(root / "tables/cells.parquet")
+    c_on = cells[cells["observations"].str.contains("C")]["final_average_reward"].mean()
+    assert f"{c_on:,.1f}".replace("-", "−") in text
+    assert "Largest main effect: <b>C</b>" in text
+    assert re.search(r"Run 32 with all seven groups \(ABCDEFG\) averages", text)
+
+
+def test_report_provenance(report):
+    root = report.parent
+    text = report.read_text()
+    prov = text[text.index('id="provenance"') :]
+    assert "0123456789abcdef0123456789abcdef01234567" in prov  # git commit from cell.json
+    assert "torch" in prov and "2.13.0+cpu" in prov and "statsmodels" in prov
+    assert "Per-stage wall times" in prov and ">train<" in prov and ">analyze<" in prov
+    assert "120.0" in prov  # the two train benchmark files: 61 + 59 s
+    cfg = (root / "config.yaml").read_text()
+    assert "base_seed: 1234" in cfg and "base_seed: 1234" in prov
+    assert "Cell seeds" in prov
+
+
+def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
+    root = tmp_path / "r"
+    shutil.copytree(report.parent, root, ignore=shutil.ignore_patterns("benchmarks", "validation.parquet", "*.html"))
+    cfg = load_config(root / "config.yaml")
+    cfg["analysis"]["transform"] = "none"
+    io.write_text(yaml.safe_dump(cfg), root / "config.yaml")
+    shutil.rmtree(root / "analysis")
+    write_outputs(analyze(pd.read_parquet(root / "tables/cells.parquet"), cfg), root / "analysis")
+    # the figures of the old analysis that a transform-free one does not have
+    manifest = json.loads((root / "figures/figures.json").read_text())
+    keep = [m for m in manifest if m["id"] not in ("residuals_transformed", "scale_search")]
+    io.write_json(keep, root / "figures/figures.json")
+    os.utime(root / "figures/figures.json", (1, 1))  # older than the new analysis
+    assert main(["report", "--results", str(root)]) == 0
+    text = (root / "report.html").read_text()
+    assert "older than the analysis" in text  # stale figures are flagged
+    assert "transform: none" in text and "Model using transformed data" not in text
+    eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
+    assert eq.startswith("Ŷ = ") and "ln(" not in eq
+    assert "No validation table" in text
+    assert "training wall times from the cells table" in text
+    model = json.loads((root / "analysis/model.json").read_text())
+    assert all(f"<b>{o}</b>" in text for o in model["top_k"])
+
+
+def test_report_user_errors_leave_nothing(tmp_path, report, capsys):
+    root = tmp_path / "r"
+    shutil.copytree(report.parent, root, ignore=shutil.ignore_patterns("*.html"))
+    out = root / "report.html"
+    # --out that is not HTML
+    assert main(["report", "--results", str(root), "--out", str(root / "report.txt")]) == 2
+    # a manifest naming a missing figure: refused, no (partial) report
+    manifest = json.loads((root / "figures/figures.json").read_text())
+    (root / "figures" / manifest[0]["png"]).unlink()
+    assert main(["report", "--results", str(root)]) == 2
+    assert not out.exists()
+    # no manifest at all
+    (root / "figures/figures.json").unlink()
+    assert main(["report", "--results", str(root)]) == 2
+    assert main(["report", "--results", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert "hexpipe figures" in err and "Traceback" not in err
+    assert not out.exists() and not list(root.glob(".report.html.*"))
+
+
+# ----------------------------------------------------------------------------------------------------
+# In a real browser
+# ----------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def chromium() -> Path:
+    """Debian's chromium; installed with apt-get (as root) where it is missing."""
+    if not CHROMIUM.exists():
+        if os.geteuid() != 0 or shutil.which("apt-get") is None:
+            pytest.skip("chromium is not installed and this user cannot apt-get install it")
+        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+        for cmd in (["apt-get", "update"], ["apt-get", "install", "-y", "--no-install-recommends", "chromium"]):
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
+            if r.returncode != 0:
+                pytest.skip(f"could not install chromium ({' '.join(cmd)}): {r.stderr.strip()[-300:]}")
+    return CHROMIUM
+
+
+def _chromium(binary: Path, tmp: Path, *args: str) -> subprocess.CompletedProcess:
+    profile = tmp / "profile"
+    profile.mkdir(exist_ok=True)
+    cmd = [str(binary), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args]
+    r = subprocess.run(cmd, capture_output=True, timeout=180, env=dict(os.environ, HOME=str(tmp)))
+    assert r.returncode == 0, r.stderr.decode(errors="replace")[-2000:]
+    return r
+
+
+def test_report_renders_in_headless_chromium(chromium, report, tmp_path):
+    from PIL import Image
+
+    shot = tmp_path / "shot.png"
+    _chromium(chromium, tmp_path, f"--screenshot={shot}", "--window-size=1200,3000", report.as_uri())
+    with Image.open(shot) as im:
+        assert im.size == (1200, 3000)
+        grey = np.asarray(im.convert("L"), dtype=float)
+    assert grey.std() > 10, "screenshot is blank"
+    assert (grey < 128).mean() > 0.01, "no text or figures visible"
+    assert (grey > 240).mean() > 0.3, "page background should be mostly white"
+
+    # the DOM as Chromium parsed it: every <img> is a data URI that decodes to a valid PNG
+    dom = _chromium(chromium, tmp_path, "--dump-dom", report.as_uri()).stdout.decode()
+    doc = _parse(dom)
+    manifest = json.loads((report.parent / "figures/figures.json").read_text())
+    assert len(doc.images) == len(manifest) and doc.external == []
+    for src in doc.images:
+        try:
+            _decode_png(src)
+        except (binascii.Error, AssertionError, OSError) as exc:
+            raise AssertionError(f"broken image in the rendered DOM: {src[:60]}…") from exc
+
+    # and Chromium itself decoded every image: a probe script (in a copy of the page, not the report)
+    # writes the number of loaded and broken images into the DOM after the load event
+    probe = tmp_path / "probe.html"
+    script = (
+        "<script>addEventListener('load',()=>{const im=[...document.images];"
+        "const bad=im.filter(i=>!(i.complete&&i.naturalWidth>0)).length;"
+        "const p=document.createElement('pre');p.id='probe';"
+        "p.textContent='images='+im.length+' broken='+bad;document.body.appendChild(p);});</script>"
+    )
+    probe.write_text(report.read_text().replace("</body>", script + "</body>"))
+    dom = _chromium(chromium, tmp_path, "--virtual-time-budget=15000", "--dump-dom", probe.as_uri()).stdout.decode()
+    m = re.search(r'<pre id="probe">images=(\d+) broken=(\d+)</pre>', dom)
+    assert m, "the probe did not run"
+    assert int(m.group(1)) == len(manifest) and int(m.group(2)) == 0

@@ -102,8 +102,11 @@ class Results:
     # -- helpers ---------------------------------------------------------------------------------------
     def _with_runs(self, df: pd.DataFrame) -> pd.DataFrame:
         df = df.copy()
-        df["observations"] = [self._canon(o) for o in df["observations"]]
-        df["run"] = pd.array([self.run_of.get(o) for o in df["observations"]], dtype="Int64")
+        raw = df["observations"].fillna("").astype(str)
+        canon = {o: self._canon(o) for o in raw.unique()}  # per distinct set: path tables have millions of rows
+        df["observations"] = raw.map(canon)
+        runs = {o: self.run_of.get(o) for o in canon.values()}
+        df["run"] = pd.array(df["observations"].map(runs), dtype="Int64")
         return df
 
     def table(self, rel: str) -> pd.DataFrame | None:
@@ -226,7 +229,9 @@ def _success_area(ax, tp: dict[str, Any], xmax: float) -> None:
     ax.axhline(0.0, color="k", lw=0.8, ls="--", zorder=1)
 
 
-def _draw_paths(ax, paths: pd.DataFrame, tp: dict[str, Any], colour_by_offset: bool = True, lw: float = 1.2):
+def _draw_paths(
+    ax, paths: pd.DataFrame, tp: dict[str, Any], colour_by_offset: bool = True, lw: float = 1.2, points: int = 400
+):
     """x–y paths of one or more replicants from every start offset, success area shaded."""
     offsets = sorted(paths["offset"].unique())
     cmap = plt.get_cmap("viridis")
@@ -235,7 +240,7 @@ def _draw_paths(ax, paths: pd.DataFrame, tp: dict[str, Any], colour_by_offset: b
     ends, end_colours = [], []
     for (_, off), g in paths.groupby(["replicant", "offset"], sort=True):
         g = g.sort_values("t")
-        x, y = _decimate(g["x"].to_numpy(), g["y"].to_numpy())
+        x, y = _decimate(g["x"].to_numpy(), g["y"].to_numpy(), n=points)
         c = cmap(offsets.index(off) / max(len(offsets) - 1, 1)) if colour_by_offset else BLUE
         ax.plot(x, y, color=c, lw=lw, alpha=0.9 if colour_by_offset else 0.5)
         ends.append((x[-1], y[-1]))
@@ -785,7 +790,7 @@ def fig_appendix_paths(res: Results) -> Drawn:
     su = res.successes()
     su = {} if su is None else dict(zip(su["observations"], zip(su["successes"], su["n_paths"])))
     for ax, row in zip(axes.flat, d.itertuples(), strict=False):
-        _draw_paths(ax, _paths_of(res, row.observations), res.test_paths, colour_by_offset=False, lw=0.6)
+        _draw_paths(ax, _paths_of(res, row.observations), res.test_paths, colour_by_offset=False, lw=0.6, points=150)
         k = su.get(row.observations)
         extra = f" — {int(k[0])}/{int(k[1])} ok" if k else ""
         ax.set_title(f"run {row.run}: {res.label(row.observations)}{extra}", fontsize=9)

@@ -818,17 +818,15 @@ class Report:
                     continue
                 rel = p.relative_to(bench)
                 stage = rel.parts[0] if len(rel.parts) > 1 else p.stem
-                rows.append(
-                    {
-                        "stage": stage,
-                        "s": float(b["s"].iloc[-1]),
-                        "cpu": float(b["cpu_time"].iloc[-1]) if "cpu_time" in b else np.nan,
-                        "rss": float(b["max_rss"].iloc[-1]) if "max_rss" in b else np.nan,
-                    }
-                )
+                # the last line is the latest run; Snakemake writes "-" where it could not measure
+                last = {k: pd.to_numeric(b[k], errors="coerce").iloc[-1] if k in b else np.nan
+                        for k in ("s", "cpu_time", "max_rss")}  # fmt: skip
+                if not np.isfinite(last["s"]):
+                    continue
+                rows.append({"stage": stage, "s": float(last["s"]), "cpu": float(last["cpu_time"]),
+                             "rss": float(last["max_rss"])})  # fmt: skip
         if rows:
             df = pd.DataFrame(rows)
-            df["rss"] = pd.to_numeric(df["rss"], errors="coerce")
             g = df.groupby("stage", sort=False).agg(
                 jobs=("s", "size"),
                 total=("s", "sum"),

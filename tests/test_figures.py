@@ -30,6 +30,7 @@ from hexpipe.validation import validation_table
 
 REPLICANTS = 3
 EPISODES = 40
+PATH_POINTS = 61
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -66,7 +67,7 @@ def _cell_tables(obs: str, rep: int, y: float, rng: np.random.Generator, tp: dic
     )
     quality = 1 / (1 + math.exp(-(y + 1000) / 400))  # good cells converge and walk fast
     frames = []
-    t = np.linspace(0, tp["seconds"], 61)
+    t = np.linspace(0, tp["seconds"], PATH_POINTS)
     for off in tp["offsets"]:
         x = (0.08 + 0.12 * quality) * t
         yy = off * np.exp(-quality * t / 4) * np.cos(0.3 * t * (1 - quality))

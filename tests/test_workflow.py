@@ -1,0 +1,114 @@
+"""The Snakemake workflow end to end (issue 5): DAG, a killed-and-resumed smoke run, the report.
+
+One smoke run of the whole workflow (`--config preset=smoke`) in a temporary working directory is
+shared by the tests here: it is killed (SIGKILL to snakemake and every job it started) once a few cells
+have finished, then rerun with `--rerun-incomplete`; the finished cells must not be retrained.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
+
+
+def snakemake(workdir: Path, *args: str, **kw) -> subprocess.CompletedProcess:
+    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir),
+           "--configfile", str(REPO / "config" / "design.yaml"), *args]
+    return subprocess.run(cmd, env=ENV, capture_output=True, text=True, **kw)
+
+
+def test_dry_run_of_the_thesis_preset_lists_320_training_cells(tmp_path):
+    r = snakemake(tmp_path, "-n", "--config", "preset=thesis", "--", "report")
+    assert r.returncode == 0, r.stderr[-3000:]
+    counts = {}
+    for line in r.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit():
+            counts[parts[0]] = int(parts[1])
+    assert counts["train_cell"] == 320 and counts["evaluate_cell"] == 320
+    assert counts["design"] == 1 and counts["analyze"] == 1
+
+
+def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):
+    r = snakemake(tmp_path, "-n", "--config", "preset=smoke", "base_sed=3", "--", "report")
+    assert r.returncode != 0 and "base_sed" in (r.stdout + r.stderr)
+    r = snakemake(tmp_path, "-n", "--config", "preset=huge", "--", "report")
+    assert r.returncode != 0 and "huge" in (r.stdout + r.stderr)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run."""
+    work = tmp_path_factory.mktemp("smoke")
+    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(work),
+           "--configfile", str(REPO / "config" / "design.yaml"), "-j2", "--config", "preset=smoke",
+           "--", "report"]
+    log = open(work / "run1.log", "w")
+    p = subprocess.Popen(cmd, env=ENV, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    cells = work / "results" / "smoke" / "cells"
+    deadline = time.time() + 600
+    while time.time() < deadline and len(list(cells.glob("*/rep*/paths.parquet"))) < 4:
+        time.sleep(0.5)
+    os.killpg(p.pid, signal.SIGKILL)  # snakemake and its running jobs, mid-run
+    p.wait()
+    log.close()
+    # a cell whose evaluation had started was certainly recorded as trained: its training outputs
+    # must survive the rerun (an evaluation cut off by the kill may legitimately be redone)
+    finished = {str(f.relative_to(work)): f.stat().st_mtime_ns
+                for d in (done.parent for done in cells.glob("*/rep*/paths.parquet"))
+                for f in (d / "cell.json", d / "agent.pt", d / "episodes.parquet")}
+    assert finished, (work / "run1.log").read_text()[-3000:]
+    r = subprocess.run(cmd[:-2] + ["--rerun-incomplete", "--", "report"], env=ENV, capture_output=True,
+                       text=True)
+    (work / "run2.log").write_text(r.stdout + r.stderr)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-5000:]
+    return work, finished
+
+
+def test_smoke_run_writes_every_declared_output(smoke):
+    work, _ = smoke
+    r = snakemake(work, "--summary", "--config", "preset=smoke", "--", "report")
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = [line.split("\t") for line in r.stdout.splitlines()[1:] if "\t" in line]
+    assert len(rows) > 4 * 64  # every cell's outputs and the stage outputs
+    missing = [row[0] for row in rows if not (work / row[0]).exists()]
+    assert not missing
+    res = work / "results" / "smoke"
+    for rel in ["design/design.parquet", "tables/cells.parquet", "analysis/model.json",
+                "tables/validation.parquet", "follow/follow.parquet", "figures/figures.json", "report.html"]:
+        assert (res / rel).is_file(), rel
+    cells = pd.read_parquet(res / "tables" / "cells.parquet")
+    assert len(cells) == 64 and cells["observations"].nunique() == 32
+
+
+def test_the_report_names_the_top_three_sets(smoke):
+    work, _ = smoke
+    res = work / "results" / "smoke"
+    model = json.loads((res / "analysis" / "model.json").read_text())
+    html = (res / "report.html").read_text()
+    assert len(model["top_k"]) == 3
+    for s in model["top_k"]:
+        assert (s or "none") in html
+
+
+def test_killed_run_resumes_without_retraining_finished_cells(smoke):
+    work, finished = smoke
+    changed = [f for f, m in finished.items() if (work / f).stat().st_mtime_ns != m]
+    assert not changed, f"finished before the kill but rewritten by the rerun: {changed}"
+    # and the rerun really trained the rest
+    logs = (work / "run2.log").read_text()
+    assert "rule train_cell" in logs

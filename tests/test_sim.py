@@ -42,3 +42,24 @@ def test_sim_bad_input_exits_nonzero_without_writing(tmp_path):
         text=True,
     )
     assert r.returncode == 2 and "unknown observation letter" in r.stderr
+
+
+def test_atomic_writes_replace_whole_files_with_normal_permissions(tmp_path):
+    import os
+
+    from hexpipe import io
+
+    target = tmp_path / "t.json"
+    io.write_json({"a": 1}, target)
+    mode = target.stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    assert mode == 0o666 & ~umask
+    try:
+        with io.atomic_path(target) as tmp:
+            tmp.write_text("half a fi")
+            raise RuntimeError("crash mid-write")
+    except RuntimeError:
+        pass
+    assert target.read_text().strip().startswith("{") and '"a": 1' in target.read_text()
+    assert [p.name for p in tmp_path.iterdir()] == ["t.json"]  # no temporary left behind

@@ -59,6 +59,7 @@ presets:                  # budgets only: the algorithm never changes between pr
     warmup_steps: 64
     update_every: 1
     checkpoint_every: 2
+    test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
   demo:
     replicants: 3
     episodes: 60

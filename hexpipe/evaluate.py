@@ -100,6 +100,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
     parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
     parser.add_argument("--env", default=None, help="env id (default: the one the cell was trained on)")
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="length of each test path (default: the config's test_paths.seconds)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,7 +115,12 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else cell / "paths.parquet"
     if out.exists() and out.is_dir():
         raise ValueError(f"--out {out}: is a directory")
-    df = evaluate_cell(cell, cfg["test_paths"], env_id=args.env)
+    test_paths = dict(cfg["test_paths"])
+    if args.seconds is not None:
+        if not args.seconds > 0:
+            raise ValueError(f"--seconds must be > 0, got {args.seconds}")
+        test_paths["seconds"] = args.seconds
+    df = evaluate_cell(cell, test_paths, env_id=args.env)
     write_parquet(df, out)
     per_path = df.groupby("offset", sort=False)["success"].first()
     print(f"{cell}: {int(per_path.sum())}/{len(per_path)} test paths succeed -> {out}", flush=True)

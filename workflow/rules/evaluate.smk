@@ -13,9 +13,12 @@ rule evaluate_cell:
         cfg=CFG,
         cell=lambda wc: f"{CELLS}/{wc.obs}/rep{wc.rep}",
         test_paths=config["test_paths"],
+        # a preset may shorten the test paths (smoke: plumbing only); otherwise test_paths.seconds
+        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
     threads: 1
     shell:
-        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --out {output} > {log} 2>&1"
+        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --seconds {params.seconds}"
+        " --out {output} > {log} 2>&1"
 
 
 rule collect_cells:

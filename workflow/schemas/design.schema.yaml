@@ -77,3 +77,4 @@ properties:
         warmup_steps: {type: integer, minimum: 0}
         update_every: {type: integer, minimum: 1}
         checkpoint_every: {type: integer, minimum: 1}
+        test_seconds: {type: number, exclusiveMinimum: 0}

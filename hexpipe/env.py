@@ -285,12 +285,17 @@ class HexapodTrajectoryEnv(gym.Env):
         self._goal_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # goal -> world
         self._goal_half = (math.cos(direction / 2), math.sin(direction / 2))
 
-    def set_goal(self, point, direction: float) -> None:
-        """Move the goal line during an episode; heading is then measured from the new line."""
+    def set_goal(self, point, direction: float) -> np.ndarray:
+        """Move the goal line during an episode and return the observation in its frame.
+
+        Offset, heading and the tilt/velocity observations are then measured from the new line, and the
+        360° turn limit counts from the heading relative to it.
+        """
         self._set_goal(point, direction)
         self._measure()
         self._yaw_unwrapped = self._pose["heading"]
         self._along = self._pose["along"]
+        return self._observation()
 
     def _measure(self) -> None:
         """Torso pose in the goal-line frame, computed once per step (plain floats: 4-vectors are

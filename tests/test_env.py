@@ -263,3 +263,16 @@ def test_env_commands_match_the_mapping_functions():
     ref = cpg.joint_commands(x, y, cpg.actions_to_params(a))
     per_joint = np.repeat(np.arange(6), 3)
     assert np.allclose(x[per_joint] * cx + y[per_joint] * cy + c0, ref)
+
+
+def test_set_goal_moves_the_frame_mid_episode():
+    env = henv.HexapodTrajectoryEnv("C", episode_seconds=5.0)
+    env.reset(seed=0, options={"start_offset": 0.8})
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.zeros(30))
+    # a new line through the robot, at 90° to its heading: offset 0, heading -90°
+    obs = env.set_goal((info["x"], info["y"]), info["yaw"] + math.pi / 2)
+    _, _, _, _, info2 = env.step(np.zeros(30))
+    assert abs(info2["offset"]) < 0.02
+    assert info2["heading"] == pytest.approx(-math.pi / 2, abs=0.05)
+    assert obs[env.observation_structure["offset"]][0] == pytest.approx(0.0, abs=1e-6)

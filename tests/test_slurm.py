@@ -16,10 +16,10 @@ showing the daemons' logs, never a skip.
    partition, one CPU each, groups requesting the summed runtime).
 4. `--profile profiles/local` in a fresh directory (run during (2)) gives the same result tables.
 
-Switching to the real smoke workflow (issue 5) means editing the block "the workflow under test"
-below: SNAKEFILE, WORKFLOW_ARGS, EXPECTED_OUTPUTS, COMPARED_OUTPUTS (and `compare_outputs` if its
-tables carry wall times). The tiny workflow's per-cell run log (runs/<cell>.txt) adds checks that
-are skipped when a workflow has none.
+The workflow is the real one (Snakefile) at the smoke budget on an 8-run design, so the whole study
+-- design, cells, analysis checkpoint, validation cells, follow, figures, report -- runs through
+SLURM. The per-cell run-log checks (runs/<cell>.txt) belong to the tiny stand-in workflow in
+tests/data/slurm_workflow and are skipped for the real one.
 """
 
 from __future__ import annotations
@@ -42,22 +42,34 @@ PROFILE_SLURM = REPO / "profiles" / "slurm"
 PROFILE_LOCAL = REPO / "profiles" / "local"
 
 # ---- the workflow under test -------------------------------------------------------------------
-SNAKEFILE = REPO / "tests" / "data" / "slurm_workflow" / "Snakefile"
-WORKFLOW_ARGS: list[str] = []  # real smoke: ["--config", "preset=smoke", "--", "report"]
-CELLS = [f"c{i}" for i in range(1, 5)]
+# The real workflow at the smoke budget on an 8-run design (tests/data/slurm_study.yaml): 16 design
+# cells plus the validation cells, all through SLURM. configfile: is resolved against the working
+# directory, so the repo's config is named explicitly.
+SNAKEFILE = REPO / "Snakefile"
+WORKFLOW_ARGS: list[str] = ["--configfile", str(REPO / "config" / "design.yaml"),
+                            str(REPO / "tests" / "data" / "slurm_study.yaml"), "--", "report"]
+RES = "results/smoke"
 EXPECTED_OUTPUTS = [
-    "results/report.txt",
-    "results/cells.tsv",
-    *[f"results/cells/{c}/{f}" for c in CELLS for f in ("model.txt", "score.txt")],
+    f"{RES}/report.html",
+    f"{RES}/design/design.parquet",
+    f"{RES}/tables/cells.parquet",
+    f"{RES}/analysis/model.json",
+    f"{RES}/tables/validation.parquet",
+    f"{RES}/follow/follow.parquet",
+    f"{RES}/figures/figures.json",
 ]
-COMPARED_OUTPUTS = ["results/report.txt", "results/cells.tsv"]  # SLURM run == local run
+# SLURM run == local run: the same cells give the same tables (wall times excluded)
+COMPARED_OUTPUTS = [f"{RES}/tables/cells.parquet", f"{RES}/tables/validation_cells.parquet",
+                    f"{RES}/tables/paths.parquet", f"{RES}/analysis/model.json",
+                    f"{RES}/analysis/predictions.parquet", f"{RES}/tables/validation.parquet",
+                    f"{RES}/follow/follow.parquet"]
 TRAIN_RULE = "train_cell"  # the rule profiles/slurm groups ("cells") and the test cancels
 # ------------------------------------------------------------------------------------------------
 
 # Test speed only: the plugin waits 40 s before its first squeue and polls every 10 s (+10 s per
 # quiet poll). The profile stays as a real site wants it; these flags just poll sooner.
 FAST_POLL = ["--slurm-init-seconds-before-status-checks", "2", "--seconds-between-status-checks", "2"]
-RUN_TIMEOUT_S = 300
+RUN_TIMEOUT_S = 900
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1500)]  # includes a first-time apt install
 
@@ -163,8 +175,27 @@ def squeue_jobs(cluster: SlurmCluster) -> dict[str, dict]:
 
 
 def compare_outputs(a: Path, b: Path, files: list[str]) -> list[str]:
-    """Files that differ between two workdirs (byte for byte; the tiny workflow has no wall times)."""
-    return [f for f in files if read(a / f) != read(b / f) or not (a / f).exists()]
+    """Files whose content differs between two workdirs: tables compared cell by cell without their
+    wall-clock columns, JSON as data, anything else byte for byte."""
+    import json
+
+    import pandas as pd
+
+    differ = []
+    for f in files:
+        pa, pb = a / f, b / f
+        if not (pa.exists() and pb.exists()):
+            differ.append(f)
+        elif f.endswith(".parquet"):
+            ta, tb = (pd.read_parquet(p).drop(columns=["wall_seconds"], errors="ignore") for p in (pa, pb))
+            if not ta.equals(tb):
+                differ.append(f)
+        elif f.endswith(".json"):
+            if json.loads(pa.read_text()) != json.loads(pb.read_text()):
+                differ.append(f)
+        elif read(pa) != read(pb):
+            differ.append(f)
+    return differ
 
 
 def run_counts(workdir: Path) -> dict[str, list[str]]:

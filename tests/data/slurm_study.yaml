@@ -1,0 +1,6 @@
+# A small study for the SLURM test (tests/test_slurm.py): the smoke preset on Minitab's 8-run
+# 2^(7-4) design instead of the 32-run one, so a 2-CPU test cluster finishes it in minutes.
+preset: smoke
+design:
+  generators: minitab
+  runs: 8

@@ -1327,15 +1327,17 @@ def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
             "The trained agent follows a goal line that alternates between "
             f"y = {' and y = '.join(f'{v:g} m' for v in lanes)} "
             f"(dashed). Red points mark where a goal was set: A at the start and C, E, … to line 1, B, D, … to "
-            f"line 2 ({n_sw} switches, by position along x). The path weaves between the lines like a robot "
-            f"avoiding obstacles ({dur:.0f} s)."
-        )
+            f"line 2 ({n_sw} switches, by position along x, in {dur:.0f} s). "
+            + ("The path weaves between the lines like a robot avoiding obstacles." if n_sw >= 2 else
+               "The agent did not get far enough along x to weave between the lines.")
+        )  # fmt: skip
         title = f"Path following: alternating goal lines (thesis Fig. {fig_no})"
     else:
         caption = (
             f"A counter-clockwise sweeping turn split into {len(g)} straight goal segments (dashed, in order a, b, …); "
             f"the goal switched {n_sw} times when the body passed the end of its segment (points, coloured like the "
-            f"goal they switch to). Unlike the thesis, switching is by position along the path, not time ({dur:.0f} s)."
+            f"goal they switch to) in {dur:.0f} s. Unlike the thesis, switching is by position along the path, not "
+            "time." + ("" if n_sw else " The agent never reached the end of the first segment.")
         )
         title = f"Path following: a sweeping turn as goal segments (thesis Fig. {fig_no})"
     return Drawn(fig, title, caption)

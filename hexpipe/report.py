@@ -90,7 +90,7 @@ def pct(v: Any) -> str:
         f = float(v)
     except (TypeError, ValueError):
         return ""
-    return "n/a" if not math.isfinite(f) else f"{100 * f:.1f} %"
+    return "n/a" if not math.isfinite(f) else f"{100 * f:.1f} %".replace("-", "−")
 
 
 def table(
@@ -257,11 +257,15 @@ class Report:
             ra = row_all.iloc[0]
             better = s[s["mean"] > ra["mean"]]
             rank = int((s["best_mean"] > ra["best_mean"]).sum()) + 1
+            lesson = (
+                "As in the thesis, more observations is not better (its run 32 was beaten by 9 runs)."
+                if len(better)
+                else "Here it is the best run; in the thesis it was beaten by 9 runs with fewer observations."
+            )
             out.append(
-                f"Run {int(ra['run'])} with all seven groups ({full}) averages {fmt_num(ra['mean'])} over all "
-                f"replicants; {len(better)} of {len(s)} runs with fewer observations do better, and it ranks {rank} "
-                f"by the best-replicant mean. The thesis found the same lesson: more observations is not better "
-                f"(its run 32 was beaten by 9 runs)."
+                f"Run {int(ra['run'])} with all {len(r.factors)} groups ({full}) averages {fmt_num(ra['mean'])} over "
+                f"all replicants; {len(better)} of {len(s) - 1} runs with fewer observations do better, and it ranks "
+                f"{rank} of {len(s)} by the best-replicant mean. {lesson}"
             )
         best = s.sort_values("best_mean", ascending=False).iloc[0]
         out.append(
@@ -358,10 +362,15 @@ class Report:
         if su is not None:
             s = s.merge(su[["run", "successes", "n_paths"]], on="run", how="left")
             cols.update({"successes": "successful paths", "n_paths": "paths"})
+        dropped = sorted(set((s["n"] - s["best_n"]).astype(int))) if "best_n" in s else []
+        drop_text = (
+            f"dropping the {'/'.join(map(str, dropped))} worst of each run" if dropped and max(dropped) > 0
+            else "dropping none (too few replicants to trim)"
+        )  # fmt: skip
         body = [
-            f"<p>Final average reward per run over all its replicants and over the best ones after dropping the "
-            f"{int(r.model.get('trim_worst', 3))} worst (the thesis's “best 7 of 10”). Bold: runs whose mean beats the "
-            f"run with all seven observations ({len([b for b in bold if b])} runs; the thesis had 9).</p>",
+            f"<p>Final average reward per run over all its replicants and over the best ones after {drop_text} "
+            f"(the thesis dropped 3 of 10: “best 7”). Bold: runs whose mean beats the run with all seven "
+            f"observations ({len([b for b in bold if b])} runs; in the thesis 9).</p>",
             table(s, cols, bold=bold, text_cols=["observations"], caption="Run summary (thesis Table 17)"),
             self.figures(["fig31_reward_histogram", "fig32_main_effects"]),
             self.rest_of("experiment"),
@@ -536,8 +545,10 @@ class Report:
         terms, coef = m.get("terms", []), m.get("coefficients", {})
         if not terms:
             return ""
-        mx = max(abs(float(coef[t])) for t in terms)
-        nd = max(0, 4 - int(math.floor(math.log10(mx)))) if mx > 0 else 2
+        # decimals from the largest non-constant coefficient: 5 for thesis-like Y' values (0.18580 C), fewer
+        # for rewards, more when a large s makes every coefficient tiny
+        mx = max([abs(float(coef[t])) for t in terms if t != "1"] or [abs(float(coef[terms[0]]))])
+        nd = min(12, max(0, 4 - int(math.floor(math.log10(mx))))) if mx > 0 else 2
         lhs = "Y′" if r.scale is not None else "Ŷ"
         pieces = []
         for i, t in enumerate(terms):
@@ -804,66 +815,58 @@ class Report:
                 continue
         return None
 
-    def wall_times(self) -> str:
+    def _cell_walls(self) -> list[tuple[str, pd.DataFrame]]:
+        """(stage name, cells) for the design and validation cells that record wall_seconds; a validation
+        set that is also a design run reuses the design cells and is not counted twice."""
         r = self.res
-        bench = r.root / "benchmarks"
+        out = []
+        if "wall_seconds" in r.cells and len(r.cells):
+            out.append(("train (cell.json, design cells)", r.cells))
+        v = r.table("tables/validation_cells.parquet")
+        if v is not None and "wall_seconds" in v and len(v):
+            v = v[~v["observations"].isin(set(r.cells["observations"]))]
+            if len(v):
+                out.append(("train (cell.json, validation cells)", v))
+        return out
+
+    def _benchmarks(self) -> list[dict[str, Any]]:
+        """One row per Snakemake benchmark file: stage (its folder, or the file's stem), s, cpu, rss."""
+        bench = self.res.root / "benchmarks"
         rows = []
-        if bench.is_dir():
-            for p in sorted(bench.rglob("*.tsv")):
-                try:
-                    b = pd.read_csv(p, sep="\t")
-                except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError):
-                    continue
-                if "s" not in b or b.empty:
-                    continue
-                rel = p.relative_to(bench)
-                stage = rel.parts[0] if len(rel.parts) > 1 else p.stem
-                # the last line is the latest run; Snakemake writes "-" where it could not measure
-                last = {k: pd.to_numeric(b[k], errors="coerce").iloc[-1] if k in b else np.nan
-                        for k in ("s", "cpu_time", "max_rss")}  # fmt: skip
-                if not np.isfinite(last["s"]):
-                    continue
-                rows.append({"stage": stage, "s": float(last["s"]), "cpu": float(last["cpu_time"]),
-                             "rss": float(last["max_rss"])})  # fmt: skip
-        if rows:
-            df = pd.DataFrame(rows)
-            g = df.groupby("stage", sort=False).agg(
-                jobs=("s", "size"),
-                total=("s", "sum"),
-                mean=("s", "mean"),
-                max=("s", "max"),
-                cpu=("cpu", "sum"),
-                rss=("rss", "max"),
-            )
-            g = g.reset_index()
-            cols = {
-                "stage": "stage",
-                "jobs": "jobs",
-                "total": "wall total (s)",
-                "mean": "mean (s)",
-                "max": "max (s)",
-                "cpu": "CPU total (s)",
-                "rss": "max RSS (MB)",
-            }
-            return (
-                "<h3>Wall time per stage</h3><p>From Snakemake's benchmark files (<code>benchmarks/</code>); "
-                f"{fmt_num(g['total'].sum())} s of jobs in total.</p>"
-                + table(g, cols, text_cols=["stage"], caption="Per-stage wall times")
-            )
-        rows = []
-        for name, df in (
-            ("train (design cells)", r.cells),
-            ("train (validation cells)", r.table("tables/validation_cells.parquet")),
-        ):
-            if df is not None and "wall_seconds" in df and len(df):
-                w = df["wall_seconds"].astype(float)
-                rows.append({"stage": name, "jobs": len(w), "total": w.sum(), "mean": w.mean(), "max": w.max()})
+        for p in sorted(bench.rglob("*.tsv")) if bench.is_dir() else []:
+            try:
+                b = pd.read_csv(p, sep="\t")
+            except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError):
+                continue
+            if "s" not in b or b.empty:
+                continue
+            rel = p.relative_to(bench)
+            # the last line is the latest run; Snakemake writes "-" where it could not measure
+            last = {k: pd.to_numeric(b[k], errors="coerce").iloc[-1] if k in b else np.nan
+                    for k in ("s", "cpu_time", "max_rss")}  # fmt: skip
+            if np.isfinite(last["s"]):
+                rows.append({"stage": rel.parts[0] if len(rel.parts) > 1 else p.stem, "s": float(last["s"]),
+                             "cpu": float(last["cpu_time"]), "rss": float(last["max_rss"])})  # fmt: skip
+        return rows
+
+    def wall_times(self) -> str:
+        rows = self._benchmarks()
+        source = "Snakemake's benchmark files (<code>benchmarks/</code>)" if rows else "no Snakemake benchmark files"
+        if not any(x["stage"] == "train" for x in rows):
+            # no (or partial) benchmarks: training from the cells' own records
+            for name, df in self._cell_walls():
+                rows += [{"stage": name, "s": float(v), "cpu": np.nan, "rss": np.nan} for v in df["wall_seconds"]]
+            source += "; training wall times from the cells table"
         if not rows:
             return "<p>No wall-time records found.</p>"
-        cols = {"stage": "stage", "jobs": "cells", "total": "wall total (s)", "mean": "mean (s)", "max": "max (s)"}
+        g = pd.DataFrame(rows).groupby("stage", sort=False)
+        g = g.agg(jobs=("s", "size"), total=("s", "sum"), mean=("s", "mean"), max=("s", "max"),
+                  cpu=("cpu", lambda x: x.sum(min_count=1)), rss=("rss", "max")).reset_index()  # fmt: skip
+        cols = {"stage": "stage", "jobs": "jobs", "total": "wall total (s)", "mean": "mean (s)", "max": "max (s)",
+                "cpu": "CPU total (s)", "rss": "max RSS (MB)"}  # fmt: skip
         return (
-            "<h3>Wall time per stage</h3><p>No Snakemake benchmark files; training wall times from the cells "
-            "table.</p>" + table(pd.DataFrame(rows), cols, text_cols=["stage"])
+            f"<h3>Wall time per stage</h3><p>From {source}: {fmt_num(g['total'].sum())} s of jobs in total.</p>"
+            + table(g, cols, text_cols=["stage"], caption="Per-stage wall times")
         )
 
 

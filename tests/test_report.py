@@ -144,7 +144,7 @@ def test_report_content_comes_from_the_data(report):
     c_on = cells[cells["observations"].str.contains("C")]["final_average_reward"].mean()
     assert f"{c_on:,.1f}".replace("-", "−") in text
     assert "Largest main effect: <b>C</b>" in text
-    assert re.search(r"Run 32 with all seven groups \(ABCDEFG\) averages", text)
+    assert re.search(r"Run 32 with all 7 groups \(ABCDEFG\) averages", text)
 
 
 def test_report_provenance(report):
@@ -180,7 +180,7 @@ def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
     eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
     assert eq.startswith("Ŷ = ") and "ln(" not in eq
     assert "No validation table" in text
-    assert "training wall times from the cells table" in text
+    assert "no Snakemake benchmark files; training wall times from the cells table" in text
     model = json.loads((root / "analysis/model.json").read_text())
     assert all(f"<b>{o}</b>" in text for o in model["top_k"])
 

@@ -339,7 +339,8 @@ def bench_env(args):
 
 
 BENCH = {
-    "a": bench_a, "a16": lambda args: bench_a(args, "bfloat16"), "b": bench_b, "c": bench_c, "d": bench_bare, "env": bench_env,
+    "a": bench_a, "a16": lambda args: bench_a(args, "bfloat16"),
+    "b": bench_b, "c": bench_c, "d": bench_bare, "env": bench_env,
     "dfe": lambda args: bench_bare(args, {"foreach": True}),
     "dfu": lambda args: bench_bare(args, {"fused": True}),
     "h32": lambda args: bench_hexpipe_update(args, "float32"),

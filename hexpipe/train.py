@@ -432,7 +432,7 @@ class Checkpointer:
         from hexpipe.io import save_torch
 
         self.path.mkdir(parents=True, exist_ok=True)
-        for a, b, p in self.chunks():  # leftovers of a crash between a chunk and its state.pt
+        for _a, b, p in self.chunks():  # leftovers of a crash between a chunk and its state.pt
             if b > self.committed:
                 p.unlink(missing_ok=True)
         if stored > self.committed:
@@ -441,7 +441,7 @@ class Checkpointer:
             save_torch(rb.storage.get(idx).clone(), self.path / f"buffer-{start:012d}-{stored:012d}.pt")
         save_torch(dict(state, stored=stored), self.state_file)
         self.committed = stored
-        for a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten
+        for _a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten
             if b <= stored - capacity:
                 p.unlink(missing_ok=True)
 

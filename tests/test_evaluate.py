@@ -92,7 +92,7 @@ def test_evaluate_cell(cell):
     # the near-zero initial policy walks almost straight: ~6 m in 30 s; only the 0 m start is in the band
     success = per["success"].first()
     assert success[0.0] and not success[[-1.5, -1.0, -0.5, 0.5, 1.0, 1.5]].any()
-    for off, p in per:
+    for _off, p in per:
         assert p["success"].iloc[0] == path_success(p["t"], p["x"], p["y"], seconds=tp["seconds"],
                                                     success_x=tp["success_x"], success_band=tp["success_band"])
     # deterministic

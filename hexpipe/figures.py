@@ -760,6 +760,7 @@ def _common_limits(axes, n: int) -> None:
         r, c = divmod(i, ncols)
         if c > 0:
             ax.tick_params(labelleft=False)
+            ax.yaxis.get_offset_text().set_visible(False)
             ax.set_ylabel("")
         if i + ncols < n:  # a panel below this one is shown
             ax.tick_params(labelbottom=False)
@@ -1058,6 +1059,9 @@ def fig_interactions(res: Results) -> Drawn:
                     ax.text(0.5, 0.05, f"= {alias[0]}", transform=ax.transAxes, ha="center", fontsize=6, color="0.3")
             ax.set_xticks([-1, 1], ["off", "on"], fontsize=7)
             ax.tick_params(axis="y", labelsize=6)
+            ax.yaxis.get_offset_text().set_fontsize(6)
+            if i > 0:  # shared y: the offset (e.g. "1e-5 + 1.0009") only where the tick labels are
+                ax.yaxis.get_offset_text().set_visible(False)
             if i == 0:
                 ax.set_ylabel(f"{b}", fontsize=11, fontweight="bold", rotation=0, labelpad=12)
             if j == k - 1:

@@ -217,7 +217,7 @@ def chromium() -> Path:
         if os.geteuid() != 0 or shutil.which("apt-get") is None:
             pytest.skip("chromium is not installed and this user cannot apt-get install it")
         env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        for cmd in (["apt-get", "update"], ["apt-get", "install", "-y", "--no-install-recommends", "chromium"]):
+        for cmd in (["apt-get", "update"], ["apt-get", "install", "-y", "chromium"]):
             r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
             if r.returncode != 0:
                 pytest.skip(f"could not install chromium ({' '.join(cmd)}): {r.stderr.strip()[-300:]}")

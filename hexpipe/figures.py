@@ -132,7 +132,12 @@ class Results:
 
     @property
     def test_paths(self) -> dict[str, Any]:
-        return dict(self.cfg.get("test_paths", {}))
+        """``test_paths`` of the config, with the preset's ``test_seconds`` (if any) as the path length."""
+        tp = dict(self.cfg.get("test_paths", {}))
+        budget = self.cfg.get("presets", {}).get(self.cfg.get("preset"), {}) or {}
+        if budget.get("test_seconds") is not None:
+            tp["seconds"] = float(budget["test_seconds"])
+        return tp
 
     @property
     def scale(self) -> float | None:

@@ -156,6 +156,7 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
     cfg = load_config()
     cfg["preset"] = "smoke"
     cfg["analysis"] = dict(cfg["analysis"], trim_worst=1, trim_min_keep=2, bootstrap_reps=200, transform=transform)
+    cfg["presets"]["smoke"].pop("test_seconds", None)  # full-length (30 s) synthetic test paths
     io.write_text(yaml.safe_dump(cfg, sort_keys=True), root / "config.yaml")
     design = design_from_config(cfg["design"])
     table = design.table()
@@ -307,6 +308,16 @@ def test_captions_are_computed_from_the_data(results):
     inter = [t for t in model["terms"] if len(t) == 2]
     assert inter and all(t in manifest["fig46_interactions"]["caption"] for t in inter)
     assert "Figures 42–45" == manifest["residuals_reduced"]["thesis"]
+    assert "run for 30 s" in manifest["fig26_paths_best"]["caption"]
+
+
+def test_test_path_length_follows_the_preset(results):
+    from hexpipe.figures import Results
+
+    cfg = load_config(results / "config.yaml")
+    assert Results(results, cfg).test_paths["seconds"] == cfg["test_paths"]["seconds"]
+    cfg["presets"]["smoke"]["test_seconds"] = 5.0
+    assert Results(results, cfg).test_paths["seconds"] == 5.0
 
 
 def test_main_effects_table_matches_direct_computation(results):

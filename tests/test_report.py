@@ -220,7 +220,8 @@ def chromium() -> Path:
         for cmd in (["apt-get", "update"], ["apt-get", "install", "-y", "chromium"]):
             r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
             if r.returncode != 0:
-                pytest.skip(f"could not install chromium ({' '.join(cmd)}): {r.stderr.strip()[-300:]}")
+                # root with apt-get (CI): a failed install is a failure, not a silently skipped check
+                pytest.fail(f"could not install chromium ({' '.join(cmd)}): {r.stderr.strip()[-300:]}")
     return CHROMIUM
 
 

@@ -44,7 +44,7 @@ DAEMONS = ("munged", "slurmctld", "slurmd")
 CLIENTS = ("sbatch", "srun", "salloc", "squeue", "scancel", "sinfo", "scontrol", "sacct")
 #: Finished jobs stay visible to `squeue` this long; the executor's squeue status command relies on it
 #: (the plugin falls back to sacct when MinJobAge < 3 x its first status-check delay).
-MIN_JOB_AGE_S = 600
+MIN_JOB_AGE_S = 7200
 
 
 class SlurmStartError(RuntimeError):

@@ -112,3 +112,12 @@ def test_killed_run_resumes_without_retraining_finished_cells(smoke):
     # and the rerun really trained the rest
     logs = (work / "run2.log").read_text()
     assert "rule train_cell" in logs
+
+
+def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
+    work, _ = smoke
+    out = tmp_path / "snakemake-report.html"
+    r = snakemake(work, "--config", "preset=smoke", "--report", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    text = out.read_text(errors="replace")
+    assert out.stat().st_size > 100_000 and "report.html" in text and "model.json" in text

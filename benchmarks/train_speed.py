@@ -72,7 +72,7 @@ def dims(args):
 def bench_a(args, precision=None):
     """train_cell; steady-state rate from the per-episode clock after the warm-up episode."""
     ep_steps = args.episode_steps
-    hp = Hyperparameters(env_id=args.env, observations=args.observations, episodes=1 + args.steps // ep_steps,
+    hp = Hyperparameters(env_id=args.env, observations=args.observations, episodes=1 + -(-args.steps // ep_steps),
                          episode_seconds=ep_steps * args.dt, window=1, minibatch=args.minibatch,
                          warmup_steps=ep_steps, checkpoint_every=10**6, threads=1,
                          precision=precision or args.precision)
@@ -81,7 +81,7 @@ def bench_a(args, precision=None):
     import hexpipe.train as T
 
     saved = T.time
-    T.time = types.SimpleNamespace(perf_counter=CLOCK, strftime=time.strftime, gmtime=time.gmtime)
+    T.time = types.SimpleNamespace(perf_counter=CLOCK)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             res = train_cell(hp, Path(tmp) / "cell", quiet=True)
@@ -89,6 +89,7 @@ def bench_a(args, precision=None):
         T.time = saved
     ep = res.episodes
     steps = ep["steps"].iloc[1:].sum()
+    assert (ep["updates"].iloc[1:] == ep["steps"].iloc[1:]).all(), "timed steps without an update"
     return steps / (ep["wall_seconds"].iloc[-1] - ep["wall_seconds"].iloc[0])
 
 
@@ -161,12 +162,16 @@ def bench_c(args):
                 Clock.t0 = CLOCK()
             return True
 
+    import os
+
     noise = OrnsteinUhlenbeckActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim), theta=0.15, dt=0.025)
-    model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warm,
-                 batch_size=args.minibatch, tau=1e-3, gamma=0.99, train_freq=1, gradient_steps=1,
-                 action_noise=noise, policy_kwargs=dict(net_arch=dict(pi=[400, 300], qf=[400, 300])),
-                 device="cpu", seed=0, verbose=0)
-    model.learn(total_timesteps=warm + args.steps, callback=Clock())
+    with tempfile.TemporaryDirectory(prefix="sb3-bench-") as logdir:  # SB3 would leave /tmp/SB3-<date>
+        os.environ["SB3_LOGDIR"] = logdir
+        model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warm,
+                     batch_size=args.minibatch, tau=1e-3, gamma=0.99, train_freq=1, gradient_steps=1,
+                     action_noise=noise, policy_kwargs=dict(net_arch=dict(pi=[400, 300], qf=[400, 300])),
+                     device="cpu", seed=0, verbose=0)
+        model.learn(total_timesteps=warm + args.steps, callback=Clock())
     return args.steps / (CLOCK() - Clock.t0)
 
 
@@ -356,7 +361,8 @@ def main(argv=None) -> int:
     p.add_argument("--minibatch", type=int, default=250)
     p.add_argument("--steps", type=int, default=600, help="timed env steps per loop run (after warm-up)")
     p.add_argument("--updates", type=int, default=150, help="timed updates per update-only run")
-    p.add_argument("--episode-steps", type=int, default=200, help="episode length and warm-up, in steps")
+    p.add_argument("--episode-steps", type=int, default=250,
+                   help="episode length and warm-up, in steps (>= minibatch, so every timed step updates)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--lockstep", type=int, default=10, help="replicants trained in lockstep (variant lock)")
     p.add_argument("--precision", default="float32", help="precision of variant a")
@@ -372,8 +378,8 @@ def main(argv=None) -> int:
     e = make_gym(args, 5.0)
     args.dt = float(getattr(e.unwrapped, "control_dt", getattr(e.unwrapped, "dt", 0.025)))
     e.close()
-    if not args.env.startswith("hexpipe/"):
-        args.episode_steps = min(args.episode_steps, 200)
+    if args.episode_steps < args.minibatch:
+        p.error("--episode-steps must be >= --minibatch (hexpipe starts updating once the buffer holds a minibatch)")
     names = [n for n in args.only.split(",") if n]
     raw: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.repeats):

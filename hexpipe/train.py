@@ -10,7 +10,10 @@ exploration module (``OrnsteinUhlenbeckProcessModule``, reset at each episode st
 ``is_init`` flag that TorchRL's ``InitTracker`` would write). The environment is driven as a plain
 gymnasium env so that seeded resets and the per-step ``info`` reward terms stay simple.
 
-A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode), ``agent.pt`` (the final
+A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each
+``reward_*`` term of the env's ``info`` summed, steps, terminated, running_average, wall_seconds,
+env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the episode's updates) and
+actor_saturation (share of the deterministic actor's outputs beyond ±0.99)), ``agent.pt`` (the final
 actor, see :mod:`hexpipe.agent`) and, last, ``cell.json`` — a cell is complete exactly when
 ``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
 directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
@@ -41,6 +44,7 @@ from hexpipe import seeding
 HEXAPOD_ENV = "hexpipe/HexapodTrajectory-v0"
 CHECKPOINT_FORMAT = 1
 OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
+SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output (episodes.actor_saturation)
 RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
     "reference48": (1e-4, 1e-5, 1e-3, 2e-4),
     "thesis_text": (1e-3, 2e-4, 1e-4, 1e-5),
@@ -497,7 +501,7 @@ class CellResult:
 def _progress(hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float,
               stream=None) -> None:
     tag = f"[{seeding.dir_name(hp.observations)} r{hp.replicant}]"
-    eta_s = "--" if not math.isfinite(eta) else time.strftime("%H:%M:%S", time.gmtime(eta))
+    eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}"
     print(f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "
           f"return {ret:.1f}  avg({hp.window}) {avg:.1f}", file=stream or sys.stdout, flush=True)
 
@@ -589,7 +593,7 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                     "numpy": np_rng.bit_generator.state},
         }, rb, steps, hp.buffer_size)
 
-    def update(ep: int, t: int) -> None:
+    def update(ep: int, t: int) -> tuple[float, float]:
         batch = rb.sample()
         losses = loss(batch)
         total = losses["loss_value"] + losses["loss_actor"]
@@ -605,6 +609,7 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         critic_opt.step()
         actor_opt.step()
         target_updater.step()
+        return losses["loss_value"].item(), losses["loss_actor"].item()
 
     def check_finite(x, what: str, ep: int, t: int) -> None:
         if not np.all(np.isfinite(x)):
@@ -621,11 +626,14 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         check_finite(obs, "observation", ep, 0)
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
+        n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
         while True:
             # act: deterministic actor, then OU noise (its state lives in `explore`; is_init resets it)
-            obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1))
+            obs_t = torch.tensor(np.asarray(obs, dtype=np.float32).reshape(-1))  # a copy: envs may reuse buffers
             with torch.no_grad():
-                explore.set("action", actor(obs_t))
+                mu = actor(obs_t)
+                saturated += int((mu.abs() > SATURATED).sum())
+                explore.set("action", mu)
                 explore.set("is_init", IS_INIT if t == 0 else NOT_INIT)
                 exploration(explore)
             action = explore.get("action").clone()
@@ -651,7 +659,8 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
             }, batch_size=[]))
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
-                update(ep, t)
+                lc, la = update(ep, t)
+                n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
             obs = next_obs
             if terminated or truncated:
                 break
@@ -659,7 +668,10 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         wall = wall_before + (time.perf_counter() - t_start)
         rows.append({"episode": ep, "return": ret, **terms, "steps": t, "terminated": bool(terminated),
                      "running_average": float(np.mean(rets[-hp.window:])), "wall_seconds": wall,
-                     "env_steps": steps})
+                     "env_steps": steps, "updates": n_updates,
+                     "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
+                     "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
+                     "actor_saturation": saturated / (t * act_dim)})
         now = time.perf_counter()
         if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
             last_print = now

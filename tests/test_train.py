@@ -33,6 +33,7 @@ from hexpipe.train import (
 )
 
 ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.filterwarnings("ignore:No target network updater:UserWarning")
 TINY = dict(replicants=1, episodes=8, episode_seconds=2.0, window=3, minibatch=32, warmup_steps=64,
             update_every=1, checkpoint_every=2)
 
@@ -166,7 +167,9 @@ def test_outputs_and_determinism(tmp_path):
     assert_same_cell(tmp_path / "a", tmp_path / "b")
     ep = pd.read_parquet(tmp_path / "a" / "episodes.parquet")
     assert list(ep.columns) == ["episode", "return", "steps", "terminated", "running_average",
-                                "wall_seconds", "env_steps"]
+                                "wall_seconds", "env_steps", "updates", "critic_loss", "actor_loss",
+                                "actor_saturation"]
+    assert ep["updates"].sum() == 320 - 64 and ep["actor_saturation"].between(0, 1).all()
     assert ep["steps"].tolist() == [40] * 8 and ep["env_steps"].iloc[-1] == 320
     assert ep["running_average"].iloc[-1] == pytest.approx(ep["return"].iloc[-3:].mean())
     import json

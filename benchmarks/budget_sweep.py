@@ -56,6 +56,27 @@ def budget_table(curves: pd.DataFrame, budgets: list[int], window: int) -> pd.Da
     return pd.DataFrame(rows)
 
 
+def plot_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
+    """Running-average learning curves, one colour per set, one line per replicant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, (obs, g) in enumerate(curves.groupby("observations")):
+        for k, (_, r) in enumerate(g.groupby("replicant")):
+            ax.plot(r["episode"] + 1, r["running_average"], color=f"C{i}", lw=1.2,
+                    label=f"{obs or 'none'}" if k == 0 else None)
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("running average of the episode return")
+    ax.set_title(title)
+    ax.legend(title="observation set")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sets", default=",C,CE,BCDE,FG,ADFG", help="comma-separated sets ('' = none)")
@@ -70,7 +91,12 @@ def main() -> None:
                    help="override a hyperparameter (e.g. tau=0.005, actor_preact_penalty=1.0, minibatch=64)")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="results/budget_sweep")
+    p.add_argument("--plot-only", action="store_true", help="only redraw OUT/curves.png from OUT/curves.parquet")
     args = p.parse_args()
+    if args.plot_only:
+        out = Path(args.out)
+        plot_curves(pd.read_parquet(out / "curves.parquet"), out / "curves.png", f"budget sweep: {out.name}")
+        return
     sets = [s.strip() for s in args.sets.split(",")]
     overrides = dict(kv.split("=", 1) for kv in args.set)
     jobs = [{"obs": s, "rep": r, "episodes": args.episodes, "episode_seconds": args.episode_seconds,
@@ -86,6 +112,7 @@ def main() -> None:
     budgets = [int(b) for b in args.budgets.split(",")]
     table = budget_table(curves, budgets, args.window)
     table.to_parquet(out / "budgets.parquet", index=False)
+    plot_curves(curves, out / "curves.png", f"budget sweep: {out.name} {overrides or ''}")
     summary = table.groupby(["episodes", "observations"])["final_average_reward"].agg(["mean", "std", "count"])
     pd.set_option("display.width", 160)
     print(summary.unstack("observations").round(1).to_string())

@@ -264,11 +264,18 @@ def test_workflow_on_slurm(cluster, tmp_path):
         if cancel1:
             return
         for jid, log in slurm_job_logs(wd).items():
-            started = started_jobs(read(log))
-            if len(started) >= 2:
-                subprocess.run(["scancel", jid], env=env, check=True, timeout=30)
-                cancel1.update(job=jid, log=log, finished=started[0], victim=started[1], at=time.monotonic())
-                return
+            text = read(log)
+            started = started_jobs(text)
+            if len(started) < 2:
+                continue
+            # strike while the second cell is mid-training: its first checkpoint is written and its
+            # cell.json (written last) is not -- a smoke cell trains in seconds, so don't guess
+            meta = next((wd / f for f in outputs_of(text, started[1]) if f.endswith("cell.json")), None)
+            if meta is None or meta.exists() or not (meta.parent.parent / f"{meta.parent.name}.ckpt").is_dir():
+                continue
+            subprocess.run(["scancel", jid], env=env, check=True, timeout=30)
+            cancel1.update(job=jid, log=log, finished=started[0], victim=started[1], at=time.monotonic())
+            return
 
     run1 = Run(wd, PROFILE_SLURM, env, *FAST_POLL, "--retries", "0", name="run1")
     rc1 = run1.wait(watch=cancel_second_cell)
@@ -320,6 +327,12 @@ def test_workflow_on_slurm(cluster, tmp_path):
     check(not not_ok, f"snakemake --summary: outputs not up to date: {not_ok}", run2)
     touched = sorted(f for f, t in before.items() if (wd / f).stat().st_mtime_ns != t)
     check(not touched, f"run 2 rewrote outputs that run 1 had finished: {touched}", run2)
+    # the cell cancelled mid-training resumed from its own checkpoint instead of starting over
+    victim = dict(kv.strip().split("=", 1) for kv in cancel1["victim"].split(","))
+    if "obs" in victim:
+        train_log = read(wd / RES / "logs" / "train" / f"{victim['obs']}_rep{victim['rep']}.log")
+        check("from checkpoint" in train_log, f"cancelled cell {cancel1['victim']} did not resume from its "
+                                              f"checkpoint:\n{train_log[-2000:]}", run2)
 
     # retries: the cancelled job of run 2 was resubmitted as attempt 2 and did the work
     jobs = squeue_jobs(cluster)

@@ -72,6 +72,9 @@ def smoke(tmp_path_factory):
                 for d in (done.parent for done in cells.glob("*/rep*/paths.parquet"))
                 for f in (d / "cell.json", d / "agent.pt", d / "episodes.parquet")}
     assert finished, (work / "run1.log").read_text()[-3000:]
+    # a killed snakemake leaves its directory lock behind: --unlock, as the README says
+    u = subprocess.run(cmd[:-2] + ["--unlock"], env=ENV, capture_output=True, text=True)
+    assert u.returncode == 0, u.stderr[-3000:]
     r = subprocess.run(cmd[:-2] + ["--rerun-incomplete", "--", "report"], env=ENV, capture_output=True,
                        text=True)
     (work / "run2.log").write_text(r.stdout + r.stderr)

@@ -4,3 +4,6 @@ preset: smoke
 design:
   generators: minitab
   runs: 8
+presets:
+  smoke:
+    episodes: 10          # a few more episodes than smoke's 6, so a cell can be caught mid-training

@@ -112,7 +112,8 @@ def test_offset_penalty_and_observation_follow_the_goal_line():
     _, _, _, _, info = env.step(np.zeros(30))
     assert info["reward_offset"] == pytest.approx(-0.025 * 50 * abs(info["offset"]))
     # a goal line along +y through (2, 0): offset is measured in its frame
-    obs, info = env.reset(seed=0, options={"goal_point": (2.0, 0.0), "goal_direction": math.pi / 2, "start_offset": 0.3})
+    options = {"goal_point": (2.0, 0.0), "goal_direction": math.pi / 2, "start_offset": 0.3}
+    obs, info = env.reset(seed=0, options=options)
     assert info["x"] == pytest.approx(2.0 - 0.3) and info["y"] == pytest.approx(0.0, abs=1e-9)
     assert info["offset"] == pytest.approx(0.3) and info["heading"] == pytest.approx(0.0, abs=1e-9)
     quat = obs[env.observation_structure["body_tilt"]]

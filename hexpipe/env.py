@@ -311,9 +311,7 @@ class HexapodTrajectoryEnv(gym.Env):
         w, x, y, z = hc * w2 + hs * z2, hc * x2 + hs * y2, hc * y2 - hs * x2, hc * z2 - hs * w2
         if w < 0:
             w, x, y, z = -w, -x, -y, -z
-        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        heading = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        roll, pitch, heading = euler_zyx((w, x, y, z))
         self._pose = {
             "x": float(px), "y": float(py), "z": float(pz), "along": float(along), "offset": float(offset),
             "quat": (w, x, y, z), "roll": roll, "pitch": pitch, "heading": heading,
@@ -498,12 +496,11 @@ class HexapodTrajectoryEnv(gym.Env):
 
     def _info(self, vx: float, terms: dict[str, float]) -> dict[str, Any]:
         pose = self._pose
-        w, x, y, z = self.data.xquat[self._torso]
         info = {
             "x": pose["x"],
             "y": pose["y"],
             "z": pose["z"],
-            "yaw": math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+            "yaw": euler_zyx(self.data.xquat[self._torso])[2],
             "along": pose["along"],
             "offset": pose["offset"],
             "roll": pose["roll"],

@@ -16,6 +16,7 @@ no factor at all ("").
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -33,15 +34,18 @@ def _train(job: dict) -> pd.DataFrame:
     hp = hyperparameters_from_config(cfg, observations=job["obs"], replicant=job["rep"], preset_name=job["preset"])
     hp.episodes = job["episodes"]
     hp.episode_seconds = job["episode_seconds"]
-    hp.checkpoint_every = job["episodes"] + 1
+    hp.checkpoint_every = 10  # an interrupted sweep resumes its cells (rerun the same command)
     for k, v in job.get("overrides", {}).items():
-        setattr(hp, k, type(getattr(hp, k))(v))
+        field_type = float if getattr(hp, k) is None else type(getattr(hp, k))
+        setattr(hp, k, (v.lower() in ("1", "true", "yes")) if field_type is bool else field_type(v))
     out = Path(job["out"]) / (job["obs"] or "none") / f"rep{job['rep']}"
-    t = time.perf_counter()
-    res = train_cell(hp, out, quiet=True)
-    ep = res.episodes.copy()
+    done = out / "cell.json"
+    if done.exists() and json.loads(done.read_text())["hyperparameters"] == dataclasses.asdict(hp):
+        ep = pd.read_parquet(out / "episodes.parquet")  # finished by an earlier run of this sweep
+    else:
+        ep = train_cell(hp, out, quiet=True).episodes.copy()
     ep["observations"], ep["replicant"] = job["obs"], job["rep"]
-    ep["cell_wall_seconds"] = time.perf_counter() - t
+    ep["cell_wall_seconds"] = float(ep["wall_seconds"].iloc[-1])
     return ep
 
 

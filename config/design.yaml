@@ -4,6 +4,7 @@
 preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
 threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
+common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)
 
 design:
   factors:                # letter -> observation group (SPEC §4)
@@ -34,13 +35,13 @@ analysis:
 ddpg:                     # SPEC §5; identical for every preset
   rates: reference48      # reference48 (actor 1e-4, critic 1e-3) | thesis_text (swapped)
   gamma: 0.99
-  tau: 0.001
+  tau: 0.005              # (adopted) SPEC's 1e-3 saturated the actor at small budgets (docs/demo-results.md)
   buffer_size: 1000000
   ou_theta: 0.15
   ou_sigma: 0.1
-  ou_dt: 0.025            # OU time step = control sample time Ts (MATLAB's noise uses the agent's Ts)
+  ou_dt: null             # OU time step (s); null = the control sample time Ts (MATLAB's noise uses the agent's Ts)
   grad_clip: 1.0          # per parameter tensor, L2 norm (MATLAB's GradientThresholdMethod "l2norm")
-  actor_preact_penalty: 0.0
+  actor_preact_penalty: 1.0   # (adopted) w * mean(pre-tanh^2) on the actor loss; 0 = plain DDPG
   precision: float32      # float32 | bfloat16 (CPU autocast of the update's matmuls; docs/benchmarks.md)
 
 test_paths:               # SPEC §7 item 8
@@ -60,11 +61,12 @@ presets:                  # budgets only: the algorithm never changes between pr
     update_every: 1
     checkpoint_every: 2
     test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
-  demo:
-    replicants: 3
+  demo:                   # ~1 h on 2 cores (docs/demo-results.md)
+    replicants: 2
     episodes: 60
-    episode_seconds: 5.0
-    window: 15
+    episode_seconds: 15.0
+    control_dt: 0.1       # the agent acts every 0.1 s (thesis: 0.025): 4x fewer updates per simulated second
+    window: 20
     minibatch: 64
     warmup_steps: 1000
     update_every: 1

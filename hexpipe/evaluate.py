@@ -78,7 +78,8 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     if env_id.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401
 
-        env = gym.make(env_id, observations=meta.get("observations", ""), episode_seconds=seconds)
+        env = gym.make(env_id, observations=meta.get("observations", ""), episode_seconds=seconds,
+                       control_dt=float(meta.get("control_dt", 0.025)))  # act at the Ts it was trained at
     else:
         env = gym.make(env_id)
     n = int(np.prod(env.observation_space.shape))

@@ -455,7 +455,7 @@ def _rollout_filter_trace(ddpg: dict[str, Any], seconds: float = 3.0, seed: int 
     env.reset(seed=seed, options={"start_offset": 0.0})
     rng = np.random.default_rng(seed)
     theta, sigma = float(ddpg.get("ou_theta", 0.15)), float(ddpg.get("ou_sigma", 0.1))
-    dt = float(ddpg.get("ou_dt", env.control_dt))
+    dt = float(ddpg.get("ou_dt") or env.control_dt)
     a = np.zeros(30)
     rows = []
     while True:
@@ -538,15 +538,16 @@ def fig_start_offsets(res: Results | None, episodes: int = 1000) -> Drawn:
     from hexpipe import seeding
     from hexpipe.env import HexapodTrajectoryEnv
 
-    obs, rep, seed = "", 0, None
-    if res is not None and len(res.cells) and "seed" in res.cells:
+    obs, rep = "", 0
+    if res is not None and len(res.cells):
         row = res.cells.sort_values(["run", "replicant"]).iloc[0]
-        obs, rep, seed = row["observations"], int(row["replicant"]), int(row["seed"])
-    if seed is None:
-        base = int(res.cfg.get("base_seed", 0)) if res is not None else 0
-        seed = seeding.cell_seed(base, obs, rep)
+        obs, rep = row["observations"], int(row["replicant"])
+    cfg = res.cfg if res is not None else {}
+    base, common = int(cfg.get("base_seed", 0)), bool(cfg.get("common_starts", True))
     env = HexapodTrajectoryEnv(obs, episode_seconds=0.05)
-    offsets = np.array([env.reset(seed=seeding.env_reset_seed(seed, ep))[1]["offset"] for ep in range(episodes)])
+    offsets = np.array([
+        env.reset(seed=seeding.training_reset_seed(base, obs, rep, ep, common_starts=common))[1]["offset"]
+        for ep in range(episodes)])
     rng_half = env.start_offset_range
     env.close()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [2, 1]})

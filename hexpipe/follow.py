@@ -73,7 +73,8 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
 
     from hexpipe.env import HexapodTrajectoryEnv
 
-    env = HexapodTrajectoryEnv(meta.get("observations", ""), episode_seconds=seconds)
+    env = HexapodTrajectoryEnv(meta.get("observations", ""), episode_seconds=seconds,
+                               control_dt=float(meta.get("control_dt", 0.025)))  # the Ts it was trained at
     g0 = goals[0]
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:
         raise ValueError("the first goal line must run along +x through x = 0 (the start is the origin)")

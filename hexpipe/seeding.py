@@ -15,9 +15,18 @@ init      torch generator used only while building the networks (so the initial 
 noise     torch's global generator: Ornstein-Uhlenbeck exploration noise
 replay    the replay buffer's own torch generator: minibatch sampling
 env       environment resets: episode ``k`` is reset with ``stream_seed(seed, "env", k)``; the seed is
-          a pure function of (cell seed, episode), so resuming needs no environment RNG state
+          a pure function of (cell seed, episode), so resuming needs no environment RNG state.
+          With common starts (the default, ``common_starts: true``) the reset seed is instead
+          :func:`start_seed` ``(base_seed, replicant, k)``: replicant ``r`` of every observation set
+          trains on the same sequence of start offsets (common random numbers, below)
 numpy     numpy's ``Generator`` for anything else numpy-side in the trainer
 ========  ===================================================================================
+
+**Common random numbers.** The only randomness of the hexapod env is the start offset, and it alone
+explains almost all of an untrained cell's return (zero-action policy, 15-s episodes: correlation
+of return with |offset| −0.99999). Drawing the offsets per replicant rather than per cell makes every
+run of one replicant face the same starts, so the factor contrasts (each balanced within a replicant)
+cancel that noise instead of averaging it (docs/decisions.md, "Common starts").
 
 Changing a budget (e.g. warm-up steps) therefore leaves the initial networks and the start states of
 the episodes unchanged.
@@ -86,6 +95,25 @@ def stream_seed(seed: int, stream: str, *extra: int) -> int:
     return _seed_from(ss)
 
 
+_STARTS_KEY = 1 << 20  # spawn-key tag of the common-starts stream (cell seeds use (mask < 128, replicant))
+
+
+def start_seed(base_seed: int, replicant: int, episode: int) -> int:
+    """Reset seed of ``episode`` for replicant ``replicant`` of every set (common starts); 32-bit."""
+    if int(replicant) < 0 or int(base_seed) < 0 or int(episode) < 0:
+        raise ValueError("base seed, replicant and episode must be non-negative")
+    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=(_STARTS_KEY, int(replicant), int(episode)))
+    return _seed_from(ss) & 0xFFFFFFFF
+
+
 def env_reset_seed(seed: int, episode: int) -> int:
     """Seed passed to ``env.reset`` for ``episode`` (0-based); fits gymnasium's 32-bit range too."""
     return stream_seed(seed, "env", episode) & 0xFFFFFFFF
+
+
+def training_reset_seed(base_seed: int, observations: str, replicant: int, episode: int, *,
+                        common_starts: bool = True) -> int:
+    """The seed a training cell resets ``episode`` with: common starts, or the cell's own env stream."""
+    if common_starts:
+        return start_seed(base_seed, replicant, episode)
+    return env_reset_seed(cell_seed(base_seed, observations, replicant), episode)

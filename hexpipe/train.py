@@ -66,11 +66,15 @@ class Hyperparameters:
     """study-wide base seed; the cell seed is ``seeding.cell_seed(base_seed, observations, replicant)``"""
     preset: str = "custom"
     """name of the budget preset (recorded only)"""
+    common_starts: bool = True
+    """episode k of replicant r starts from the same offset in every observation set (seeding.start_seed)"""
     # --- budget (presets)
     episodes: int = 60
     """number of training episodes"""
     episode_seconds: float = 5.0
     """episode length in simulated seconds (steps = seconds / env dt)"""
+    control_dt: float = 0.025
+    """control sample time Ts of the hexapod env in seconds: the agent acts (and learns) once per Ts"""
     window: int = 15
     """running-average window in episodes; final average reward = mean return of the last ``window``"""
     minibatch: int = 64
@@ -94,8 +98,8 @@ class Hyperparameters:
     """Ornstein-Uhlenbeck mean-attraction constant"""
     ou_sigma: float = 0.1
     """Ornstein-Uhlenbeck noise scale (standard deviation per sqrt(second))"""
-    ou_dt: float = 0.025
-    """Ornstein-Uhlenbeck time step in seconds (the control sample time Ts, as MATLAB's noise uses)"""
+    ou_dt: float | None = None
+    """Ornstein-Uhlenbeck time step in seconds; None = the control sample time Ts (as MATLAB's noise uses)"""
     grad_clip: float = 1.0
     """gradient threshold: each parameter tensor's gradient is scaled to L2 norm <= this (MATLAB's l2norm)"""
     actor_preact_penalty: float = 0.0
@@ -147,6 +151,7 @@ def hyperparameters_from_config(
         observations=obs,
         replicant=int(replicant),
         base_seed=int(cfg["base_seed"]),
+        common_starts=bool(cfg.get("common_starts", True)),
         preset=budget["name"],
         **budget_keys,
         **ddpg,
@@ -351,7 +356,8 @@ def make_exploration(act_dim: int, hp: Hyperparameters):
 
     spec = Bounded(low=-torch.ones(act_dim), high=torch.ones(act_dim), shape=(act_dim,))
     return OrnsteinUhlenbeckProcessModule(spec=spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1,
-                                          theta=hp.ou_theta, sigma=hp.ou_sigma, dt=hp.ou_dt)
+                                          theta=hp.ou_theta, sigma=hp.ou_sigma,
+                                          dt=hp.ou_dt if hp.ou_dt is not None else hp.control_dt)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -365,7 +371,8 @@ def make_env(hp: Hyperparameters, **kwargs):
     if hp.env_id.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401  (registers the hexapod)
 
-        env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds, **kwargs)
+        env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds,
+                       control_dt=hp.control_dt, **kwargs)
     else:
         probe = gym.make(hp.env_id)
         dt = getattr(probe.unwrapped, "dt", None)
@@ -523,6 +530,7 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
 
     env = make_env(hp)
+
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(env.action_space.shape))
     low = env.action_space.low.astype(np.float64)
@@ -622,7 +630,8 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     for ep in range(start_episode, hp.episodes):
         if stop_after_episodes is not None and ep >= stop_after_episodes:
             return None
-        obs, _ = env.reset(seed=seeding.env_reset_seed(seed, ep))
+        obs, _ = env.reset(seed=seeding.training_reset_seed(hp.base_seed, hp.observations, hp.replicant, ep,
+                                                            common_starts=hp.common_starts))
         check_finite(obs, "observation", ep, 0)
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
@@ -729,7 +738,8 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     (out / "cell.json").unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
     write_parquet(result.episodes, out / "episodes.parquet")
     save_actor(actor, out / "agent.pt", observations=hp.observations, env_id=hp.env_id,
-               normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"])
+               normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"],
+               control_dt=hp.control_dt)
     write_json({
         "observations": hp.observations,
         "replicant": hp.replicant,

@@ -97,6 +97,25 @@ def test_cell_seed_is_stable_and_distinct():
     assert seeding.env_reset_seed(s, 0) != seeding.env_reset_seed(s, 1)
 
 
+def test_common_starts_share_offsets_across_sets_not_replicants():
+    from hexpipe.env import HexapodTrajectoryEnv
+
+    env = HexapodTrajectoryEnv("", episode_seconds=0.05)
+
+    def offsets(obs, rep, common):
+        return [env.reset(seed=seeding.training_reset_seed(1234, obs, rep, ep, common_starts=common))[1]["offset"]
+                for ep in range(5)]
+
+    assert offsets("", 0, True) == offsets("ABCDEFG", 0, True) == offsets("C", 0, True)
+    assert offsets("", 0, True) != offsets("", 1, True)
+    assert offsets("", 0, False) != offsets("C", 0, False)  # per-cell streams differ between sets
+    assert offsets("C", 0, False) == offsets("C", 0, False)
+    assert len(set(offsets("", 0, True))) == 5
+    assert seeding.start_seed(1234, 0, 0) != seeding.start_seed(1235, 0, 0)
+    with pytest.raises(ValueError):
+        seeding.start_seed(1234, -1, 0)
+
+
 @pytest.mark.parametrize("bad", ["AX", "BA", "AAB", "abc", "H"])
 def test_bad_observation_sets(bad):
     with pytest.raises(ValueError, match="observation set"):

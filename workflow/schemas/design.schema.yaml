@@ -7,6 +7,7 @@ properties:
   preset: {type: string}
   base_seed: {type: integer, minimum: 0}
   threads: {type: integer, minimum: 1}
+  common_starts: {type: boolean}
   design:
     type: object
     additionalProperties: false
@@ -49,7 +50,7 @@ properties:
       buffer_size: {type: integer, minimum: 1}
       ou_theta: {type: number, minimum: 0}
       ou_sigma: {type: number, minimum: 0}
-      ou_dt: {type: number, exclusiveMinimum: 0}
+      ou_dt: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}]}
       grad_clip: {type: number, exclusiveMinimum: 0}
       actor_preact_penalty: {type: number, minimum: 0}
       precision: {enum: [float32, bfloat16]}
@@ -78,3 +79,4 @@ properties:
         update_every: {type: integer, minimum: 1}
         checkpoint_every: {type: integer, minimum: 1}
         test_seconds: {type: number, exclusiveMinimum: 0}
+        control_dt: {type: number, exclusiveMinimum: 0}

@@ -60,6 +60,23 @@ def budget_table(curves: pd.DataFrame, budgets: list[int], window: int) -> pd.Da
     return pd.DataFrame(rows)
 
 
+def paired_differences(table: pd.DataFrame, reference: str = "") -> pd.DataFrame:
+    """Each set minus ``reference`` (default: no factor), paired by replicant — common starts make the
+    pairs share their start offsets. Mean, SD and paired t of the difference per budget."""
+    wide = table.pivot_table(index=["episodes", "replicant"], columns="observations", values="final_average_reward")
+    rows = []
+    for obs in wide.columns:
+        if obs == reference:
+            continue
+        d = (wide[obs] - wide[reference]).dropna().groupby("episodes")
+        for b, g in d:
+            sd = g.std(ddof=1) if len(g) > 1 else float("nan")
+            t = g.mean() / (sd / np.sqrt(len(g))) if sd > 0 else float("nan")
+            rows.append({"observations": obs, "episodes": b, "mean_difference": g.mean(), "sd": sd,
+                         "replicants": len(g), "paired_t": t})
+    return pd.DataFrame(rows)
+
+
 def plot_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
     """Running-average learning curves, one colour per set, one line per replicant."""
     import matplotlib
@@ -84,7 +101,8 @@ def plot_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sets", default=",C,CE,BCDE,FG,ADFG", help="comma-separated sets ('' = none)")
-    p.add_argument("--replicants", type=int, default=3)
+    p.add_argument("--replicants", type=int, default=3, help="replicants 0..N-1 of each set")
+    p.add_argument("--replicant-ids", default=None, help="comma-separated replicant numbers (overrides --replicants)")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--episode-seconds", type=float, default=5.0)
     p.add_argument("--window", type=int, default=15)
@@ -96,16 +114,26 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="results/budget_sweep")
     p.add_argument("--plot-only", action="store_true", help="only redraw OUT/curves.png from OUT/curves.parquet")
+    p.add_argument("--table-only", action="store_true",
+                   help="only recompute the budget table (and the paired differences) from OUT/curves.parquet "
+                        "with --window and --budgets")
     args = p.parse_args()
     if args.plot_only:
         out = Path(args.out)
         plot_curves(pd.read_parquet(out / "curves.parquet"), out / "curves.png", f"budget sweep: {out.name}")
         return
+    if args.table_only:
+        table = budget_table(pd.read_parquet(Path(args.out) / "curves.parquet"),
+                             [int(b) for b in args.budgets.split(",")], args.window)
+        pd.set_option("display.width", 160)
+        print(paired_differences(table).round(2).to_string())
+        return
     sets = [s.strip() for s in args.sets.split(",")]
     overrides = dict(kv.split("=", 1) for kv in args.set)
+    reps = [int(r) for r in args.replicant_ids.split(",")] if args.replicant_ids else list(range(args.replicants))
     jobs = [{"obs": s, "rep": r, "episodes": args.episodes, "episode_seconds": args.episode_seconds,
              "preset": args.preset, "config": args.config, "out": args.out, "overrides": overrides}
-            for r in range(args.replicants) for s in sets]
+            for r in reps for s in sets]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as pool:
         curves = pd.concat(list(pool.map(_train, jobs)), ignore_index=True)
@@ -120,6 +148,8 @@ def main() -> None:
     summary = table.groupby(["episodes", "observations"])["final_average_reward"].agg(["mean", "std", "count"])
     pd.set_option("display.width", 160)
     print(summary.unstack("observations").round(1).to_string())
+    if "" in sets:
+        print(paired_differences(table).round(2).to_string())
     steps = curves.groupby(["observations", "replicant"])["env_steps"].max()
     cell_wall = curves.groupby(["observations", "replicant"])["cell_wall_seconds"].first()
     info = {"wall_seconds": wall, "cells": len(jobs), "jobs": args.jobs, "overrides": overrides,

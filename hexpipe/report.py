@@ -765,9 +765,18 @@ class Report:
         r = self.res
         body = [
             f"<p>Preset <b>{esc(r.cfg.get('preset'))}</b>, base seed {esc(r.cfg.get('base_seed'))}; every cell's "
-            "seed is derived from (base seed, observation set, replicant).</p>"
+            "seed is derived from (base seed, observation set, replicant)"
+            + ("; the start offsets of replicant <i>r</i> are the same in every observation set (common starts)"
+               if r.cfg.get("common_starts", True) else "") + ".</p>"
         ]
         cell = self.cell_meta()
+        hp = (cell[1].get("hyperparameters") or {}) if cell is not None else {}
+        if hp:
+            body.append(
+                f"<p>Budget per cell: {esc(hp.get('episodes'))} episodes × {esc(hp.get('episode_seconds'))} s at a "
+                f"control step of {esc(hp.get('control_dt', 0.025))} s, minibatch {esc(hp.get('minibatch'))}, "
+                f"final average reward over the last {esc(hp.get('window'))} episodes; DDPG τ = {esc(hp.get('tau'))}, "
+                f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}.</p>")
         lib = {"python": platform.python_version()}
         for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):
             try:

@@ -158,6 +158,8 @@ def test_report_provenance(report):
     cfg = (root / "config.yaml").read_text()
     assert "base_seed: 1234" in cfg and "base_seed: 1234" in prov
     assert "Cell seeds" in prov
+    assert "60 episodes × 15.0 s at a control step of 0.1 s" in prov and "last 20 episodes" in prov
+    assert "common starts" in prov
 
 
 def test_report_without_transform_validation_or_benchmarks(tmp_path, report):

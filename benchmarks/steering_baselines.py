@@ -1,0 +1,72 @@
+"""Reference returns without learning: what the hexapod scores if it does not steer, and if it steers well.
+
+    .venv/bin/python benchmarks/steering_baselines.py --control-dt 0.025 0.1 0.2
+
+For each control step Ts, over the same 15-s training starts (``seeding.start_seed(base_seed, 0, k)``,
+the common-starts stream of replicant 0), the mean ± SD episode return of:
+
+- the zero action (the nominal gait);
+- a hand-written steering controller, u = clip(k_offset·Δy + k_yaw·yaw, −1, 1) applied as +u to the hip
+  amplitude k₀ of the left legs and −u to the right legs (all other parameters nominal);
+- the same with offset only (k_yaw = 0), and with the wrong sign.
+
+And, over ``--random-starts`` further starts, the correlation of the zero-action return with |start
+offset| (the start offset is the env's only randomness). docs/demo-results.md quotes the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from hexpipe import seeding
+from hexpipe.env import HexapodTrajectoryEnv
+
+CONTROLLERS = {  # name -> (k_offset, k_yaw)
+    "zero action": (0.0, 0.0),
+    "offset + yaw (1, 2)": (1.0, 2.0),
+    "offset + yaw (2, 4)": (2.0, 4.0),
+    "offset only (1, 0)": (1.0, 0.0),
+    "wrong sign (-1, -2)": (-1.0, -2.0),
+}
+
+
+def episode(env: HexapodTrajectoryEnv, seed: int, k_offset: float, k_yaw: float) -> tuple[float, float]:
+    """Return and |start offset| of one episode under the hand-written controller."""
+    _, info = env.reset(seed=seed)
+    start, ret = abs(info["offset"]), 0.0
+    while True:
+        u = float(np.clip(k_offset * info["offset"] + k_yaw * info["yaw"], -1.0, 1.0))
+        a = np.zeros(30, np.float32)
+        a[0:15:5], a[15:30:5] = u, -u  # k0 of legs LF LM LR, then RR RM RF
+        _, r, terminated, truncated, info = env.step(a)
+        ret += float(r)
+        if terminated or truncated:
+            return ret, start
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--control-dt", type=float, nargs="+", default=[0.025, 0.1])
+    p.add_argument("--starts", type=int, default=12)
+    p.add_argument("--random-starts", type=int, default=40)
+    p.add_argument("--base-seed", type=int, default=1234)
+    p.add_argument("--episode-seconds", type=float, default=15.0)
+    args = p.parse_args()
+    seeds = [seeding.start_seed(args.base_seed, 0, k) for k in range(args.starts)]
+    for dt in args.control_dt:
+        env = HexapodTrajectoryEnv("C", episode_seconds=args.episode_seconds, control_dt=dt)
+        for name, (ko, ky) in CONTROLLERS.items():
+            rets = np.array([episode(env, s, ko, ky)[0] for s in seeds])
+            print(f"Ts {dt:g} s  {name:22s} {rets.mean():7.0f} ± {rets.std(ddof=1):4.0f}  ({len(rets)} starts)")
+        env.close()
+    env = HexapodTrajectoryEnv("C", episode_seconds=args.episode_seconds)
+    more = [seeding.start_seed(args.base_seed, 0, args.starts + k) for k in range(args.random_starts)]
+    rets, offs = np.array([episode(env, s, 0.0, 0.0) for s in more]).T
+    print(f"zero action, {len(more)} other starts, Ts 0.025 s: {rets.mean():.0f} ± {rets.std(ddof=1):.0f}; "
+          f"correlation with |offset| {np.corrcoef(offs, rets)[0, 1]:.5f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -50,7 +50,7 @@ test_paths:               # SPEC §7 item 8
   success_x: 4.0
   success_band: 0.25
 
-presets:                  # budgets only: the algorithm never changes between presets
+presets:                  # budgets (and an optional control_dt): the DDPG algorithm never changes between presets
   smoke:
     replicants: 2
     episodes: 6

@@ -249,6 +249,7 @@ def test_workflow_on_slurm(cluster, tmp_path):
     env = cluster.env()
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
     env["HEXPIPE_SLURM_PARTITION"] = cluster.partition
+    env["HEXPIPE_CELLS_PER_JOB"] = "2"  # the scenario below cancels a job mid-way through its second cell
     env.pop("HEXPIPE_SLURM_ACCOUNT", None)
     wd = tmp_path / "slurm"
     wd.mkdir()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -41,6 +42,29 @@ def test_dry_run_of_the_thesis_preset_lists_320_training_cells(tmp_path):
             counts[parts[0]] = int(parts[1])
     assert counts["train_cell"] == 320 and counts["evaluate_cell"] == 320
     assert counts["design"] == 1 and counts["analyze"] == 1
+
+
+def _group_train_cells(tmp_path, cells_per_job: int) -> list[str]:
+    """Training cells in the SLURM profile's group jobs, as a dry run lists them (one entry per listing)."""
+    env = {**ENV, "HEXPIPE_CELLS_PER_JOB": str(cells_per_job)}
+    cmd = [str(BIN / "snakemake"), "-n", "-s", str(REPO / "Snakefile"), "-d", str(tmp_path),
+           "--profile", str(REPO / "profiles" / "slurm"), "--configfile", str(REPO / "config" / "design.yaml"),
+           str(REPO / "tests" / "data" / "slurm_study.yaml"), "--", "report"]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout)
+
+
+def test_slurm_profile_default_submits_every_cell_once(tmp_path):
+    cells = _group_train_cells(tmp_path, 1)
+    assert len(cells) == 16 and len(set(cells)) == 16  # 8 runs x 2 replicants, each in one group job
+
+
+@pytest.mark.xfail(strict=True, reason="Snakemake 9.27.1 re-merges group-components around the checkpoint "
+                   "and lists some cells in two group jobs (docs/cluster.md, known problem)")
+def test_slurm_profile_with_two_cells_per_job_submits_every_cell_once(tmp_path):
+    cells = _group_train_cells(tmp_path, 2)
+    assert len(set(cells)) == 16 and len(cells) == 16
 
 
 def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):

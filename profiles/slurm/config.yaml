@@ -3,13 +3,13 @@ __use_yte__: true
 # Site settings come from the environment, so this file is used unchanged (docs/cluster.md):
 #   HEXPIPE_SLURM_PARTITION  partition for every job (unset: the cluster's default partition)
 #   HEXPIPE_SLURM_ACCOUNT    account to charge        (unset: submit without -A)
-#   HEXPIPE_CELLS_PER_JOB    training cells per SLURM job, run one after another (default 2)
+#   HEXPIPE_CELLS_PER_JOB    training cells per SLURM job, run one after another (default 1; >1 see docs/cluster.md)
 # The test suite runs this exact file on a throwaway one-node cluster (tests/test_slurm.py).
 __definitions__:
   - import os
   - partition = os.environ.get("HEXPIPE_SLURM_PARTITION", "").strip()
   - account = os.environ.get("HEXPIPE_SLURM_ACCOUNT", "").strip()
-  - cells_per_job = int(os.environ.get("HEXPIPE_CELLS_PER_JOB", "2"))
+  - cells_per_job = int(os.environ.get("HEXPIPE_CELLS_PER_JOB", "1"))   # >1: see docs/cluster.md, known problem
 
 executor: slurm
 jobs: 100                     # at most this many SLURM jobs queued or running at once

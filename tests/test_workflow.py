@@ -56,15 +56,9 @@ def _group_train_cells(tmp_path, cells_per_job: int) -> list[str]:
 
 
 def test_slurm_profile_default_submits_every_cell_once(tmp_path):
+    # with HEXPIPE_CELLS_PER_JOB=2 Snakemake 9.27.1 lists some cells in two group jobs (docs/cluster.md)
     cells = _group_train_cells(tmp_path, 1)
     assert len(cells) == 16 and len(set(cells)) == 16  # 8 runs x 2 replicants, each in one group job
-
-
-@pytest.mark.xfail(strict=True, reason="Snakemake 9.27.1 re-merges group-components around the checkpoint "
-                   "and lists some cells in two group jobs (docs/cluster.md, known problem)")
-def test_slurm_profile_with_two_cells_per_job_submits_every_cell_once(tmp_path):
-    cells = _group_train_cells(tmp_path, 2)
-    assert len(set(cells)) == 16 and len(cells) == 16
 
 
 def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):

@@ -113,6 +113,15 @@ def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
     return actor, meta
 
 
+def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
+    """Hexapod env arguments that reproduce what the agent was trained on: its observation set, and its
+    control step Ts where the agent file records one (older files: the env's default)."""
+    kw: dict[str, Any] = {"observations": meta.get("observations", "")}
+    if "control_dt" in meta:
+        kw["control_dt"] = float(meta["control_dt"])
+    return kw
+
+
 @torch.no_grad()
 def act(actor: Actor, obs) -> "torch.Tensor":
     """Deterministic action in [-1, 1] for one observation (array-like) — the evaluation policy."""

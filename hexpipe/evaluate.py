@@ -68,7 +68,7 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     import pandas as pd
     import torch
 
-    from hexpipe.agent import load_actor
+    from hexpipe.agent import env_kwargs, load_actor
 
     torch.set_num_threads(1)
     cell = Path(cell)
@@ -78,8 +78,7 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     if env_id.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401
 
-        env = gym.make(env_id, observations=meta.get("observations", ""), episode_seconds=seconds,
-                       control_dt=float(meta.get("control_dt", 0.025)))  # act at the Ts it was trained at
+        env = gym.make(env_id, episode_seconds=seconds, **env_kwargs(meta))
     else:
         env = gym.make(env_id)
     n = int(np.prod(env.observation_space.shape))

@@ -71,10 +71,10 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     """Run the actor deterministically along ``goals``; return the path and the goals with switch points."""
     import torch
 
+    from hexpipe.agent import env_kwargs
     from hexpipe.env import HexapodTrajectoryEnv
 
-    env = HexapodTrajectoryEnv(meta.get("observations", ""), episode_seconds=seconds,
-                               control_dt=float(meta.get("control_dt", 0.025)))  # the Ts it was trained at
+    env = HexapodTrajectoryEnv(episode_seconds=seconds, **env_kwargs(meta))
     g0 = goals[0]
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:
         raise ValueError("the first goal line must run along +x through x = 0 (the start is the origin)")

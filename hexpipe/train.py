@@ -530,7 +530,6 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
 
     env = make_env(hp)
-
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(env.action_space.shape))
     low = env.action_space.low.astype(np.float64)

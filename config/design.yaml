@@ -37,11 +37,13 @@ ddpg:                     # SPEC §5; identical for every preset
   gamma: 0.99
   tau: 0.005              # (adopted) SPEC's 1e-3 saturated the actor at small budgets (docs/demo-results.md)
   buffer_size: 1000000
-  ou_theta: 0.15
-  ou_sigma: 0.1
+  ou_theta: 1.0           # (adopted) 1/s: noise correlation time 1 s ([48]: 0.15, i.e. 6.7 s = a whole episode)
+  ou_sigma: 0.25          # (adopted) stationary std sigma/sqrt(2 theta) = 0.18, as [48]'s 0.1/sqrt(0.3)
   ou_dt: null             # OU time step (s); null = the control sample time Ts (MATLAB's noise uses the agent's Ts)
   grad_clip: 1.0          # per parameter tensor, L2 norm (MATLAB's GradientThresholdMethod "l2norm")
   actor_preact_penalty: 1.0   # (adopted) w * mean(pre-tanh^2) on the actor loss; 0 = plain DDPG
+  reward_scale: 0.01      # (adopted) the critic learns Q in units of 0.01 reward (Q ~ 5, not 500); returns unscaled
+  critic_only_updates: 0  # gradient steps on the critic alone before the actor starts (measured: no help)
   precision: float32      # float32 | bfloat16 (CPU autocast of the update's matmuls; docs/benchmarks.md)
 
 test_paths:               # SPEC §7 item 8

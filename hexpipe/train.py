@@ -104,6 +104,11 @@ class Hyperparameters:
     """gradient threshold: each parameter tensor's gradient is scaled to L2 norm <= this (MATLAB's l2norm)"""
     actor_preact_penalty: float = 0.0
     """weight of mean(pre-tanh actor output ** 2) added to the actor loss (0 = plain DDPG)"""
+    reward_scale: float = 1.0
+    """rewards are multiplied by this before they are stored (the critic learns Q in these units; returns
+    are reported unscaled; the optimal policy does not change)"""
+    critic_only_updates: int = 0
+    """gradient steps that train the critic alone before the actor starts learning (0 = from the first)"""
     precision: str = "float32"
     """matmul precision of the update: float32, or bfloat16 (CPU autocast; weights and Adam stay float32)"""
     threads: int = 1
@@ -172,6 +177,10 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
     for name in ("episodes", "window", "minibatch", "update_every", "checkpoint_every", "buffer_size"):
         if getattr(hp, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(hp, name)}")
+    if not hp.reward_scale > 0:
+        raise ValueError(f"ddpg.reward_scale must be > 0, got {hp.reward_scale}")
+    if hp.critic_only_updates < 0:
+        raise ValueError(f"ddpg.critic_only_updates must be >= 0, got {hp.critic_only_updates}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -600,10 +609,10 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                     "numpy": np_rng.bit_generator.state},
         }, rb, steps, hp.buffer_size)
 
-    def update(ep: int, t: int) -> tuple[float, float]:
+    def update(ep: int, t: int, train_actor: bool) -> tuple[float, float]:
         batch = rb.sample()
         losses = loss(batch)
-        total = losses["loss_value"] + losses["loss_actor"]
+        total = losses["loss_value"] + losses["loss_actor"] if train_actor else losses["loss_value"]
         if not torch.isfinite(total):
             raise NonFiniteError(
                 f"non-finite loss at episode {ep} step {t} (env step {steps}): critic "
@@ -612,9 +621,10 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         critic_opt.zero_grad(set_to_none=True)
         total.backward()  # both losses back-propagated before either optimizer steps
         clip_per_parameter_(critic_params, hp.grad_clip)
-        clip_per_parameter_(actor_params, hp.grad_clip)
         critic_opt.step()
-        actor_opt.step()
+        if train_actor:
+            clip_per_parameter_(actor_params, hp.grad_clip)
+            actor_opt.step()
         target_updater.step()
         return losses["loss_value"].item(), losses["loss_actor"].item()
 
@@ -624,6 +634,7 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
 
     t_start = time.perf_counter()
     steps_at_start = steps
+    updates_done = sum(int(r["updates"]) for r in rows)  # gradient steps so far (restored with the rows)
     last_print = -math.inf
     scale = (high - low) / 2.0
     for ep in range(start_episode, hp.episodes):
@@ -661,13 +672,14 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                 "observation": obs_t,
                 "action": action,
                 "next": {"observation": torch.as_tensor(np.asarray(next_obs, dtype=np.float32).reshape(-1)),
-                         "reward": torch.tensor([float(reward)], dtype=torch.float32),
+                         "reward": torch.tensor([float(reward) * hp.reward_scale], dtype=torch.float32),
                          "terminated": torch.tensor([bool(terminated)]),
                          "done": torch.tensor([bool(terminated or truncated)])},
             }, batch_size=[]))
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
-                lc, la = update(ep, t)
+                lc, la = update(ep, t, train_actor=updates_done >= hp.critic_only_updates)
+                updates_done += 1
                 n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
             obs = next_obs
             if terminated or truncated:

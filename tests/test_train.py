@@ -337,3 +337,35 @@ def test_bfloat16_update_stays_close_to_float32():
     for k in ("loss_value", "loss_actor"):
         assert out["bfloat16"][k].dtype == torch.float32
         assert out["bfloat16"][k].item() == pytest.approx(out["float32"][k].item(), rel=0.05, abs=1e-3)
+
+
+def test_critic_only_updates_hold_the_actor_then_release_it(tmp_path):
+    """The actor keeps its initial weights through the critic-only updates, learns after them, and a
+    resume inside the critic-only phase continues the count."""
+    from hexpipe.agent import Actor
+
+    torch.manual_seed(seeding.stream_seed(seeding.cell_seed(1234, "", 0), "init"))
+    initial = Actor(3, 1).state_dict()
+    train_cell(tiny_hp(critic_only_updates=10**6), tmp_path / "held", quiet=True)
+    held = actor_state(tmp_path / "held")
+    assert all(torch.equal(held[k], initial[k]) for k in initial)
+    # 256 updates in all: 100 critic-only, then the actor moves
+    hp = tiny_hp(critic_only_updates=100)
+    train_cell(hp, tmp_path / "ref", quiet=True)
+    assert not all(torch.equal(actor_state(tmp_path / "ref")[k], initial[k]) for k in initial)
+    assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=2) is None  # 16 updates done
+    train_cell(hp, tmp_path / "cut", quiet=True)
+    assert_same_cell(tmp_path / "ref", tmp_path / "cut")
+
+
+def test_reward_scale_scales_the_critic_not_the_returns(tmp_path):
+    """With the actor held, the trajectories are the same; the critic sees rewards x 0.01 (its early
+    loss, ~ mean(r^2) while Q is near zero, falls ~1e4-fold); returns stay in env units."""
+    train_cell(tiny_hp(critic_only_updates=10**6), tmp_path / "plain", quiet=True)
+    train_cell(tiny_hp(critic_only_updates=10**6, reward_scale=0.01), tmp_path / "scaled", quiet=True)
+    a, b = (pd.read_parquet(tmp_path / n / "episodes.parquet") for n in ("plain", "scaled"))
+    assert a["return"].tolist() == b["return"].tolist()
+    ratio = b["critic_loss"].iloc[1] / a["critic_loss"].iloc[1]
+    assert 1e-5 < ratio < 1e-3, ratio
+    with pytest.raises(ValueError, match="reward_scale"):
+        train_cell(tiny_hp(reward_scale=0.0), tmp_path / "bad", quiet=True)

@@ -53,6 +53,8 @@ properties:
       ou_dt: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}]}
       grad_clip: {type: number, exclusiveMinimum: 0}
       actor_preact_penalty: {type: number, minimum: 0}
+      reward_scale: {type: number, exclusiveMinimum: 0}
+      critic_only_updates: {type: integer, minimum: 0}
       precision: {enum: [float32, bfloat16]}
   test_paths:
     type: object

@@ -12,6 +12,14 @@ the common-starts stream of replicant 0), the mean ± SD episode return of:
 
 And, over ``--random-starts`` further starts, the correlation of the zero-action return with |start
 offset| (the start offset is the env's only randomness). docs/demo-results.md quotes the output.
+
+``--noise-floor`` instead scores the zero action plus Ornstein-Uhlenbeck exploration noise (what an
+untrained actor earns in a training episode) on the training starts of episodes ``--episodes A:B`` of
+replicants 0..``--replicants``−1, for each ``--ou THETA,SIGMA`` pair, over ``--noise-seeds`` noise
+streams (the noise follows TorchRL's OU process: x ← x + θ(0 − x)·Ts + σ·√Ts·N(0, 1), x = 0 at reset):
+
+    .venv/bin/python benchmarks/steering_baselines.py --noise-floor --control-dt 0.1 \
+        --ou 0.15,0.1 --ou 1.0,0.25 --episodes 40:60 --replicants 4
 """
 
 from __future__ import annotations
@@ -46,6 +54,41 @@ def episode(env: HexapodTrajectoryEnv, seed: int, k_offset: float, k_yaw: float)
             return ret, start
 
 
+def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, theta: float, sigma: float,
+                       rng: np.random.Generator) -> float:
+    """Return of one episode of the zero action plus OU noise (clipped to the action box)."""
+    env.reset(seed=seed)
+    dt, x, ret = env.control_dt, np.zeros(30), 0.0
+    while True:
+        x = x - theta * x * dt + sigma * np.sqrt(dt) * rng.standard_normal(30)
+        _, r, terminated, truncated, _ = env.step(np.clip(x, -1.0, 1.0).astype(np.float32))
+        ret += float(r)
+        if terminated or truncated:
+            return ret
+
+
+def noise_floor(args: argparse.Namespace) -> None:
+    first, last = (int(v) for v in args.episodes.split(":"))
+    for dt in args.control_dt:
+        env = HexapodTrajectoryEnv("", episode_seconds=args.episode_seconds, control_dt=dt)
+        seeds = [seeding.start_seed(args.base_seed, r, k) for r in range(args.replicants) for k in range(first, last)]
+        zero = np.mean([episode(env, s, 0.0, 0.0)[0] for s in seeds])
+        print(f"Ts {dt:g} s  zero action, deterministic: {zero:.0f} (episodes {first + 1}-{last} of "
+              f"replicants 0-{args.replicants - 1})")
+        for pair in args.ou:
+            theta, sigma = (float(v) for v in pair.split(","))
+            means = []
+            for n in range(args.noise_seeds):
+                rng = np.random.default_rng([args.base_seed, n])
+                per_rep = [np.mean([noisy_zero_episode(env, seeding.start_seed(args.base_seed, r, k), theta, sigma, rng)
+                                    for k in range(first, last)]) for r in range(args.replicants)]
+                means.append(per_rep)
+            means = np.array(means)  # noise stream x replicant: the window mean of each
+            print(f"Ts {dt:g} s  zero action + OU(theta {theta:g}, sigma {sigma:g}): {means.mean():.0f}; SD of a "
+                  f"{last - first}-episode mean over noise streams {means.std(axis=0, ddof=1).mean():.0f}")
+        env.close()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--control-dt", type=float, nargs="+", default=[0.025, 0.1])
@@ -53,7 +96,16 @@ def main() -> None:
     p.add_argument("--random-starts", type=int, default=40)
     p.add_argument("--base-seed", type=int, default=1234)
     p.add_argument("--episode-seconds", type=float, default=15.0)
+    p.add_argument("--noise-floor", action="store_true", help="score the zero action plus OU noise instead")
+    p.add_argument("--ou", action="append", default=None, metavar="THETA,SIGMA")
+    p.add_argument("--episodes", default="40:60", help="training episodes A:B (0-based, end exclusive)")
+    p.add_argument("--replicants", type=int, default=4)
+    p.add_argument("--noise-seeds", type=int, default=3)
     args = p.parse_args()
+    if args.noise_floor:
+        args.ou = args.ou or ["0.15,0.1", "1.0,0.25"]
+        noise_floor(args)
+        return
     seeds = [seeding.start_seed(args.base_seed, 0, k) for k in range(args.starts)]
     for dt in args.control_dt:
         env = HexapodTrajectoryEnv("C", episode_seconds=args.episode_seconds, control_dt=dt)

@@ -776,7 +776,8 @@ class Report:
                 f"<p>Budget per cell: {esc(hp.get('episodes'))} episodes × {esc(hp.get('episode_seconds'))} s at a "
                 f"control step of {esc(hp.get('control_dt', 0.025))} s, minibatch {esc(hp.get('minibatch'))}, "
                 f"final average reward over the last {esc(hp.get('window'))} episodes; DDPG τ = {esc(hp.get('tau'))}, "
-                f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, reward scale {esc(hp.get('reward_scale', 1.0))}, "
+                f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, "
+                f"reward scale {esc(hp.get('reward_scale', 1.0))}, "
                 f"OU θ = {esc(hp.get('ou_theta'))} /s, σ = {esc(hp.get('ou_sigma'))}.</p>")
         lib = {"python": platform.python_version()}
         for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):

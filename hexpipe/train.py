@@ -3,8 +3,9 @@
     hexpipe train --observations ABCD --replicant 3 --preset demo --out results/cells/ABCD/r3
 
 The loop (:func:`train_cell`) reads top to bottom: act (actor + Ornstein-Uhlenbeck noise), step the
-environment, store the transition in a TorchRL replay buffer, update (both DDPG losses back-propagated
-before either optimizer steps), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
+environment, store the transition (reward × ``reward_scale``) in a TorchRL replay buffer, update (both
+DDPG losses back-propagated before either optimizer steps; the critic alone for the first
+``critic_only_updates``), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
 a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``), the replay buffer and the
 exploration module (``OrnsteinUhlenbeckProcessModule``, reset at each episode start through the
 ``is_init`` flag that TorchRL's ``InitTracker`` would write). The environment is driven as a plain
@@ -12,7 +13,8 @@ gymnasium env so that seeded resets and the per-step ``info`` reward terms stay 
 
 A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each
 ``reward_*`` term of the env's ``info`` summed, steps, terminated, running_average, wall_seconds,
-env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the episode's updates) and
+env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the episode's updates, in
+reward-scale units) and
 actor_saturation (share of the deterministic actor's outputs beyond ±0.99)), ``agent.pt`` (the final
 actor, see :mod:`hexpipe.agent`) and, last, ``cell.json`` — a cell is complete exactly when
 ``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling

@@ -16,7 +16,7 @@ offset| (the start offset is the env's only randomness). docs/demo-results.md qu
 ``--noise-floor`` instead scores the zero action plus Ornstein-Uhlenbeck exploration noise (what an
 untrained actor earns in a training episode) on the training starts of episodes ``--episodes A:B`` of
 replicants 0..``--replicants``−1, for each ``--ou THETA,SIGMA`` pair, over ``--noise-seeds`` noise
-streams (the noise follows TorchRL's OU process: x ← x + θ(0 − x)·Ts + σ·√Ts·N(0, 1), x = 0 at reset):
+streams (the trainer's own noise module, ``hexpipe.train.make_exploration``, reset at each episode start):
 
     .venv/bin/python benchmarks/steering_baselines.py --noise-floor --control-dt 0.1 \
         --ou 0.15,0.1 --ou 1.0,0.25 --episodes 40:60 --replicants 4
@@ -54,36 +54,45 @@ def episode(env: HexapodTrajectoryEnv, seed: int, k_offset: float, k_yaw: float)
             return ret, start
 
 
-def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, theta: float, sigma: float,
-                       rng: np.random.Generator) -> float:
-    """Return of one episode of the zero action plus OU noise (clipped to the action box)."""
+def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, exploration, explore) -> float:
+    """Return of one episode of the zero action plus the trainer's OU noise module (``train.make_exploration``)."""
+    import torch
+
     env.reset(seed=seed)
-    dt, x, ret = env.control_dt, np.zeros(30), 0.0
+    ret, first = 0.0, True
     while True:
-        x = x - theta * x * dt + sigma * np.sqrt(dt) * rng.standard_normal(30)
-        _, r, terminated, truncated, _ = env.step(np.clip(x, -1.0, 1.0).astype(np.float32))
+        explore.set("action", torch.zeros(30))
+        explore.set("is_init", torch.tensor([first]))  # resets the OU state at the episode start, as in training
+        first = False
+        _, r, terminated, truncated, _ = env.step(exploration(explore).get("action").numpy())
         ret += float(r)
         if terminated or truncated:
             return ret
 
 
 def noise_floor(args: argparse.Namespace) -> None:
+    import torch
+    from tensordict import TensorDict
+
+    from hexpipe.train import Hyperparameters, make_exploration
+
     first, last = (int(v) for v in args.episodes.split(":"))
+    starts = [[seeding.start_seed(args.base_seed, r, k) for k in range(first, last)] for r in range(args.replicants)]
     for dt in args.control_dt:
         env = HexapodTrajectoryEnv("", episode_seconds=args.episode_seconds, control_dt=dt)
-        seeds = [seeding.start_seed(args.base_seed, r, k) for r in range(args.replicants) for k in range(first, last)]
-        zero = np.mean([episode(env, s, 0.0, 0.0)[0] for s in seeds])
+        zero = np.mean([episode(env, s, 0.0, 0.0)[0] for rep in starts for s in rep])
         print(f"Ts {dt:g} s  zero action, deterministic: {zero:.0f} (episodes {first + 1}-{last} of "
               f"replicants 0-{args.replicants - 1})")
         for pair in args.ou:
             theta, sigma = (float(v) for v in pair.split(","))
-            means = []
+            means = []  # noise stream x replicant: the window mean of each
             for n in range(args.noise_seeds):
-                rng = np.random.default_rng([args.base_seed, n])
-                per_rep = [np.mean([noisy_zero_episode(env, seeding.start_seed(args.base_seed, r, k), theta, sigma, rng)
-                                    for k in range(first, last)]) for r in range(args.replicants)]
-                means.append(per_rep)
-            means = np.array(means)  # noise stream x replicant: the window mean of each
+                torch.manual_seed(args.base_seed + n)
+                exploration = make_exploration(30, Hyperparameters(control_dt=dt, ou_theta=theta, ou_sigma=sigma))
+                explore = TensorDict({"action": torch.zeros(30), "is_init": torch.ones(1, dtype=torch.bool)}, [])
+                means.append([np.mean([noisy_zero_episode(env, s, exploration, explore) for s in rep])
+                              for rep in starts])
+            means = np.array(means)
             print(f"Ts {dt:g} s  zero action + OU(theta {theta:g}, sigma {sigma:g}): {means.mean():.0f}; SD of a "
                   f"{last - first}-episode mean over noise streams {means.std(axis=0, ddof=1).mean():.0f}")
         env.close()

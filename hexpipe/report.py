@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import dataclasses
 import datetime as _dt
 import html
 import json
@@ -772,12 +773,16 @@ class Report:
         cell = self.cell_meta()
         hp = (cell[1].get("hyperparameters") or {}) if cell is not None else {}
         if hp:
+            from hexpipe.train import Hyperparameters
+
+            # a field missing from an older cell.json was trained at the trainer's default for it
+            hp = {**dataclasses.asdict(Hyperparameters()), **hp}
             body.append(
                 f"<p>Budget per cell: {esc(hp.get('episodes'))} episodes × {esc(hp.get('episode_seconds'))} s at a "
-                f"control step of {esc(hp.get('control_dt', 0.025))} s, minibatch {esc(hp.get('minibatch'))}, "
+                f"control step of {esc(hp.get('control_dt'))} s, minibatch {esc(hp.get('minibatch'))}, "
                 f"final average reward over the last {esc(hp.get('window'))} episodes; DDPG τ = {esc(hp.get('tau'))}, "
                 f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, "
-                f"reward scale {esc(hp.get('reward_scale', 1.0))}, "
+                f"reward scale {esc(hp.get('reward_scale'))}, "
                 f"OU θ = {esc(hp.get('ou_theta'))} /s, σ = {esc(hp.get('ou_sigma'))}.</p>")
         lib = {"python": platform.python_version()}
         for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):

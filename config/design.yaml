@@ -5,6 +5,7 @@ preset: demo              # smoke | demo | thesis (override: snakemake --config 
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
 threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
 common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)
+tilt_scale: 1.0           # gain on the body-tilt quaternion's x, y, z (C), saturated at ±1; 1 = raw (SPEC)
 
 design:
   factors:                # letter -> observation group (SPEC §4)

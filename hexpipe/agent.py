@@ -115,10 +115,11 @@ def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
 
 def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     """Hexapod env arguments that reproduce what the agent was trained on: its observation set, and its
-    control step Ts where the agent file records one (older files: the env's default)."""
+    control step Ts and tilt gain where the agent file records them (older files: the env's defaults)."""
     kw: dict[str, Any] = {"observations": meta.get("observations", "")}
-    if "control_dt" in meta:
-        kw["control_dt"] = float(meta["control_dt"])
+    for name in ("control_dt", "tilt_scale"):
+        if name in meta:
+            kw[name] = float(meta[name])
     return kw
 
 

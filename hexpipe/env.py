@@ -24,7 +24,7 @@ eqs. 9–11, mapped linearly to k ∈ [0, 0.3], b ∈ [−0.1, 0.1]. The zero ac
 | offset | signed distance to the goal line Δy | 1 | tanh(Δy / 2 m) |
 | A joint_torque | 18 actuator torques | 18 | / 3.71 N·m, saturated |
 | B body_linear_velocity | vx, vy, vz in the goal-line frame | 3 | / 0.77 m/s, saturated |
-| C body_tilt | orientation quaternion (w, x, y, z) relative to the goal-line frame, w ≥ 0 | 4 | none |
+| C body_tilt | quaternion (w, x, y, z) relative to the goal-line frame, w ≥ 0 | 4 | x, y, z × ``tilt_scale`` |
 | D body_angular_velocity | ωx, ωy, ωz in the goal-line frame | 3 | / 3.77 rad/s, saturated |
 | E body_height | torso centre height | 1 | / 0.2097 m, saturated |
 | F ground_contact | tip touched the ground during the control step | 6 | 1 contact, 0 none |
@@ -68,6 +68,7 @@ the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG g
 | gait | "tripod" | CPG gait at reset |
 | reward_weights | (50, 5, 50, 50, 1000) | C₁…C₅ |
 | h_ref | NOMINAL_HEIGHT | reference body height (m): the nominal gait's mean |
+| tilt_scale | 1.0 | gain on the quaternion's vector part in C (1 = the raw unit quaternion, SPEC) |
 | filter_tau | 0.05 | time constant of each of the two servo input filters (s) |
 | robot, hopf | defaults | :class:`~hexpipe.robot.RobotParams`, :class:`~hexpipe.cpg.HopfParams` |
 | render_mode | None | "rgb_array" renders the tracking camera offscreen |
@@ -203,6 +204,7 @@ class HexapodTrajectoryEnv(gym.Env):
         gait: str = "tripod",
         reward_weights: tuple[float, float, float, float, float] = (50.0, 5.0, 50.0, 50.0, 1000.0),
         h_ref: float = NOMINAL_HEIGHT,
+        tilt_scale: float = 1.0,
         filter_tau: float = 0.05,
         robot: RobotParams = RobotParams(),
         hopf: cpg.HopfParams = cpg.HopfParams(),
@@ -224,6 +226,8 @@ class HexapodTrajectoryEnv(gym.Env):
             raise ValueError(f"reward_weights needs 5 values C1..C5, got {len(reward_weights)}")
         if start_offset_range < 0:
             raise ValueError(f"start_offset_range must be >= 0, got {start_offset_range}")
+        if not tilt_scale > 0:
+            raise ValueError(f"tilt_scale must be > 0, got {tilt_scale}")
 
         self.robot = robot
         self.control_dt = float(control_dt)
@@ -234,6 +238,7 @@ class HexapodTrajectoryEnv(gym.Env):
         self.drop_height = float(drop_height)
         self.c1, self.c2, self.c3, self.c4, self.c5 = (float(c) for c in reward_weights)
         self.h_ref = float(h_ref)
+        self.tilt_scale = float(tilt_scale)
         self.render_mode = render_mode
         self._width, self._height = width, height
 
@@ -481,7 +486,9 @@ class HexapodTrajectoryEnv(gym.Env):
             if "B" in letters:
                 obs[sl["body_linear_velocity"]] = rot @ d.sensordata[self._linvel] / LINEAR_VELOCITY_SCALE
             if "C" in letters:
-                obs[sl["body_tilt"]] = pose["quat"]
+                w, x, y, z = pose["quat"]
+                k = self.tilt_scale  # the vector part x, y, z is ~half the angle in rad: scaled, then saturated
+                obs[sl["body_tilt"]] = (w, k * x, k * y, k * z)
             if "D" in letters:
                 obs[sl["body_angular_velocity"]] = rot @ d.sensordata[self._gyro] / ANGULAR_VELOCITY_SCALE
             if "E" in letters:

@@ -780,6 +780,8 @@ class Report:
             body.append(
                 f"<p>Budget per cell: {esc(hp.get('episodes'))} episodes × {esc(hp.get('episode_seconds'))} s at a "
                 f"control step of {esc(hp.get('control_dt'))} s, minibatch {esc(hp.get('minibatch'))}, "
+                f"{esc(hp.get('updates_per_step'))} gradient step(s) per update, "
+                f"body-tilt gain {esc(hp.get('tilt_scale'))}, "
                 f"final average reward over the last {esc(hp.get('window'))} episodes; DDPG τ = {esc(hp.get('tau'))}, "
                 f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, "
                 f"reward scale {esc(hp.get('reward_scale'))}, "

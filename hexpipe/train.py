@@ -77,6 +77,9 @@ class Hyperparameters:
     """episode length in simulated seconds (steps = seconds / env dt)"""
     control_dt: float = 0.025
     """control sample time Ts of the hexapod env in seconds: the agent acts (and learns) once per Ts"""
+    tilt_scale: float = 1.0
+    """gain on the vector part (x, y, z) of the body-tilt quaternion observation C, then saturated at ±1
+    (1 = the raw unit quaternion)"""
     window: int = 15
     """running-average window in episodes; final average reward = mean return of the last ``window``"""
     minibatch: int = 64
@@ -84,7 +87,9 @@ class Hyperparameters:
     warmup_steps: int = 1000
     """environment steps collected (with the noisy actor) before the first gradient step"""
     update_every: int = 1
-    """one gradient step every this many environment steps (1 = one per step, the thesis)"""
+    """one update every this many environment steps (1 = one per step, the thesis)"""
+    updates_per_step: int = 1
+    """gradient steps (each with its own minibatch and soft update) per update (1 = the thesis)"""
     checkpoint_every: int = 10
     """episodes between checkpoints"""
     # --- algorithm (config ddpg:, identical for every preset)
@@ -159,6 +164,7 @@ def hyperparameters_from_config(
         replicant=int(replicant),
         base_seed=int(cfg["base_seed"]),
         common_starts=bool(cfg.get("common_starts", True)),
+        tilt_scale=float(cfg.get("tilt_scale", 1.0)),
         preset=budget["name"],
         **budget_keys,
         **ddpg,
@@ -176,7 +182,8 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.precision must be float32 or bfloat16, got {hp.precision!r}")
     if hp.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {hp.threads}")
-    for name in ("episodes", "window", "minibatch", "update_every", "checkpoint_every", "buffer_size"):
+    for name in ("episodes", "window", "minibatch", "update_every", "updates_per_step", "checkpoint_every",
+                 "buffer_size"):
         if getattr(hp, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(hp, name)}")
     if not hp.reward_scale > 0:
@@ -383,7 +390,7 @@ def make_env(hp: Hyperparameters, **kwargs):
         import hexpipe.env  # noqa: F401  (registers the hexapod)
 
         env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds,
-                       control_dt=hp.control_dt, **kwargs)
+                       control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, **kwargs)
     else:
         probe = gym.make(hp.env_id)
         dt = getattr(probe.unwrapped, "dt", None)
@@ -680,9 +687,10 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
             }, batch_size=[]))
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
-                lc, la = update(ep, t, train_actor=updates_done >= hp.critic_only_updates)
-                updates_done += 1
-                n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
+                for _ in range(hp.updates_per_step):
+                    lc, la = update(ep, t, train_actor=updates_done >= hp.critic_only_updates)
+                    updates_done += 1
+                    n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
             obs = next_obs
             if terminated or truncated:
                 break
@@ -752,7 +760,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     write_parquet(result.episodes, out / "episodes.parquet")
     save_actor(actor, out / "agent.pt", observations=hp.observations, env_id=hp.env_id,
                normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"],
-               control_dt=hp.control_dt)
+               control_dt=hp.control_dt, tilt_scale=hp.tilt_scale)
     write_json({
         "observations": hp.observations,
         "replicant": hp.replicant,

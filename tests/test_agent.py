@@ -48,6 +48,15 @@ def test_load_actor_round_trip(tmp_path):
     assert act(b, obs[0].numpy()).shape == (30,)
 
 
+def test_env_kwargs_rebuild_the_training_env():
+    """An agent file's control step and tilt gain reach the evaluation env; older files get the defaults."""
+    from hexpipe.agent import env_kwargs
+
+    assert env_kwargs({"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}) == {
+        "observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}
+    assert env_kwargs({"observations": "BE"}) == {"observations": "BE"}
+
+
 def test_load_actor_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_actor(tmp_path / "missing.pt")

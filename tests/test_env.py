@@ -120,6 +120,22 @@ def test_offset_penalty_and_observation_follow_the_goal_line():
     assert np.allclose(quat, [1, 0, 0, 0], atol=1e-6)  # aligned with the goal line
 
 
+def test_tilt_scale_multiplies_the_quaternion_vector_part():
+    """Same trajectory (the env step does not depend on the gain); w stays, x, y, z are ×4 then saturated."""
+    raw, scaled = henv.HexapodTrajectoryEnv("C", episode_seconds=2.0), henv.HexapodTrajectoryEnv(
+        "C", episode_seconds=2.0, tilt_scale=4.0)
+    sl = raw.observation_structure["body_tilt"]
+    a, _ = raw.reset(seed=3, options={"heading": 0.3})
+    b, _ = scaled.reset(seed=3, options={"heading": 0.3})
+    for _ in range(20):
+        qa, qb = a[sl], b[sl]
+        assert qb[0] == pytest.approx(qa[0], abs=1e-6)
+        assert np.allclose(qb[1:], np.clip(4.0 * qa[1:], -1, 1), atol=1e-5)
+        assert abs(qa[3]) > 0.1  # the heading shows in z = sin(yaw / 2)
+        a, *_ = raw.step(np.zeros(30))
+        b, *_ = scaled.step(np.zeros(30))
+
+
 def test_upside_down_robot_terminates():
     import mujoco
 
@@ -210,6 +226,7 @@ def test_start_offset_is_uniform_in_range():
         ({"control_dt": 0.026}, "multiple of the physics step"),
         ({"episode_seconds": 0}, "episode_seconds"),
         ({"render_mode": "human"}, "render_mode"),
+        ({"tilt_scale": 0.0}, "tilt_scale"),
     ],
 )
 def test_bad_arguments_are_value_errors(kwargs, match):

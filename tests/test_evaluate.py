@@ -108,15 +108,17 @@ def test_evaluate_cli(cell, tmp_path, capsys):
 
 
 def test_coarser_control_step_is_trained_and_evaluated_at_the_same_ts(tmp_path):
-    """A cell trained at Ts = 0.1 s acts every 0.1 s in evaluation too (agent.pt carries its Ts)."""
+    """A cell trained at Ts = 0.1 s acts every 0.1 s in evaluation too (agent.pt carries its Ts, and its
+    body-tilt gain)."""
     from hexpipe.agent import load_actor
     from hexpipe.train import Hyperparameters, train_cell
 
     hp = Hyperparameters(observations="C", episodes=2, episode_seconds=1.0, control_dt=0.1, window=1,
-                         minibatch=4, warmup_steps=4, checkpoint_every=5, preset="tiny")
+                         minibatch=4, warmup_steps=4, checkpoint_every=5, preset="tiny", tilt_scale=4.0)
     res = train_cell(hp, tmp_path, quiet=True)
     assert res.episodes["steps"].tolist() == [10, 10]  # 1 s at 0.1 s per action
-    assert load_actor(tmp_path / "agent.pt")[1]["control_dt"] == 0.1
+    meta = load_actor(tmp_path / "agent.pt")[1]
+    assert meta["control_dt"] == 0.1 and meta["tilt_scale"] == 4.0
     tp = dict(load_config()["test_paths"], seconds=1.0, offsets=[0.0])
     df = evaluate_cell(tmp_path, tp)
     assert len(df) == 11 and np.allclose(np.diff(df["t"]), 0.1)  # start pose + 10 actions of 0.1 s

@@ -160,6 +160,8 @@ def test_report_provenance(report):
     assert "Cell seeds" in prov
     assert "60 episodes × 15.0 s at a control step of 0.1 s" in prov and "last 20 episodes" in prov
     assert "common starts" in prov
+    # fields this cell.json predates are reported at the trainer's defaults
+    assert "1 gradient step(s) per update" in prov and "body-tilt gain 1.0" in prov
 
 
 def test_report_without_transform_validation_or_benchmarks(tmp_path, report):

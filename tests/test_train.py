@@ -129,6 +129,10 @@ def test_hyperparameters_from_config():
     assert hp.rate_values() == (1e-4, 1e-5, 1e-3, 2e-4)
     with pytest.raises(ValueError, match="unknown preset"):
         hyperparameters_from_config(cfg, observations="A", replicant=0, preset_name="nope")
+    cfg = {**cfg, "tilt_scale": 4.0, "presets": {**cfg["presets"], "demo": {**cfg["presets"]["demo"],
+                                                                          "updates_per_step": 2}}}
+    hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
+    assert hp.tilt_scale == 4.0 and hp.updates_per_step == 2
 
 
 # ---------------------------------------------------------------------------------------------- loss
@@ -369,3 +373,21 @@ def test_reward_scale_scales_the_critic_not_the_returns(tmp_path):
     assert 1e-5 < ratio < 1e-3, ratio
     with pytest.raises(ValueError, match="reward_scale"):
         train_cell(tiny_hp(reward_scale=0.0), tmp_path / "bad", quiet=True)
+
+
+def test_updates_per_step_takes_that_many_gradient_steps(tmp_path):
+    """Two gradient steps per update double the logged update count, change the learning, and resume
+    identically; 0 is refused."""
+    train_cell(tiny_hp(), tmp_path / "one", quiet=True)
+    hp = tiny_hp(updates_per_step=2)
+    train_cell(hp, tmp_path / "two", quiet=True)
+    one, two = (pd.read_parquet(tmp_path / n / "episodes.parquet") for n in ("one", "two"))
+    assert one["updates"].sum() > 0
+    assert two["updates"].tolist() == [2 * u for u in one["updates"]]
+    assert not all(torch.equal(actor_state(tmp_path / "one")[k], actor_state(tmp_path / "two")[k])
+                   for k in actor_state(tmp_path / "one"))
+    assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=2) is None
+    train_cell(hp, tmp_path / "cut", quiet=True)
+    assert_same_cell(tmp_path / "two", tmp_path / "cut")
+    with pytest.raises(ValueError, match="updates_per_step"):
+        train_cell(tiny_hp(updates_per_step=0), tmp_path / "bad", quiet=True)

@@ -8,6 +8,7 @@ properties:
   base_seed: {type: integer, minimum: 0}
   threads: {type: integer, minimum: 1}
   common_starts: {type: boolean}
+  tilt_scale: {type: number, exclusiveMinimum: 0}
   design:
     type: object
     additionalProperties: false
@@ -79,6 +80,7 @@ properties:
         minibatch: {type: integer, minimum: 1}
         warmup_steps: {type: integer, minimum: 0}
         update_every: {type: integer, minimum: 1}
+        updates_per_step: {type: integer, minimum: 1}
         checkpoint_every: {type: integer, minimum: 1}
         test_seconds: {type: number, exclusiveMinimum: 0}
         control_dt: {type: number, exclusiveMinimum: 0}

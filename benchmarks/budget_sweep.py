@@ -117,15 +117,25 @@ def main() -> None:
     p.add_argument("--table-only", action="store_true",
                    help="only recompute the budget table (and the paired differences) from OUT/curves.parquet "
                         "with --window and --budgets")
+    p.add_argument("--also", action="append", default=[], metavar="DIR",
+                   help="with --plot-only / --table-only: add the curves of another sweep (e.g. more replicants "
+                        "of the same configuration); the figure then goes to OUT/curves_merged.png")
     args = p.parse_args()
-    if args.plot_only:
+    if args.plot_only or args.table_only:
         out = Path(args.out)
-        plot_curves(pd.read_parquet(out / "curves.parquet"), out / "curves.png", f"budget sweep: {out.name}")
-        return
-    if args.table_only:
-        table = budget_table(pd.read_parquet(Path(args.out) / "curves.parquet"),
-                             [int(b) for b in args.budgets.split(",")], args.window)
+        curves = pd.concat([pd.read_parquet(Path(d) / "curves.parquet") for d in [out, *args.also]],
+                           ignore_index=True)
+        dup = curves.duplicated(["observations", "replicant", "episode"])
+        if dup.any():
+            raise SystemExit(f"error: the sweeps share {int(dup.sum())} (set, replicant, episode) rows")
+        if args.plot_only:
+            name = "curves_merged.png" if args.also else "curves.png"
+            plot_curves(curves, out / name, f"budget sweep: {', '.join([out.name, *map(str, args.also)])}")
+            return
+        table = budget_table(curves, [int(b) for b in args.budgets.split(",")], args.window)
         pd.set_option("display.width", 160)
+        summary = table.groupby(["episodes", "observations"])["final_average_reward"].agg(["mean", "std", "count"])
+        print(summary.unstack("observations").round(1).to_string())
         print(paired_differences(table).round(2).to_string())
         return
     sets = [s.strip() for s in args.sets.split(",")]

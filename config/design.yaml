@@ -64,11 +64,21 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     update_every: 1
     checkpoint_every: 2
     test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
-  demo:                   # ~1 h on 2 cores (docs/demo-results.md)
+  demo:                   # the default: ~3 h on 2 cores, the smallest budget at which body tilt separated (docs/demo-results.md)
+    replicants: 2
+    episodes: 200
+    episode_seconds: 15.0
+    control_dt: 0.1       # the agent acts every 0.1 s (thesis: 0.025): 4x fewer updates per simulated second
+    window: 20
+    minibatch: 64
+    warmup_steps: 1000
+    update_every: 1
+    checkpoint_every: 10
+  hour:                   # demo's settings at 60 episodes: ~1 h on 2 cores; the agents walk, the factors barely matter
     replicants: 2
     episodes: 60
     episode_seconds: 15.0
-    control_dt: 0.1       # the agent acts every 0.1 s (thesis: 0.025): 4x fewer updates per simulated second
+    control_dt: 0.1
     window: 20
     minibatch: 64
     warmup_steps: 1000

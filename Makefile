@@ -20,7 +20,7 @@ $(STAMP): environment.lock pyproject.toml
 venv: $(STAMP)
 
 report: $(STAMP)
-	snakemake -j$(JOBS) --config preset=$(PRESET) -- report
+	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

@@ -1,7 +1,7 @@
 # hexpipe study configuration. Validated against workflow/schemas/design.schema.yaml.
 # Values marked (adopted) fill gaps in the thesis: see docs/decisions.md.
 
-preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
+preset: demo              # smoke | hour | demo | thesis (override: snakemake --config preset=thesis)
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
 threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
 common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)

@@ -7,6 +7,13 @@ threads: 1                # torch threads per training cell (hexpipe train --thr
 common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)
 tilt_scale: 1.0           # gain on the body-tilt quaternion's x, y, z (C), saturated at ±1; 1 = raw (SPEC)
 
+reward:                   # thesis eq. 12, SPEC §4: r = k (C1 vx - C2 tilt^2 - C3 |dy| - C4 |h - h_ref|) + C5 Ts/T_f
+  form: thesis            # thesis ([48]'s form, k = Ts / reference_dt) | ts_weighted (k = Ts: hexpipe before behaviour 2)
+  weights: [50, 5, 50, 50, 1000]   # C1..C5 (Table 7)
+  reference_dt: 0.025     # Ts (s) at which k = 1: the thesis's; an episode's total then does not depend on Ts
+  h_ref: null             # m, height of the body's underside; null = the nominal gait's mean (0.1113)
+  horizon: null           # T_f (s) of the constant term; null = the episode length
+
 design:
   factors:                # letter -> observation group (SPEC §4)
     A: joint torques

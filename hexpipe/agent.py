@@ -115,12 +115,29 @@ def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
 
 def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     """Hexapod env arguments that reproduce what the agent was trained on: its observation set, and its
-    control step Ts and tilt gain where the agent file records them (older files: the env's defaults)."""
+    control step Ts, tilt gain and reward where the agent file records them (older files: the env's
+    defaults). An agent whose observation normalisation is not this env's is refused: it would see
+    different numbers than it was trained on."""
+    from hexpipe.env import OBSERVATION_VERSION
+
+    version = meta.get("normalisation")
+    if version is not None and version != OBSERVATION_VERSION:
+        raise ValueError(
+            f"agent was trained with observation normalisation version {version}, this hexpipe's env has "
+            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/env.py); retrain the cell")
     kw: dict[str, Any] = {"observations": meta.get("observations", "")}
     for name in ("control_dt", "tilt_scale"):
         if name in meta:
             kw[name] = float(meta[name])
+    kw.update(meta.get("reward") or {})
     return kw
+
+
+def flush_denormals() -> None:
+    """Flush subnormal floats to zero (FTZ/DAZ) in this thread, for torch, numpy and MuJoCo alike:
+    subnormal arithmetic takes the CPU's slow path (issue 15). Every process that trains or evaluates
+    calls this, so training and evaluation compute alike."""
+    torch.set_flush_denormal(True)
 
 
 @torch.no_grad()

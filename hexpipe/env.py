@@ -26,20 +26,31 @@ eqs. 9–11, mapped linearly to k ∈ [0, 0.3], b ∈ [−0.1, 0.1]. The zero ac
 | B body_linear_velocity | vx, vy, vz in the goal-line frame | 3 | / 0.77 m/s, saturated |
 | C body_tilt | quaternion (w, x, y, z) relative to the goal-line frame, w ≥ 0 | 4 | x, y, z × ``tilt_scale`` |
 | D body_angular_velocity | ωx, ωy, ωz in the goal-line frame | 3 | / 3.77 rad/s, saturated |
-| E body_height | torso centre height | 1 | / 0.2097 m, saturated |
+| E body_height | height of the centre of the body's underside (thesis §3.7.3) | 1 | / 0.2097 m, saturated |
 | F ground_contact | tip touched the ground during the control step | 6 | 1 contact, 0 none |
 | G contact_force | normal and friction force magnitude per tip, end of step | 12 | / 14.58 N, saturated |
 
-## Rewards (thesis eq. 12, Table 7 scale factors)
+## Rewards (thesis eq. 12, Table 7 scale factors, in the form of its reference [48])
 Per control step, every term in ``info`` under ``reward_*`` (they add up to the reward)::
 
-    reward_forward =  Ts · C₁ · vₓ                        (vₓ: mean speed along the goal line this step, m/s)
-    reward_tilt    = −Ts · C₂ · (roll² + pitch² + yaw²)   (rad, relative to the goal-line frame)
-    reward_offset  = −Ts · C₃ · |Δy|                      (m)
-    reward_height  = −Ts · C₄ · |h − h_ref|               (m)
-    reward_alive   =  C₅ · Ts / T_f                       (T_f: reward horizon, s)
+    reward_forward =  k · C₁ · vₓ                        (vₓ: mean speed along the goal line this step, m/s)
+    reward_tilt    = −k · C₂ · (roll² + pitch² + yaw²)   (rad, relative to the goal-line frame)
+    reward_offset  = −k · C₃ · |Δy|                      (m)
+    reward_height  = −k · C₄ · |h − h_ref|               (m; h: centre of the body's underside, as E)
+    reward_alive   =  C₅ · Ts / T_f                      (T_f: reward horizon, s)
 
-with C = (50, 5, 50, 50, 1000). A full episode of the constant term is worth C₅.
+with C = (50, 5, 50, 50, 1000). ``reward_form`` sets k:
+
+| form | k |
+|---|---|
+| ``thesis`` (default) | Ts / ``reward_reference_dt`` (1 at the thesis's Ts = 0.025 s) |
+| ``ts_weighted`` | Ts in s (hexpipe's form before behaviour version 2) |
+
+``thesis`` is [48]'s form: each term but the constant counts once per thesis step, so an episode's
+total does not depend on Ts. The zero action then earns ≈ −10 800 per 15-s episode (mean of starts
+−1…1 m: the thesis's failure level) and walking along the line from offset 0 about +5 700. Under
+``ts_weighted`` the zero action earns ≈ +700 and every agent lands between ~700 and ~1000.
+A full episode of the constant term is worth C₅ in both forms.
 
 ## Starting state
 The torso is dropped ``drop_height`` above standing height, heading along the goal line, at an offset
@@ -66,8 +77,10 @@ the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG g
 | start_offset_range | 1.0 | half-width of the uniform start offset (m) |
 | drop_height | 0.02 | start height above standing (m) |
 | gait | "tripod" | CPG gait at reset |
+| reward_form | "thesis" | "thesis" ([48]'s form, k = Ts / reward_reference_dt) or "ts_weighted" (k = Ts) |
 | reward_weights | (50, 5, 50, 50, 1000) | C₁…C₅ |
-| h_ref | NOMINAL_HEIGHT | reference body height (m): the nominal gait's mean |
+| reward_reference_dt | 0.025 | Ts (s) at which the thesis form's k is 1 |
+| h_ref | NOMINAL_UNDERSIDE_HEIGHT | reference underside height (m): the nominal gait's mean |
 | tilt_scale | 1.0 | gain on the quaternion's vector part in C (1 = the raw unit quaternion, SPEC) |
 | filter_tau | 0.05 | time constant of each of the two servo input filters (s) |
 | robot, hopf | defaults | :class:`~hexpipe.robot.RobotParams`, :class:`~hexpipe.cpg.HopfParams` |
@@ -113,11 +126,17 @@ ANGULAR_VELOCITY_SCALE = 3.77  # rad/s
 HEIGHT_SCALE = 0.2097  # m: body height at full extension
 FORCE_SCALE = 14.58  # N: robot weight
 OFFSET_SCALE = 2.0  # m, inside tanh
-#: Mean torso height of the nominal gait on flat ground (m), measured with ``hexpipe sim``
+#: Mean torso-centre height of the nominal gait on flat ground (m), measured with ``hexpipe sim``
 #: (tests/test_env.py checks it against the model).
 NOMINAL_HEIGHT = 0.1313
-#: Version of the observation normalisation above; stored with trained agents.
-OBSERVATION_VERSION = 1
+#: Mean height of the centre of the body's underside in the nominal gait (m): what E measures and the
+#: reward's h_ref (tests/test_env.py checks it against the model).
+NOMINAL_UNDERSIDE_HEIGHT = 0.1113
+#: Version of the observation normalisation above; stored with trained agents (2: E is the underside).
+OBSERVATION_VERSION = 2
+#: Reward forms (see the class docstring) and the Ts at which the thesis form's k = 1.
+REWARD_FORMS = ("thesis", "ts_weighted")
+REWARD_REFERENCE_DT = 0.025
 
 ENV_ID = "hexpipe/HexapodTrajectory-v0"
 
@@ -202,8 +221,10 @@ class HexapodTrajectoryEnv(gym.Env):
         start_offset_range: float = 1.0,
         drop_height: float = 0.02,
         gait: str = "tripod",
+        reward_form: str = "thesis",
         reward_weights: tuple[float, float, float, float, float] = (50.0, 5.0, 50.0, 50.0, 1000.0),
-        h_ref: float = NOMINAL_HEIGHT,
+        reward_reference_dt: float = REWARD_REFERENCE_DT,
+        h_ref: float = NOMINAL_UNDERSIDE_HEIGHT,
         tilt_scale: float = 1.0,
         filter_tau: float = 0.05,
         robot: RobotParams = RobotParams(),
@@ -222,6 +243,12 @@ class HexapodTrajectoryEnv(gym.Env):
             )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if reward_form not in REWARD_FORMS:
+            raise ValueError(f"reward_form must be one of {REWARD_FORMS}, got {reward_form!r}")
+        if not reward_reference_dt > 0:
+            raise ValueError(f"reward_reference_dt must be > 0, got {reward_reference_dt}")
+        if reward_horizon is not None and not reward_horizon > 0:
+            raise ValueError(f"reward_horizon must be > 0 s (or None), got {reward_horizon}")
         if len(reward_weights) != 5:
             raise ValueError(f"reward_weights needs 5 values C1..C5, got {len(reward_weights)}")
         if start_offset_range < 0:
@@ -237,6 +264,9 @@ class HexapodTrajectoryEnv(gym.Env):
         self.start_offset_range = float(start_offset_range)
         self.drop_height = float(drop_height)
         self.c1, self.c2, self.c3, self.c4, self.c5 = (float(c) for c in reward_weights)
+        self.reward_form = reward_form
+        # k: the weight of every term but the constant (class docstring, "Rewards")
+        self.reward_k = self.control_dt / reward_reference_dt if reward_form == "thesis" else self.control_dt
         self.h_ref = float(h_ref)
         self.tilt_scale = float(tilt_scale)
         self.render_mode = render_mode
@@ -245,6 +275,7 @@ class HexapodTrajectoryEnv(gym.Env):
         self.model = build_model(robot)
         self.data = mujoco.MjData(self.model)
         self._torso = self.model.body("torso").id
+        self._half_thickness = robot.body_thickness / 2
         self._tip_of_geom = {self.model.geom(f"{leg}_tip").id: i for i, leg in enumerate(LEG_NAMES)}
         qpos = [self.model.joint(n).qposadr[0] for n in JOINT_NAMES]
         qvel = [self.model.joint(n).dofadr[0] for n in JOINT_NAMES]
@@ -317,8 +348,10 @@ class HexapodTrajectoryEnv(gym.Env):
         if w < 0:
             w, x, y, z = -w, -x, -y, -z
         roll, pitch, heading = euler_zyx((w, x, y, z))
+        # centre of the underside: the torso centre minus half the thickness along the body's z axis
+        h = float(pz) - self._half_thickness * float(d.xmat[t, 8])
         self._pose = {
-            "x": float(px), "y": float(py), "z": float(pz), "along": float(along), "offset": float(offset),
+            "x": float(px), "y": float(py), "z": float(pz), "h": h, "along": float(along), "offset": float(offset),
             "quat": (w, x, y, z), "roll": roll, "pitch": pitch, "heading": heading,
         }
 
@@ -411,13 +444,12 @@ class HexapodTrajectoryEnv(gym.Env):
         self._along = pose["along"]
         roll, pitch, yaw = pose["roll"], pose["pitch"], pose["heading"]
         self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
-        ts = self.control_dt
         terms = {
-            "reward_forward": ts * self.c1 * vx,
-            "reward_tilt": -ts * self.c2 * (roll * roll + pitch * pitch + yaw * yaw),
-            "reward_offset": -ts * self.c3 * abs(pose["offset"]),
-            "reward_height": -ts * self.c4 * abs(pose["z"] - self.h_ref),
-            "reward_alive": self.c5 * ts / self.reward_horizon,
+            "reward_forward": self._reward_forward(vx),
+            "reward_tilt": self._reward_tilt(roll, pitch, yaw),
+            "reward_offset": self._reward_offset(pose["offset"]),
+            "reward_height": self._reward_height(pose["h"]),
+            "reward_alive": self._reward_alive,
         }
         reward = float(sum(terms.values()))
         terminated = bool(
@@ -428,6 +460,23 @@ class HexapodTrajectoryEnv(gym.Env):
         if not np.isfinite(obs).all():
             raise FloatingPointError(f"non-finite observation at step {self._steps}: the simulation diverged")
         return obs, reward, terminated, truncated, self._info(vx, terms)
+
+    # ------------------------------------------------------------------ reward terms (docstring "Rewards")
+    def _reward_forward(self, vx: float) -> float:
+        return self.reward_k * self.c1 * vx
+
+    def _reward_tilt(self, roll: float, pitch: float, yaw: float) -> float:
+        return -self.reward_k * self.c2 * (roll * roll + pitch * pitch + yaw * yaw)
+
+    def _reward_offset(self, offset: float) -> float:
+        return -self.reward_k * self.c3 * abs(offset)
+
+    def _reward_height(self, h: float) -> float:
+        return -self.reward_k * self.c4 * abs(h - self.h_ref)
+
+    @property
+    def _reward_alive(self) -> float:
+        return self.c5 * self.control_dt / self.reward_horizon
 
     def _simulate(self, commands: np.ndarray) -> None:
         """Servo filters and physics: one row of joint commands per physics step.
@@ -492,7 +541,7 @@ class HexapodTrajectoryEnv(gym.Env):
             if "D" in letters:
                 obs[sl["body_angular_velocity"]] = rot @ d.sensordata[self._gyro] / ANGULAR_VELOCITY_SCALE
             if "E" in letters:
-                obs[sl["body_height"]] = pose["z"] / HEIGHT_SCALE
+                obs[sl["body_height"]] = pose["h"] / HEIGHT_SCALE
             if "F" in letters:
                 obs[sl["ground_contact"]] = self._touch_max > 0
             if "G" in letters:
@@ -507,6 +556,7 @@ class HexapodTrajectoryEnv(gym.Env):
             "x": pose["x"],
             "y": pose["y"],
             "z": pose["z"],
+            "height": pose["h"],
             "yaw": euler_zyx(self.data.xquat[self._torso])[2],
             "along": pose["along"],
             "offset": pose["offset"],

@@ -68,9 +68,10 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     import pandas as pd
     import torch
 
-    from hexpipe.agent import env_kwargs, load_actor
+    from hexpipe.agent import env_kwargs, flush_denormals, load_actor
 
     torch.set_num_threads(1)
+    flush_denormals()  # as in training
     cell = Path(cell)
     actor, meta = load_actor(cell / "agent.pt")
     env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"

@@ -49,6 +49,10 @@ SECTIONS = {
 }
 
 RESPONSE = "final_average_reward"
+#: episodes.parquet's dead-unit diagnostics (hexpipe.train.dead_unit_shares) -> legend label
+DEAD_UNIT_COLUMNS = {"dead_actor_fc1": "actor layer 1", "dead_actor_fc2": "actor layer 2",
+                     "dead_critic_fc1": "critic layer 1", "dead_critic_fc2": "critic layer 2",
+                     "dead_critic_act_fc": "critic action layer"}
 BLUE, RED, GREEN, ORANGE, GREY = "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#7f7f7f"
 MAX_LINE_POINTS = 400  # lines in grids are decimated to at most this many points (PNG/SVG size)
 
@@ -588,14 +592,26 @@ def fig_cell_curve(res: Results, which: str, fig_no: int) -> Drawn:
     row = best if which == "best" else worst
     obs, rep = row["observations"], int(row["replicant"])
     c = _curve_of(res, obs, rep)
-    fig, ax = plt.subplots(figsize=(9, 4))
+    dead = [k for k in DEAD_UNIT_COLUMNS if k in c]
+    if dead:
+        fig, (ax, ax_dead) = plt.subplots(2, 1, figsize=(9, 5.6), sharex=True, height_ratios=(3, 1.3))
+    else:
+        fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(c["episode"], c["return"], color=BLUE, lw=0.8, alpha=0.8, label="episode reward")
     ax.plot(
         c["episode"], c["running_average"], color="k", lw=2, label=f"running average ({_window(res) or '?'} episodes)"
     )
-    ax.set_xlabel("episode")
     ax.set_ylabel("episode reward (–)")
     ax.legend(loc="lower right")
+    if dead:
+        for k in dead:
+            ax_dead.plot(c["episode"], 100 * c[k], lw=1.2, label=DEAD_UNIT_COLUMNS[k])
+        ax_dead.set_ylabel("dead units (%)")
+        ax_dead.set_ylim(-2, 102)
+        ax_dead.legend(loc="upper left", fontsize=7, ncol=3)
+        ax_dead.set_xlabel("episode")
+    else:
+        ax.set_xlabel("episode")
     fig.tight_layout()
     desc = "highest" if which == "best" else "lowest"
     caption = (
@@ -604,6 +620,13 @@ def fig_cell_curve(res: Results, which: str, fig_no: int) -> Drawn:
         "every episode starts at a random offset); black: the running average whose last value is the cell's "
         "response, the final average reward."
     )
+    if dead:
+        last = c.iloc[-1]
+        caption += (
+            " Below: the share of dead units per hidden layer at each episode's end (every incoming weight "
+            "|w| < 1e-6: a unit that has collapsed and no longer learns); at the last episode "
+            + ", ".join(f"{DEAD_UNIT_COLUMNS[k]} {100 * last[k]:.0f} %" for k in dead) + "."
+        )
     kind = (
         "Sample learning curve of the most successful cell"
         if which == "best"

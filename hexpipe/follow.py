@@ -71,9 +71,10 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     """Run the actor deterministically along ``goals``; return the path and the goals with switch points."""
     import torch
 
-    from hexpipe.agent import env_kwargs
+    from hexpipe.agent import env_kwargs, flush_denormals
     from hexpipe.env import HexapodTrajectoryEnv
 
+    flush_denormals()  # as in training
     env = HexapodTrajectoryEnv(episode_seconds=seconds, **env_kwargs(meta))
     g0 = goals[0]
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:

@@ -777,6 +777,8 @@ class Report:
 
             # a field missing from an older cell.json was trained at the trainer's default for it
             hp = {**dataclasses.asdict(Hyperparameters()), **hp}
+            if "behaviour" not in cell[1]:  # behaviour 1 (before the reward's [48] form) had only this form
+                hp["reward_form"] = cell[1]["hyperparameters"].get("reward_form", "ts_weighted")
             body.append(
                 f"<p>Budget per cell: {esc(hp.get('episodes'))} episodes × {esc(hp.get('episode_seconds'))} s at a "
                 f"control step of {esc(hp.get('control_dt'))} s, minibatch {esc(hp.get('minibatch'))}, "
@@ -785,7 +787,16 @@ class Report:
                 f"final average reward over the last {esc(hp.get('window'))} episodes; DDPG τ = {esc(hp.get('tau'))}, "
                 f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, "
                 f"reward scale {esc(hp.get('reward_scale'))}, "
-                f"OU θ = {esc(hp.get('ou_theta'))} /s, σ = {esc(hp.get('ou_sigma'))}.</p>")
+                f"OU θ = {esc(hp.get('ou_theta'))} /s, σ = {esc(hp.get('ou_sigma'))}, "
+                f"L2 {esc(hp.get('weight_decay'))} ({esc(hp.get('rates'))} rates).</p>")
+            w = hp.get("reward_weights") or []
+            body.append(
+                f"<p>Reward (thesis eq. 12): form <b>{esc(hp.get('reward_form'))}</b>, C₁…C₅ = "
+                f"{esc(', '.join(f'{float(c):g}' for c in w))}, k = 1 at Ts = {esc(hp.get('reward_reference_dt'))} s, "
+                f"h_ref = {esc(hp.get('h_ref') if hp.get('h_ref') is not None else 'the nominal gait mean')}"
+                f"{' m' if hp.get('h_ref') is not None else ''}, T_f = "
+                f"{esc(hp.get('reward_horizon') if hp.get('reward_horizon') is not None else 'the episode length')}; "
+                f"behaviour version {esc(cell[1].get('behaviour', 1))}.</p>")
         lib = {"python": platform.python_version()}
         for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):
             try:

@@ -15,7 +15,9 @@ A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: epis
 ``reward_*`` term of the env's ``info`` summed, steps, terminated, running_average, wall_seconds,
 env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the episode's updates, in
 reward-scale units) and
-actor_saturation (share of the deterministic actor's outputs beyond ±0.99)), ``agent.pt`` (the final
+actor_saturation (share of the deterministic actor's outputs beyond ±0.99), and per hidden layer the
+share of dead units, ``dead_actor_fc1`` ... ``dead_critic_act_fc`` (all incoming |w| < 1e-6, at the
+episode's end)), ``agent.pt`` (the final
 actor, see :mod:`hexpipe.agent`) and, last, ``cell.json`` — a cell is complete exactly when
 ``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
 directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
@@ -45,6 +47,13 @@ from hexpipe import seeding
 
 HEXAPOD_ENV = "hexpipe/HexapodTrajectory-v0"
 CHECKPOINT_FORMAT = 1
+#: Version of what the env and the trainer make of a given configuration. Bump it whenever a code change
+#: alters what a cell would produce: it is part of every cell's fingerprint and of train_cell's Snakemake
+#: params, so cells trained by older code are retrained rather than mixed in. History:
+#: 1 = up to commit 376d912; 2 = the reward in [48]'s form (SPEC §4), E and h from the body's underside,
+#: flush-to-zero of subnormal floats, dead-unit diagnostics.
+BEHAVIOUR_VERSION = 2
+DEAD_WEIGHT = 1e-6  # a unit is dead when every incoming weight has |w| below this (episodes.dead_*)
 OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
 SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output (episodes.actor_saturation)
 RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
@@ -80,6 +89,17 @@ class Hyperparameters:
     tilt_scale: float = 1.0
     """gain on the vector part (x, y, z) of the body-tilt quaternion observation C, then saturated at ±1
     (1 = the raw unit quaternion)"""
+    # --- reward (config reward:, SPEC §4; hexapod env only)
+    reward_form: str = "thesis"
+    """thesis ([48]'s form: k = Ts / reward_reference_dt) or ts_weighted (k = Ts, hexpipe before version 2)"""
+    reward_weights: list = field(default_factory=lambda: [50.0, 5.0, 50.0, 50.0, 1000.0])
+    """C1..C5 of eq. 12 (Table 7): forward speed, tilt, offset, height, constant"""
+    reward_reference_dt: float = 0.025
+    """Ts in seconds at which the thesis form's k is 1 (the thesis's Ts)"""
+    h_ref: float | None = None
+    """reference height of the body's underside in m; None = the nominal gait's mean (env default)"""
+    reward_horizon: float | None = None
+    """T_f of the constant term C5 * Ts / T_f in seconds; None = the episode length"""
     window: int = 15
     """running-average window in episodes; final average reward = mean return of the last ``window``"""
     minibatch: int = 64
@@ -116,6 +136,9 @@ class Hyperparameters:
     are reported unscaled; the optimal policy does not change)"""
     critic_only_updates: int = 0
     """gradient steps that train the critic alone before the actor starts learning (0 = from the first)"""
+    weight_decay: str = "coupled"
+    """how the L2 factors act: coupled (L2 * w added to the gradient before Adam, as MATLAB's
+    L2RegularizationFactor) or decoupled (AdamW: w shrinks by lr * L2 * w per step, outside Adam)"""
     precision: str = "float32"
     """matmul precision of the update: float32, or bfloat16 (CPU autocast; weights and Adam stay float32)"""
     threads: int = 1
@@ -125,10 +148,29 @@ class Hyperparameters:
         return RATES[self.rates]
 
     def fingerprint(self) -> dict[str, Any]:
-        """What must match for a checkpoint to be resumed (everything but the thread count)."""
+        """Everything that decides what this cell trains, and nothing else.
+
+        A checkpoint resumes only under an equal fingerprint, and the workflow passes it as train_cell's
+        params, so changing any of it retrains exactly the cells it changes. The thread count is left out
+        (it changes only the last bits), and so is ``tilt_scale`` for a hexapod cell without C (it
+        scales an observation that cell does not have). ``behaviour`` is :data:`BEHAVIOUR_VERSION`.
+        """
         d = dataclasses.asdict(self)
         d.pop("threads")
+        if self.env_id.startswith("hexpipe/") and "C" not in self.observations:
+            d.pop("tilt_scale")
+        d["reward_weights"] = [float(c) for c in d["reward_weights"]]
+        d["behaviour"] = BEHAVIOUR_VERSION
         return d
+
+    def env_reward_kwargs(self) -> dict[str, Any]:
+        """The reward arguments of the hexapod env (None = the env's default)."""
+        kw: dict[str, Any] = {"reward_form": self.reward_form, "reward_weights": tuple(self.reward_weights),
+                              "reward_reference_dt": self.reward_reference_dt,
+                              "reward_horizon": self.reward_horizon}
+        if self.h_ref is not None:
+            kw["h_ref"] = self.h_ref
+        return kw
 
 
 # --------------------------------------------------------------------------------------------------
@@ -158,6 +200,11 @@ def hyperparameters_from_config(
     if unknown:
         raise ValueError(f"config ddpg: unknown key(s) {sorted(unknown)}")
     budget_keys = {k: v for k, v in budget.items() if k in fields_ and k not in ("preset",)}
+    reward = dict(cfg.get("reward", {}))
+    unknown = set(reward) - set(REWARD_KEYS)
+    if unknown:
+        raise ValueError(f"config reward: unknown key(s) {sorted(unknown)}; known: {sorted(REWARD_KEYS)}")
+    reward_fields = {REWARD_KEYS[k]: (list(map(float, v)) if k == "weights" else v) for k, v in reward.items()}
     hp = Hyperparameters(
         env_id=env_id,
         observations=obs,
@@ -168,11 +215,24 @@ def hyperparameters_from_config(
         preset=budget["name"],
         **budget_keys,
         **ddpg,
+        **reward_fields,
     )
     if threads is not None:
         hp.threads = int(threads)
     check_hyperparameters(hp)
     return hp
+
+
+#: config ``reward:`` key -> Hyperparameters field
+REWARD_KEYS = {"form": "reward_form", "weights": "reward_weights", "reference_dt": "reward_reference_dt",
+               "h_ref": "h_ref", "horizon": "reward_horizon"}
+
+
+def training_params(cfg: dict[str, Any], observations: str, replicant: int,
+                    preset_name: str | None = None) -> dict[str, Any]:
+    """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
+    return hyperparameters_from_config(cfg, observations=observations, replicant=replicant,
+                                       preset_name=preset_name).fingerprint()
 
 
 def check_hyperparameters(hp: Hyperparameters) -> None:
@@ -190,6 +250,14 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.reward_scale must be > 0, got {hp.reward_scale}")
     if hp.critic_only_updates < 0:
         raise ValueError(f"ddpg.critic_only_updates must be >= 0, got {hp.critic_only_updates}")
+    if hp.weight_decay not in ("coupled", "decoupled"):
+        raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
+    from hexpipe.env import REWARD_FORMS
+
+    if hp.reward_form not in REWARD_FORMS:
+        raise ValueError(f"reward.form must be one of {REWARD_FORMS}, got {hp.reward_form!r}")
+    if len(hp.reward_weights) != 5:
+        raise ValueError(f"reward.weights needs 5 values C1..C5, got {len(hp.reward_weights)}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -323,9 +391,25 @@ def make_optimizers(loss, hp: Hyperparameters):
             {"params": [p for k, p in named if k[-1] != "weight"], "weight_decay": 0.0},
         ]
 
-    actor_opt = torch.optim.Adam(groups(loss.actor_network_params, a_l2), lr=a_lr, fused=True)
-    critic_opt = torch.optim.Adam(groups(loss.value_network_params, c_l2), lr=c_lr, fused=True)
+    adam = torch.optim.AdamW if hp.weight_decay == "decoupled" else torch.optim.Adam
+    actor_opt = adam(groups(loss.actor_network_params, a_l2), lr=a_lr, fused=True)
+    critic_opt = adam(groups(loss.value_network_params, c_l2), lr=c_lr, fused=True)
     return actor_opt, critic_opt
+
+
+def dead_unit_shares(loss) -> dict[str, float]:
+    """Per hidden layer of actor and critic: the share of units whose incoming weights all have
+    |w| < :data:`DEAD_WEIGHT` (a unit that has collapsed to zero and, under ReLU, no longer learns)."""
+    torch = _lazy_torch()
+    out = {}
+    with torch.no_grad():
+        for net, module in (("actor", loss.actor), ("critic", loss.critic)):
+            for name in ("fc1", "fc2", "act_fc"):
+                layer = getattr(module, name, None)
+                if layer is not None:
+                    dead = (layer.weight.abs() < DEAD_WEIGHT).all(dim=1)
+                    out[f"dead_{net}_{name}"] = float(dead.float().mean())
+    return out
 
 
 def make_target_updater(loss, tau: float):
@@ -390,7 +474,7 @@ def make_env(hp: Hyperparameters, **kwargs):
         import hexpipe.env  # noqa: F401  (registers the hexapod)
 
         env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds,
-                       control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, **kwargs)
+                       control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, **hp.env_reward_kwargs(), **kwargs)
     else:
         probe = gym.make(hp.env_id)
         dt = getattr(probe.unwrapped, "dt", None)
@@ -545,6 +629,9 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     check_hyperparameters(hp)
     out = Path(out)
     torch.set_num_threads(hp.threads)
+    from hexpipe.agent import flush_denormals
+
+    flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
     seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
 
     env = make_env(hp)
@@ -701,7 +788,7 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                      "env_steps": steps, "updates": n_updates,
                      "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
                      "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
-                     "actor_saturation": saturated / (t * act_dim)})
+                     "actor_saturation": saturated / (t * act_dim), **dead_unit_shares(loss)})
         now = time.perf_counter()
         if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
             last_print = now
@@ -760,7 +847,9 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     write_parquet(result.episodes, out / "episodes.parquet")
     save_actor(actor, out / "agent.pt", observations=hp.observations, env_id=hp.env_id,
                normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"],
-               control_dt=hp.control_dt, tilt_scale=hp.tilt_scale)
+               control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, episode_seconds=hp.episode_seconds,
+               reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
+               behaviour=BEHAVIOUR_VERSION)
     write_json({
         "observations": hp.observations,
         "replicant": hp.replicant,
@@ -779,6 +868,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
         "obs_dim": result.info["obs_dim"],
         "act_dim": result.info["act_dim"],
         "normalisation": result.info["normalisation"],
+        "behaviour": BEHAVIOUR_VERSION,
         "hyperparameters": dataclasses.asdict(hp),
         "versions": library_versions(),
         "git_commit": git_commit(),

@@ -82,9 +82,15 @@ def test_stands_without_sinking_or_jitter():
 
 
 def test_nominal_height_constant_is_the_nominal_gaits_mean(walk30):
-    _, infos, _, _ = walk30
+    env, infos, _, obs = walk30
     mean_z = np.mean([i["z"] for i in infos[40:]])
     assert mean_z == pytest.approx(henv.NOMINAL_HEIGHT, abs=0.002)
+    # h (reward and observation E) is the centre of the body's underside: half the thickness lower
+    mean_h = np.mean([i["height"] for i in infos[40:]])
+    assert mean_h == pytest.approx(henv.NOMINAL_UNDERSIDE_HEIGHT, abs=0.001)
+    assert mean_z - mean_h == pytest.approx(env.robot.body_thickness / 2, abs=1e-4)
+    e = obs[41:, env.observation_structure["body_height"]][:, 0] * henv.HEIGHT_SCALE
+    assert np.allclose(e, [i["height"] for i in infos[40:]], atol=1e-6)
 
 
 def test_torques_stay_within_servo_limits(walk30):
@@ -101,7 +107,45 @@ def test_reward_terms_add_up(walk30):
         assert sum(terms) == pytest.approx(i["reward"], abs=1e-9)
     alive = sum(i["reward_alive"] for i in infos)
     assert alive == pytest.approx(1000.0)  # C5 over a full episode
-    assert infos[100]["reward_forward"] == pytest.approx(0.025 * 50 * infos[100]["forward_velocity"])
+    # the thesis form at its own Ts: k = 1, every term but the constant counts once per step, unscaled
+    assert infos[100]["reward_forward"] == pytest.approx(50 * infos[100]["forward_velocity"])
+    assert infos[100]["reward_height"] == pytest.approx(-50 * abs(infos[100]["height"] - henv.NOMINAL_UNDERSIDE_HEIGHT))
+
+
+def _zero_action_returns(control_dt: float, offsets, **kw) -> list[float]:
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=15.0, control_dt=control_dt, **kw)
+    returns = []
+    for y0 in offsets:
+        env.reset(seed=0, options={"start_offset": float(y0)})
+        total, done = 0.0, False
+        while not done:
+            _, r, term, trunc, _ = env.step(np.zeros(30))
+            total, done = total + r, term or trunc
+        returns.append(total)
+    return returns
+
+
+def test_zero_action_earns_the_thesis_failure_level_at_any_ts():
+    """SPEC §4: the nominal gait from starts -1..1 m averages ~ -10 800 (the thesis's failed runs), the
+    same within 10 % at Ts = 0.1 s, and walking on the line from offset 0 earns several thousand."""
+    offsets = np.linspace(-1.0, 1.0, 9)
+    fine = _zero_action_returns(0.025, offsets)
+    coarse = _zero_action_returns(0.1, offsets)
+    assert -12000 < np.mean(fine) < -9500
+    assert np.mean(coarse) == pytest.approx(np.mean(fine), rel=0.10)
+    assert fine[4] > 4000 and coarse[4] > 4000  # offset 0
+    assert min(fine) < -20000  # 1 m off the line all episode long
+
+
+def test_ts_weighted_form_is_selectable():
+    env = henv.HexapodTrajectoryEnv("", episode_seconds=1.0, reward_form="ts_weighted")
+    env.reset(seed=0, options={"start_offset": 0.5})
+    _, _, _, _, info = env.step(np.zeros(30))
+    assert info["reward_offset"] == pytest.approx(-0.025 * 50 * abs(info["offset"]))
+    assert info["reward_forward"] == pytest.approx(0.025 * 50 * info["forward_velocity"])
+    assert sum(_zero_action_returns(0.1, [0.0], reward_form="ts_weighted")) > 0
+    with pytest.raises(ValueError, match="reward_form"):
+        henv.HexapodTrajectoryEnv("", reward_form="matlab")
 
 
 def test_offset_penalty_and_observation_follow_the_goal_line():
@@ -110,7 +154,7 @@ def test_offset_penalty_and_observation_follow_the_goal_line():
     assert info["offset"] == pytest.approx(1.0, abs=1e-6)
     assert obs[env.observation_structure["offset"]][0] == pytest.approx(math.tanh(0.5), abs=1e-6)
     _, _, _, _, info = env.step(np.zeros(30))
-    assert info["reward_offset"] == pytest.approx(-0.025 * 50 * abs(info["offset"]))
+    assert info["reward_offset"] == pytest.approx(-50 * abs(info["offset"]))
     # a goal line along +y through (2, 0): offset is measured in its frame
     options = {"goal_point": (2.0, 0.0), "goal_direction": math.pi / 2, "start_offset": 0.3}
     obs, info = env.reset(seed=0, options=options)

@@ -133,6 +133,45 @@ def test_hyperparameters_from_config():
                                                                           "updates_per_step": 2}}}
     hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
     assert hp.tilt_scale == 4.0 and hp.updates_per_step == 2
+    assert hp.reward_form == "thesis" and hp.reward_weights == [50.0, 5.0, 50.0, 50.0, 1000.0]
+    cfg = {**cfg, "reward": {**cfg["reward"], "form": "ts_weighted", "h_ref": 0.12, "horizon": 30.0}}
+    hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
+    assert (hp.reward_form, hp.h_ref, hp.reward_horizon) == ("ts_weighted", 0.12, 30.0)
+    with pytest.raises(ValueError, match="reward: unknown key"):
+        hyperparameters_from_config({**cfg, "reward": {"scale": 2}}, observations="C", replicant=0)
+
+
+def test_fingerprint_holds_what_a_cell_trains_and_nothing_else():
+    cfg = load_config()
+    hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
+    fp = hp.fingerprint()
+    from hexpipe.train import BEHAVIOUR_VERSION
+
+    assert fp["behaviour"] == BEHAVIOUR_VERSION and "threads" not in fp
+    assert {"reward_form", "reward_weights", "h_ref", "reward_horizon", "common_starts", "tilt_scale"} <= set(fp)
+    # tilt_scale scales observation C only: a cell without C does not depend on it
+    none = hyperparameters_from_config(cfg, observations="", replicant=0, preset_name="demo")
+    assert "tilt_scale" not in none.fingerprint()
+    # any ddpg key changes it
+    assert hyperparameters_from_config({**cfg, "ddpg": {**cfg["ddpg"], "tau": 0.01}}, observations="C",
+                                       replicant=0, preset_name="demo").fingerprint() != fp
+
+
+def test_dead_unit_shares_count_rows_of_zero_weights():
+    from hexpipe.train import dead_unit_shares
+
+    loss = build_loss(5, 2, tiny_hp(), init_seed=0)
+    shares = dead_unit_shares(loss)
+    assert set(shares) == {"dead_actor_fc1", "dead_actor_fc2", "dead_critic_fc1", "dead_critic_fc2",
+                           "dead_critic_act_fc"}
+    assert all(v == 0.0 for v in shares.values())
+    with torch.no_grad():
+        loss.critic.fc1.weight[:100] = 1e-7  # 100 of 400 units: every weight below 1e-6
+        loss.critic.fc1.weight[100, 1:] = 0.0  # one live weight keeps a unit alive
+        loss.actor.fc2.weight[:30] = 0.0
+    shares = dead_unit_shares(loss)
+    assert shares["dead_critic_fc1"] == pytest.approx(0.25) and shares["dead_actor_fc2"] == pytest.approx(0.1)
+    assert shares["dead_actor_fc1"] == 0.0
 
 
 # ---------------------------------------------------------------------------------------------- loss
@@ -191,7 +230,9 @@ def test_outputs_and_determinism(tmp_path):
     ep = pd.read_parquet(tmp_path / "a" / "episodes.parquet")
     assert list(ep.columns) == ["episode", "return", "steps", "terminated", "running_average",
                                 "wall_seconds", "env_steps", "updates", "critic_loss", "actor_loss",
-                                "actor_saturation"]
+                                "actor_saturation", "dead_actor_fc1", "dead_actor_fc2", "dead_critic_fc1",
+                                "dead_critic_fc2", "dead_critic_act_fc"]
+    assert ep.filter(like="dead_").stack().between(0, 1).all()
     assert ep["updates"].sum() == 320 - 64 and ep["actor_saturation"].between(0, 1).all()
     assert ep["steps"].tolist() == [40] * 8 and ep["env_steps"].iloc[-1] == 320
     assert ep["running_average"].iloc[-1] == pytest.approx(ep["return"].iloc[-3:].mean())

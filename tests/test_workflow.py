@@ -26,9 +26,18 @@ ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
-def snakemake(workdir: Path, *args: str, **kw) -> subprocess.CompletedProcess:
+# The smoke run's study: the smoke preset on Minitab's 8-run 2^(7-4) design, as the SLURM test uses, so
+# the whole DAG runs in minutes (16 design cells plus the validation cells). The 32-run design's DAG is
+# covered by the dry run of the thesis preset below.
+SMALL_DESIGN = REPO / "tests" / "data" / "small_design.yaml"
+CONFIG = [str(REPO / "config" / "design.yaml"), str(SMALL_DESIGN)]
+
+
+def snakemake(workdir: Path, *args: str, configfiles: list[str] | None = None, **kw) -> subprocess.CompletedProcess:
+    """snakemake on REPO's Snakefile in ``workdir`` with ``configfiles`` (default: the repo's config)."""
+    files = configfiles or [str(REPO / "config" / "design.yaml")]
     cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir),
-           "--configfile", str(REPO / "config" / "design.yaml"), *args]
+           "--configfile", *files, *args]
     return subprocess.run(cmd, env=ENV, capture_output=True, text=True, **kw)
 
 
@@ -73,7 +82,7 @@ def smoke(tmp_path_factory):
     """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run."""
     work = tmp_path_factory.mktemp("smoke")
     cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(work),
-           "--configfile", str(REPO / "config" / "design.yaml"), "-j2", "--config", "preset=smoke",
+           "--configfile", *CONFIG, "-j2", "--config", "preset=smoke",
            "--", "report"]
     log = open(work / "run1.log", "w")
     p = subprocess.Popen(cmd, env=ENV, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
@@ -102,10 +111,10 @@ def smoke(tmp_path_factory):
 
 def test_smoke_run_writes_every_declared_output(smoke):
     work, _ = smoke
-    r = snakemake(work, "--summary", "--config", "preset=smoke", "--", "report")
+    r = snakemake(work, "--summary", "--config", "preset=smoke", "--", "report", configfiles=CONFIG)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = [line.split("\t") for line in r.stdout.splitlines()[1:] if "\t" in line]
-    assert len(rows) > 4 * 64  # every cell's outputs and the stage outputs
+    assert len(rows) > 4 * 16  # every cell's outputs and the stage outputs
     missing = [row[0] for row in rows if not (work / row[0]).exists()]
     assert not missing
     res = work / "results" / "smoke"
@@ -113,7 +122,7 @@ def test_smoke_run_writes_every_declared_output(smoke):
                 "tables/validation.parquet", "follow/follow.parquet", "figures/figures.json", "report.html"]:
         assert (res / rel).is_file(), rel
     cells = pd.read_parquet(res / "tables" / "cells.parquet")
-    assert len(cells) == 64 and cells["observations"].nunique() == 32
+    assert len(cells) == 16 and cells["observations"].nunique() == 8
 
 
 def test_the_report_names_the_top_three_sets(smoke):
@@ -138,7 +147,57 @@ def test_killed_run_resumes_without_retraining_finished_cells(smoke):
 def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
     work, _ = smoke
     out = tmp_path / "snakemake-report.html"
-    r = snakemake(work, "--config", "preset=smoke", "--report", str(out))
+    r = snakemake(work, "--config", "preset=smoke", "--report", str(out), configfiles=CONFIG)
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text(errors="replace")
     assert out.stat().st_size > 100_000 and "report.html" in text and "model.json" in text
+
+
+# ------------------------------------------------------------------------------------- no stale cells
+STALE_CELLS = ["none/rep0", "C/rep0"]
+STALE_BASE = {"preset": "smoke", "presets": {"smoke": {"episodes": 2, "episode_seconds": 1.0, "window": 1,
+                                                       "warmup_steps": 16, "minibatch": 16}}}
+
+
+def _dry_run_trains(work: Path, overlay: dict) -> set[str]:
+    """The training cells a dry run of STALE_CELLS would (re)train with ``overlay`` on the base config."""
+    import yaml
+
+    path = work / "overlay.yaml"
+    path.write_text(yaml.safe_dump(overlay))
+    targets = [f"results/smoke/cells/{c}/cell.json" for c in STALE_CELLS]
+    r = snakemake(work, "-n", "--", *targets, configfiles=[CONFIG[0], str(work / "base.yaml"), str(path)])
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    return set(re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout))
+
+
+@pytest.mark.timeout(900)
+def test_changing_a_training_setting_retrains_exactly_the_cells_it_changes(tmp_path):
+    """Issue 14: every setting that changes what a cell trains is in train_cell's params (the cell's
+    fingerprint), so a dry run after changing it lists exactly the affected cells; an analysis or
+    evaluation setting, or no change, retrains nothing."""
+    import yaml
+
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump(STALE_BASE))
+    targets = [f"results/smoke/cells/{c}/cell.json" for c in STALE_CELLS]
+    r = snakemake(tmp_path, "-j2", "--", *targets, configfiles=[CONFIG[0], str(tmp_path / "base.yaml")])
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    both, c_only = set(STALE_CELLS), {"C/rep0"}
+    cases = [
+        ({}, set()),
+        ({"analysis": {"alpha": 0.1, "trim_worst": 1}}, set()),
+        ({"test_paths": {"seconds": 3.0}}, set()),
+        ({"presets": {"smoke": {"episodes": 3}}}, both),
+        ({"presets": {"smoke": {"control_dt": 0.05}}}, both),
+        ({"ddpg": {"tau": 0.01}}, both),
+        ({"ddpg": {"weight_decay": "decoupled"}}, both),
+        ({"base_seed": 7}, both),
+        ({"common_starts": False}, both),
+        ({"tilt_scale": 2.0}, c_only),  # scales observation C: the set without C is unchanged
+        ({"reward": {"form": "ts_weighted"}}, both),
+        ({"reward": {"weights": [50, 5, 50, 50, 500]}}, both),
+        ({"reward": {"h_ref": 0.12}}, both),
+        ({"reward": {"horizon": 30.0}}, both),
+    ]
+    for overlay, expected in cases:
+        assert _dry_run_trains(tmp_path, overlay) == expected, overlay

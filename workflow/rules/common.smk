@@ -9,6 +9,7 @@ from hexpipe.collect import cell_dirname
 from hexpipe.config import preset as preset_budget, validate_config
 from hexpipe.design import design_from_config
 from hexpipe.io import write_text
+from hexpipe.train import training_params
 
 validate(config, "../schemas/design.schema.yaml")  # a typo fails here, with the key named
 validate_config(config, source="config (with --config overrides)")
@@ -27,8 +28,14 @@ if not os.path.exists(CFG) or open(CFG).read() != _cfg_text:
 
 DESIGN = design_from_config(config["design"]).table()
 DESIGN_SETS = [cell_dirname(o) for o in DESIGN["observations"]]
-# Training depends only on these; changing the analysis settings never retrains a cell.
-TRAIN_PARAMS = {"budget": BUDGET, "ddpg": config["ddpg"], "base_seed": config["base_seed"]}
+
+
+def train_params(wildcards):
+    """The cell's fingerprint (hexpipe.train.Hyperparameters.fingerprint): every setting that changes what
+    the cell trains, the behaviour version included, and nothing else. Changing one retrains exactly the
+    cells it changes; changing an analysis setting retrains nothing."""
+    obs = "" if wildcards.obs == "none" else wildcards.obs
+    return training_params(config, obs, int(wildcards.rep))
 
 
 wildcard_constraints:

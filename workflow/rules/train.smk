@@ -12,7 +12,7 @@ rule train_cell:
         cfg=CFG,
         preset=PRESET,
         out=lambda wc: f"{CELLS}/{wc.obs}/rep{wc.rep}",
-        train=TRAIN_PARAMS,
+        train=train_params,
     threads: 1
     resources:
         runtime=lambda wc: {"smoke": 10, "hour": 60, "demo": 60}.get(PRESET, 720),

@@ -9,6 +9,16 @@ properties:
   threads: {type: integer, minimum: 1}
   common_starts: {type: boolean}
   tilt_scale: {type: number, exclusiveMinimum: 0}
+  reward:
+    description: the reward of thesis eq. 12 (SPEC §4); every key changes what a cell trains
+    type: object
+    additionalProperties: false
+    properties:
+      form: {enum: [thesis, ts_weighted], description: "thesis: [48]'s form, k = Ts / reference_dt; ts_weighted: k = Ts (hexpipe before behaviour version 2)"}
+      weights: {type: array, items: {type: number, minimum: 0}, minItems: 5, maxItems: 5, description: "C1..C5 (Table 7)"}
+      reference_dt: {type: number, exclusiveMinimum: 0, description: "Ts (s) at which k = 1 in the thesis form"}
+      h_ref: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "reference underside height (m); null = the nominal gait's mean"}
+      horizon: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "T_f of the constant term (s); null = the episode length"}
   design:
     type: object
     additionalProperties: false
@@ -56,6 +66,7 @@ properties:
       actor_preact_penalty: {type: number, minimum: 0}
       reward_scale: {type: number, exclusiveMinimum: 0}
       critic_only_updates: {type: integer, minimum: 0}
+      weight_decay: {enum: [coupled, decoupled]}
       precision: {enum: [float32, bfloat16]}
   test_paths:
     type: object

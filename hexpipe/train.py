@@ -6,10 +6,12 @@ The loop (:func:`train_cell`) reads top to bottom: act (actor + Ornstein-Uhlenbe
 environment, store the transition (reward × ``reward_scale``) in a TorchRL replay buffer, update (both
 DDPG losses back-propagated before either optimizer steps; the critic alone for the first
 ``critic_only_updates``), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
-a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``), the replay buffer and the
-exploration module (``OrnsteinUhlenbeckProcessModule``, reset at each episode start through the
-``is_init`` flag that TorchRL's ``InitTracker`` would write). The environment is driven as a plain
-gymnasium env so that seeded resets and the per-step ``info`` reward terms stay simple.
+a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``) and the replay buffer and
+its sampler. The per-step path avoids TensorDict traffic where it costs (issue 15): :class:`OUNoise`
+computes TorchRL's ``OrnsteinUhlenbeckProcessModule`` bit for bit, one transition TensorDict is refilled
+in place, and :func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (both
+tested against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
+resets and the per-step ``info`` reward terms stay simple. Subnormal floats are flushed to zero.
 
 A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each
 ``reward_*`` term of the env's ``info`` summed, steps, terminated, running_average, wall_seconds,
@@ -46,7 +48,7 @@ import numpy as np
 from hexpipe import seeding
 
 HEXAPOD_ENV = "hexpipe/HexapodTrajectory-v0"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: no exploration module state (OUNoise restarts each episode)
 #: Version of what the env and the trainer make of a given configuration. Bump it whenever a code change
 #: alters what a cell would produce: it is part of every cell's fingerprint and of train_cell's Snakemake
 #: params, so cells trained by older code are retrained rather than mixed in. History:
@@ -323,11 +325,14 @@ def _make_loss_class():
             return self.value_network.module
 
         def forward(self, tensordict):  # noqa: D102
-            obs = tensordict.get("observation")
-            act = tensordict.get("action")
             nxt = tensordict.get("next")
-            reward = nxt.get("reward").reshape(-1)
-            not_term = (~nxt.get("terminated")).reshape(-1).to(reward.dtype)
+            return self.losses(tensordict.get("observation"), tensordict.get("action"), nxt.get("reward"),
+                               nxt.get("observation"), nxt.get("terminated"))
+
+        def losses(self, obs, act, reward, next_obs, terminated):
+            """The losses from a minibatch's tensors (what ``forward`` reads from a TensorDict)."""
+            reward = reward.reshape(-1)
+            not_term = (~terminated).reshape(-1).to(reward.dtype)
             actor, critic = self.actor, self.critic
             amp = self.autocast_dtype is not None
 
@@ -344,9 +349,9 @@ def _make_loss_class():
             with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16, enabled=amp):
                 with torch.no_grad():
                     with self.target_actor_network_params.to_module(self.actor_network):
-                        next_act = torch.tanh(pre_tanh(nxt.get("observation")))
+                        next_act = torch.tanh(pre_tanh(next_obs))
                     with self.target_value_network_params.to_module(self.value_network):
-                        next_q = q_head(critic.obs_features(nxt.get("observation")), next_act)
+                        next_q = q_head(critic.obs_features(next_obs), next_act)
                     target = reward + self.gamma * not_term * next_q
                 # the online networks' parameters *are* actor_network_params / value_network_params
                 features = critic.obs_features(obs)
@@ -450,8 +455,58 @@ def make_replay_buffer(hp: Hyperparameters, seed: int):
                         batch_size=hp.minibatch, generator=gen)
 
 
+class OUNoise:
+    """Ornstein-Uhlenbeck noise added to the actor's action, clipped to [-1, 1]; :meth:`reset` at each
+    episode start.
+
+    The same tensor operations, in the same order and on torch's global generator, as TorchRL's
+    ``OrnsteinUhlenbeckProcessModule`` (:func:`make_exploration`) with ``eps`` 1 and no sigma annealing —
+    tests/test_train.py checks the two bit for bit — without its per-step TensorDict traffic (~0.2–0.4 ms
+    per control step, measured in docs/benchmarks.md)::
+
+        n ← n + θ (0 − n) dt + σ √dt ε,   ε ~ N(0, I);   action = clip(μ(s) + n, −1, 1)
+    """
+
+    def __init__(self, act_dim: int, hp: Hyperparameters):
+        torch = _lazy_torch()
+        self.theta, self.dt = float(hp.ou_theta), float(hp.ou_dt if hp.ou_dt is not None else hp.control_dt)
+        self.sigma = torch.full((act_dim,), float(hp.ou_sigma))  # TorchRL's current_sigma(), a float32 tensor
+        self.sqrt_dt = np.sqrt(self.dt)
+        self.eps = torch.tensor(1.0)
+        self.noise = torch.zeros(act_dim)
+
+    def reset(self) -> None:
+        self.noise = self.noise.new_zeros(self.noise.shape)
+
+    def __call__(self, mu):
+        torch = _lazy_torch()
+        prev = self.noise + 0.0
+        noise = prev + self.theta * (0.0 - prev) * self.dt + self.sigma * self.sqrt_dt * torch.randn_like(prev)
+        self.noise = noise - 0.0
+        return (mu + self.eps * noise).clamp(-1.0, 1.0)
+
+
+def minibatch_reader(rb, batch_size: int):
+    """A function returning one minibatch of ``rb`` as tensors in ``ThesisDDPGLoss.losses``' order
+    (observation, action, reward, next observation, terminated): the indices come from the buffer's own
+    sampler and generator, the rows straight from its storage tensors — what ``rb.sample()`` returns
+    (tested), without its TensorDict indexing."""
+    columns = []  # the storage's tensors, fixed once the lazy storage exists (at the first sample)
+
+    def sample() -> list:
+        if not columns:
+            st = rb.storage._storage
+            columns.extend(st.get(k) for k in ("observation", "action", ("next", "reward"),
+                                                ("next", "observation"), ("next", "terminated")))
+        index, _ = rb._sampler.sample(rb.storage, batch_size)
+        return [c[index] for c in columns]
+
+    return sample
+
+
 def make_exploration(act_dim: int, hp: Hyperparameters):
-    """OU noise added to the actor's action, clipped to [-1, 1]; state reset where ``is_init`` is set."""
+    """TorchRL's OU module, as :class:`OUNoise` computes it: OU noise added to the actor's action, clipped
+    to [-1, 1]; state reset where ``is_init`` is set (the reference for OUNoise, and steering baselines)."""
     torch = _lazy_torch()
     from torchrl.data import Bounded
     from torchrl.modules import OrnsteinUhlenbeckProcessModule
@@ -648,10 +703,16 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     actor_params = list(loss.actor_network_params.values(True, True))
     critic_params = list(loss.value_network_params.values(True, True))
     rb = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
-    exploration = make_exploration(act_dim, hp)
+    exploration = OUNoise(act_dim, hp)
     actor = loss.actor
-    explore = TensorDict({"action": torch.zeros(act_dim), "is_init": torch.ones(1, dtype=torch.bool)}, [])
-    IS_INIT, NOT_INIT = torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.bool)  # noqa: N806
+    # one transition, refilled in place each step and copied into the buffer by rb.add
+    transition = TensorDict({
+        "observation": torch.zeros(obs_dim), "action": torch.zeros(act_dim),
+        "next": {"observation": torch.zeros(obs_dim), "reward": torch.zeros(1),
+                 "terminated": torch.zeros(1, dtype=torch.bool), "done": torch.zeros(1, dtype=torch.bool)},
+    }, batch_size=[])
+    t_obs, t_action, t_next = transition["observation"], transition["action"], transition["next"]
+    t_next_obs, t_reward, t_term, t_done = (t_next[k] for k in ("observation", "reward", "terminated", "done"))
     torch.manual_seed(seeding.stream_seed(seed, "noise"))
     np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
 
@@ -676,7 +737,6 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                 v.copy_(state["loss"][k])
         actor_opt.load_state_dict(state["actor_opt"])
         critic_opt.load_state_dict(state["critic_opt"])
-        exploration.load_state_dict(state["exploration"])
         ckpt.restore_buffer(rb, state["stored"], hp.buffer_size)
         rb._rng.set_state(state["rng"]["replay"])
         torch.set_rng_state(state["rng"]["torch"])
@@ -700,14 +760,14 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
             "loss": loss.state_dict(),
             "actor_opt": actor_opt.state_dict(),
             "critic_opt": critic_opt.state_dict(),
-            "exploration": exploration.state_dict(),
             "rng": {"torch": torch.get_rng_state(), "replay": rb._rng.get_state(),
                     "numpy": np_rng.bit_generator.state},
         }, rb, steps, hp.buffer_size)
 
+    sample = minibatch_reader(rb, hp.minibatch)
+
     def update(ep: int, t: int, train_actor: bool) -> tuple[float, float]:
-        batch = rb.sample()
-        losses = loss(batch)
+        losses = loss.losses(*sample())
         total = losses["loss_value"] + losses["loss_actor"] if train_actor else losses["loss_value"]
         if not torch.isfinite(total):
             raise NonFiniteError(
@@ -743,15 +803,14 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         ret, t, terminated = 0.0, 0, False
         n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
         while True:
-            # act: deterministic actor, then OU noise (its state lives in `explore`; is_init resets it)
+            # act: deterministic actor, then OU noise (reset at each episode start)
             obs_t = torch.tensor(np.asarray(obs, dtype=np.float32).reshape(-1))  # a copy: envs may reuse buffers
             with torch.no_grad():
                 mu = actor(obs_t)
                 saturated += int((mu.abs() > SATURATED).sum())
-                explore.set("action", mu)
-                explore.set("is_init", IS_INIT if t == 0 else NOT_INIT)
-                exploration(explore)
-            action = explore.get("action").clone()
+                if t == 0:
+                    exploration.reset()
+                action = exploration(mu)
             # step
             env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
             next_obs, reward, terminated, truncated, info = env.step(env_action)
@@ -764,14 +823,13 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                 if k.startswith("reward_"):
                     terms[k] = terms.get(k, 0.0) + float(v)
             # store
-            rb.add(TensorDict({
-                "observation": obs_t,
-                "action": action,
-                "next": {"observation": torch.as_tensor(np.asarray(next_obs, dtype=np.float32).reshape(-1)),
-                         "reward": torch.tensor([float(reward) * hp.reward_scale], dtype=torch.float32),
-                         "terminated": torch.tensor([bool(terminated)]),
-                         "done": torch.tensor([bool(terminated or truncated)])},
-            }, batch_size=[]))
+            t_obs.copy_(obs_t)
+            t_action.copy_(action)
+            t_next_obs.copy_(torch.from_numpy(np.asarray(next_obs, dtype=np.float32).reshape(-1)))
+            t_reward.fill_(float(reward) * hp.reward_scale)  # rounded to float32 as torch.tensor([...]) did
+            t_term.fill_(bool(terminated))
+            t_done.fill_(bool(terminated or truncated))
+            rb.add(transition)
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
                 for _ in range(hp.updates_per_step):

@@ -432,3 +432,53 @@ def test_updates_per_step_takes_that_many_gradient_steps(tmp_path):
     assert_same_cell(tmp_path / "two", tmp_path / "cut")
     with pytest.raises(ValueError, match="updates_per_step"):
         train_cell(tiny_hp(updates_per_step=0), tmp_path / "bad", quiet=True)
+
+
+def test_ou_noise_matches_torchrl_module_bit_for_bit():
+    """OUNoise is the trainer's fast path for TorchRL's OrnsteinUhlenbeckProcessModule (same draws, same
+    arithmetic, same clipping, same reset at episode starts)."""
+    from tensordict import TensorDict
+
+    from hexpipe.train import OUNoise, make_exploration
+
+    hp = tiny_hp(ou_theta=1.0, ou_sigma=0.25, control_dt=0.1)
+    module, fast = make_exploration(30, hp), OUNoise(30, hp)
+    mus = torch.rand(300, 30) * 2.4 - 1.2  # some beyond ±1: the clip matters
+    td = TensorDict({"action": torch.zeros(30), "is_init": torch.ones(1, dtype=torch.bool)}, [])
+    torch.manual_seed(11)
+    ref = []
+    for t, mu in enumerate(mus):
+        td.set("action", mu.clone())
+        td.set("is_init", torch.tensor([t % 100 == 0]))
+        ref.append(module(td).get("action").clone())
+    torch.manual_seed(11)
+    got = []
+    for t, mu in enumerate(mus):
+        if t % 100 == 0:
+            fast.reset()
+        got.append(fast(mu.clone()))
+    assert torch.equal(torch.stack(ref), torch.stack(got))
+    assert (torch.stack(got).abs() <= 1).all() and not torch.equal(torch.stack(got), mus.clamp(-1, 1))
+
+
+def test_fast_sample_reads_what_rb_sample_returns():
+    from tensordict import TensorDict
+
+    from hexpipe.train import make_replay_buffer, minibatch_reader
+
+    hp = tiny_hp(minibatch=16, buffer_size=50)
+    a, b = make_replay_buffer(hp, 5), make_replay_buffer(hp, 5)
+    for i in range(80):  # wraps the ring
+        td = TensorDict({"observation": torch.full((3,), float(i)), "action": torch.full((2,), -float(i)),
+                         "next": {"observation": torch.full((3,), i + 0.5), "reward": torch.tensor([i * 0.1]),
+                                  "terminated": torch.tensor([i % 7 == 0]), "done": torch.tensor([i % 7 == 0])}},
+                        batch_size=[])
+        a.add(td)
+        b.add(td)
+    sample = minibatch_reader(b, hp.minibatch)
+    for _ in range(5):
+        ref = a.sample()
+        got = sample()
+        for want, have in zip((ref["observation"], ref["action"], ref["next", "reward"],
+                               ref["next", "observation"], ref["next", "terminated"]), got, strict=True):
+            assert torch.equal(want, have)

@@ -97,6 +97,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
 from hexpipe import cpg
 from hexpipe.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
 
@@ -139,7 +140,6 @@ OBSERVATION_VERSION = 2
 REWARD_FORMS = ("thesis", "ts_weighted")
 REWARD_REFERENCE_DT = 0.025
 
-ENV_ID = "hexpipe/HexapodTrajectory-v0"
 _FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 
 
@@ -615,7 +615,4 @@ def make(observations: str = "", **kwargs) -> HexapodTrajectoryEnv:
     """Construct the env directly (no gymnasium wrappers)."""
     return HexapodTrajectoryEnv(observations=observations, **kwargs)
 
-
-if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="hexpipe.env:HexapodTrajectoryEnv", disable_env_checker=True)
 

@@ -368,3 +368,15 @@ def test_rollout_physics_is_bit_identical_to_stepping_in_python(control_dt):
         assert np.array_equal(oa, ob) and ra == rb
     assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
     assert np.array_equal(a._touch_max, b._touch_max) and a.data.time == b.data.time
+
+
+def test_import_hexpipe_registers_the_env():
+    """gymnasium.make works after a bare `import hexpipe` (issue 16), without importing hexpipe.env first."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gymnasium, hexpipe; assert 'mujoco' not in sys.modules; "
+            "env = gymnasium.make(hexpipe.ENV_ID, observations='C'); print(env.observation_space.shape)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "(77,)"

@@ -52,6 +52,7 @@ ddpg:                     # SPEC §5; identical for every preset
   actor_preact_penalty: 1.0   # (adopted) w * mean(pre-tanh^2) on the actor loss; 0 = plain DDPG
   reward_scale: 0.01      # (adopted) the critic learns Q in units of 0.01 reward (Q ~ 5, not 500); returns unscaled
   critic_only_updates: 0  # gradient steps on the critic alone before the actor starts (measured: no help)
+  weight_decay: decoupled # (adopted) AdamW-style L2; coupled (MATLAB's) kills critic units under reward_scale (decisions.md)
   precision: float32      # float32 | bfloat16 (CPU autocast of the update's matmuls; docs/benchmarks.md)
 
 test_paths:               # SPEC §7 item 8

@@ -5,6 +5,7 @@ Everything runs on Pendulum-v1 (the trainer works on any Box-action gymnasium en
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import signal
@@ -482,3 +483,18 @@ def test_fast_sample_reads_what_rb_sample_returns():
         for want, have in zip((ref["observation"], ref["action"], ref["next", "reward"],
                                ref["next", "observation"], ref["next", "terminated"]), got, strict=True):
             assert torch.equal(want, have)
+
+
+def test_the_default_critic_stays_alive_and_coupled_l2_would_kill_it(tmp_path):
+    """Issue 14: with reward_scale 0.01, L2 added to the gradient before Adam (coupled, MATLAB's) drives
+    every weight whose loss gradient is small next to L2·w to zero at ~lr per step; critic units die
+    within a few hundred updates. The config's settings (decoupled) keep every layer alive."""
+    cfg = load_config()
+    hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="smoke")
+    assert hp.weight_decay == "decoupled" and hp.reward_scale == 0.01
+    ok = train_cell(hp, tmp_path / "default", quiet=True).episodes
+    coupled = train_cell(dataclasses.replace(hp, weight_decay="coupled"), tmp_path / "coupled", quiet=True).episodes
+    dead = [c for c in ok.columns if c.startswith("dead_")]
+    assert ok["updates"].sum() > 400
+    assert ok[dead].iloc[-1].max() < 0.02, ok[dead].iloc[-1]
+    assert coupled["dead_critic_fc2"].iloc[-1] > 0.1, coupled[dead].iloc[-1]

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
 import math
 import os
@@ -565,12 +566,19 @@ def checkpoint_dir(out: Path) -> Path:
     return out.parent / f"{out.name}.ckpt"
 
 
+class CheckpointError(RuntimeError):
+    """A checkpoint file that cannot be read (moved aside), or a checkpoint that cannot be written."""
+
+
 class Checkpointer:
     """Training state in ``DIR.ckpt``: ``state.pt`` plus replay-buffer chunks ``buffer-<start>-<end>.pt``.
 
     Chunks hold transitions [start, end) in the order they were added, written once; ``state.pt``
     (written last, atomically) says how many transitions are valid, so a crash between the two writes
-    is harmless. Chunks wholly overwritten in the ring buffer are pruned.
+    is harmless. The previous generation is kept as ``state-prev.pt``: a state file that cannot be read
+    (truncated by a full disk or a broken copy) is moved aside as ``<name>.bad`` and the previous one is
+    used; an unreadable chunk likewise. Chunks wholly overwritten in the ring buffer (for both
+    generations) are pruned.
     """
 
     def __init__(self, path: Path):
@@ -581,8 +589,16 @@ class Checkpointer:
     def state_file(self) -> Path:
         return self.path / "state.pt"
 
+    @property
+    def previous_file(self) -> Path:
+        return self.path / "state-prev.pt"
+
     def exists(self) -> bool:
-        return self.state_file.is_file()
+        return self.state_file.is_file() or self.previous_file.is_file()
+
+    def generations(self) -> list[Path]:
+        """State files on disk, newest first."""
+        return [p for p in (self.state_file, self.previous_file) if p.is_file()]
 
     def chunks(self) -> list[tuple[int, int, Path]]:
         out = []
@@ -595,7 +611,22 @@ class Checkpointer:
         return sorted(out)
 
     def save(self, state: dict, rb, stored: int, capacity: int) -> None:
-        """Write the transitions added since the last committed state, then ``state.pt``."""
+        """Write the transitions added since the last committed state, then ``state.pt`` (the one before
+        becomes ``state-prev.pt``). A failed write raises :class:`CheckpointError` and keeps the last good
+        generation."""
+        try:
+            self._save(state, rb, stored, capacity)
+        except (OSError, RuntimeError) as exc:
+            free = shutil.disk_usage(self.path).free if self.path.is_dir() else None
+            if getattr(exc, "errno", None) == errno.ENOSPC or (free is not None and free < 64 * 2**20):
+                reason = f"no space left on device ({free / 2**20:.0f} MiB free)" if free is not None else \
+                    "no space left on device"
+            else:
+                reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+            raise CheckpointError(f"checkpoint write failed in {self.path}: {reason}; the last good checkpoint "
+                                  f"({len(self.generations())} generation(s)) is kept") from exc
+
+    def _save(self, state: dict, rb, stored: int, capacity: int) -> None:
         torch = _lazy_torch()
         from hexpipe.io import save_torch
 
@@ -607,40 +638,53 @@ class Checkpointer:
             start = max(self.committed, stored - capacity)
             idx = torch.arange(start, stored) % capacity
             save_torch(rb.storage.get(idx).clone(), self.path / f"buffer-{start:012d}-{stored:012d}.pt")
+        previous = self.committed
+        if self.state_file.is_file():
+            os.replace(self.state_file, self.previous_file)
         save_torch(dict(state, stored=stored), self.state_file)
         self.committed = stored
-        for _a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten
-            if b <= stored - capacity:
+        for _a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten for both generations
+            if b <= min(stored, previous) - capacity:
                 p.unlink(missing_ok=True)
 
-    def load(self) -> dict:
+    def _load_file(self, path: Path):
         torch = _lazy_torch()
+        try:
+            return torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - any unreadable file: truncated zip, bad pickle, I/O error
+            self.quarantine(path)
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise CheckpointError(f"{path} is unreadable ({first}); moved aside as {path.name}.bad") from exc
 
-        state = torch.load(self.state_file, map_location="cpu", weights_only=False)
+    def quarantine(self, path: Path) -> None:
+        if path.exists():
+            os.replace(path, path.with_name(path.name + ".bad"))
+
+    def load(self, path: Path | None = None) -> dict:
+        """Read a state file (default: the newest); an unreadable one is moved aside (CheckpointError)."""
+        state = self._load_file(path or self.generations()[0])
         self.committed = int(state["stored"])
         return state
 
     def restore_buffer(self, rb, stored: int, capacity: int) -> None:
         """Refill ``rb`` so that transition i sits at ring index i % capacity, as uninterrupted."""
-        torch = _lazy_torch()
-
         first = max(0, stored - capacity)
         pos = None
         for a, b, p in self.chunks():
             if b <= first or a >= stored:
                 continue
-            data = torch.load(p, map_location="cpu", weights_only=False)
+            data = self._load_file(p)
             lo, hi = max(a, first), min(b, stored)
             if pos is None:
                 if lo != first:
-                    raise RuntimeError(f"checkpoint {self.path}: replay chunks do not cover [{first}, {stored})")
+                    raise CheckpointError(f"checkpoint {self.path}: replay chunks do not cover [{first}, {stored})")
                 rb._writer._cursor = first % capacity
             elif lo != pos:
-                raise RuntimeError(f"checkpoint {self.path}: replay chunks have a gap at {pos}")
+                raise CheckpointError(f"checkpoint {self.path}: replay chunks have a gap at {pos}")
             rb.extend(data[lo - a: hi - a])
             pos = hi
         if (pos or 0) != stored and stored > 0:
-            raise RuntimeError(f"checkpoint {self.path}: replay chunks end at {pos}, state says {stored}")
+            raise CheckpointError(f"checkpoint {self.path}: replay chunks end at {pos}, state says {stored}")
         if hasattr(rb._writer, "_write_count"):
             rb._writer._write_count = stored
 
@@ -722,13 +766,34 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     wall_before = 0.0
     start_episode = 0
     resumed_from = None
-    if ckpt.exists():
-        state = ckpt.load()
-        if state.get("format") != CHECKPOINT_FORMAT or state["fingerprint"] != hp.fingerprint():
+    # resume from the newest readable checkpoint generation; an unreadable file is moved aside and the
+    # generation before it tried; with none left the cell restarts, saying so
+    state = None
+    for generation in ckpt.generations():
+        try:
+            candidate = ckpt.load(generation)
+        except CheckpointError as exc:
+            print(f"warning: {exc}", file=sys.stderr, flush=True)
+            continue
+        if candidate.get("format") != CHECKPOINT_FORMAT or candidate["fingerprint"] != hp.fingerprint():
             raise ValueError(
                 f"checkpoint {ckpt.path} belongs to a different configuration (or format); "
                 f"remove it to start this cell afresh"
             )
+        fresh = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
+        try:
+            ckpt.restore_buffer(fresh, candidate["stored"], hp.buffer_size)
+        except CheckpointError as exc:
+            print(f"warning: {exc}; trying an older checkpoint generation", file=sys.stderr, flush=True)
+            continue
+        state, rb = candidate, fresh
+        break
+    else:
+        if ckpt.path.exists() and any(ckpt.path.iterdir()):
+            print(f"warning: no readable checkpoint in {ckpt.path}: training {out} from the start",
+                  file=sys.stderr, flush=True)
+            ckpt.committed = 0
+    if state is not None:
         if state.get("threads") != hp.threads and not quiet:
             print(f"warning: checkpoint was written with {state.get('threads')} thread(s), resuming with "
                   f"{hp.threads}: the result may differ in the last bits", file=sys.stderr)
@@ -737,7 +802,6 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                 v.copy_(state["loss"][k])
         actor_opt.load_state_dict(state["actor_opt"])
         critic_opt.load_state_dict(state["critic_opt"])
-        ckpt.restore_buffer(rb, state["stored"], hp.buffer_size)
         rb._rng.set_state(state["rng"]["replay"])
         torch.set_rng_state(state["rng"]["torch"])
         np_rng.bit_generator.state = state["rng"]["numpy"]
@@ -980,6 +1044,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in "
               f"{checkpoint_dir(out)})", file=sys.stderr)
         return 3
+    except CheckpointError as exc:
+        print(f"hexpipe train: error: {exc}", file=sys.stderr)
+        return 4
     print(json.dumps({"out": str(out), "final_average_reward": result.final_average_reward,
                       "steps": result.steps, "wall_seconds": round(result.wall_seconds, 1)}), flush=True)
     return 0

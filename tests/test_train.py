@@ -498,3 +498,69 @@ def test_the_default_critic_stays_alive_and_coupled_l2_would_kill_it(tmp_path):
     assert ok["updates"].sum() > 400
     assert ok[dead].iloc[-1].max() < 0.02, ok[dead].iloc[-1]
     assert coupled["dead_critic_fc2"].iloc[-1] > 0.1, coupled[dead].iloc[-1]
+
+
+# ------------------------------------------------------------------------------- checkpoint faults
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def test_truncated_state_resumes_from_the_previous_generation(tmp_path, capsys):
+    hp = tiny_hp()
+    train_cell(hp, tmp_path / "ref", quiet=True)
+    assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=5) is None  # checkpoints at 2, 4
+    ck = checkpoint_dir(tmp_path / "cut")
+    assert (ck / "state.pt").is_file() and (ck / "state-prev.pt").is_file()
+    _truncate(ck / "state.pt")
+    res = train_cell(hp, tmp_path / "cut", quiet=True)
+    err = capsys.readouterr().err
+    assert "state.pt is unreadable" in err and "moved aside as state.pt.bad" in err
+    assert res.resumed_from == 2
+    assert_same_cell(tmp_path / "ref", tmp_path / "cut")
+
+
+def test_truncated_buffer_chunk_falls_back_and_nothing_readable_restarts(tmp_path, capsys):
+    hp = tiny_hp()
+    train_cell(hp, tmp_path / "ref", quiet=True)
+    train_cell(hp, tmp_path / "a", quiet=True, stop_after_episodes=5)
+    ck = checkpoint_dir(tmp_path / "a")
+    chunks = sorted(ck.glob("buffer-*.pt"))
+    assert len(chunks) == 2
+    _truncate(chunks[-1])  # needed by the newest generation only
+    assert train_cell(hp, tmp_path / "a", quiet=True).resumed_from == 2
+    assert "trying an older checkpoint generation" in capsys.readouterr().err
+    assert_same_cell(tmp_path / "ref", tmp_path / "a")
+    # both generations unreadable: the cell trains from the start, and says so
+    train_cell(hp, tmp_path / "b", quiet=True, stop_after_episodes=5)
+    ck = checkpoint_dir(tmp_path / "b")
+    _truncate(ck / "state.pt")
+    _truncate(ck / "state-prev.pt")
+    res = train_cell(hp, tmp_path / "b", quiet=True)
+    assert res.resumed_from is None and "training" in capsys.readouterr().err
+    assert_same_cell(tmp_path / "ref", tmp_path / "b")
+
+
+def test_full_disk_during_a_checkpoint_says_so_and_keeps_the_last_good_one(tmp_path, monkeypatch):
+    import shutil as _shutil
+
+    import hexpipe.io
+    from hexpipe.train import CheckpointError
+
+    hp = tiny_hp()
+    train_cell(hp, tmp_path / "c", quiet=True, stop_after_episodes=3)  # one good checkpoint (episode 2)
+    real_usage = _shutil.disk_usage
+
+    def torch_full_disk(obj, path):
+        raise RuntimeError("[enforce fail at inline_container.cc:858] . PytorchStreamWriter failed writing file "
+                           "data/0: file write failed; unexpected pos 136384 vs 136272")
+
+    monkeypatch.setattr(hexpipe.io, "save_torch", torch_full_disk)
+    monkeypatch.setattr(_shutil, "disk_usage", lambda p: real_usage(p)._replace(free=1024))
+    with pytest.raises(CheckpointError, match="no space left on device") as info:
+        train_cell(hp, tmp_path / "c", quiet=True)
+    assert str(checkpoint_dir(tmp_path / "c")) in str(info.value)
+    monkeypatch.undo()
+    assert train_cell(hp, tmp_path / "c", quiet=True).resumed_from == 2  # the last good state was kept

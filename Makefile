@@ -8,7 +8,7 @@ JOBS    ?= 2
 # rules call `hexpipe ...`: the venv's bin must be on PATH for snakemake and every job it starts
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: venv report test lint bench clean-venv
+.PHONY: venv report test test-cluster lint bench clean-venv
 
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -22,8 +22,13 @@ venv: $(STAMP)
 report: $(STAMP)
 	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- report
 
+# `make test`: everything but the live SLURM cluster (~12 min on 2 cores from a fresh clone);
+# `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -m "not cluster" $(PYTEST_ARGS)
+
+test-cluster: $(STAMP)
+	$(BIN)/python -m pytest -q -m cluster $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check hexpipe tests benchmarks

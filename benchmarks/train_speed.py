@@ -3,6 +3,7 @@
     python benchmarks/train_speed.py                      # hexapod, all observations, minibatch 250
     python benchmarks/train_speed.py --env Pendulum-v1 --observations none
     python benchmarks/train_speed.py --only d,h32,h16,lock --repeats 7
+    python benchmarks/train_speed.py --minibatch 64 --control-dt 0.1 --only a,h32   # the demo preset's step
 
 Variants (all with the thesis networks' layer sizes and the same minibatch):
 
@@ -55,7 +56,8 @@ def make_gym(args, seconds):
     if args.env.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401
 
-        return gym.make(args.env, observations=args.observations, episode_seconds=seconds)
+        return gym.make(args.env, observations=args.observations, episode_seconds=seconds,
+                        control_dt=args.control_dt)
     return gym.make(args.env)
 
 
@@ -73,7 +75,8 @@ def bench_a(args, precision=None):
     """train_cell; steady-state rate from the per-episode clock after the warm-up episode."""
     ep_steps = args.episode_steps
     hp = Hyperparameters(env_id=args.env, observations=args.observations, episodes=1 + -(-args.steps // ep_steps),
-                         episode_seconds=ep_steps * args.dt, window=1, minibatch=args.minibatch,
+                         episode_seconds=ep_steps * args.dt, control_dt=args.dt, window=1,
+                         minibatch=args.minibatch,
                          warmup_steps=ep_steps, checkpoint_every=10**6, threads=1,
                          precision=precision or args.precision)
     import types
@@ -359,6 +362,8 @@ def main(argv=None) -> int:
     p.add_argument("--env", default=HEXAPOD_ENV)
     p.add_argument("--observations", default="ABCDEFG")
     p.add_argument("--minibatch", type=int, default=250)
+    p.add_argument("--control-dt", type=float, default=0.025,
+                   help="hexapod control step Ts in s (the demo preset: 0.1)")
     p.add_argument("--steps", type=int, default=600, help="timed env steps per loop run (after warm-up)")
     p.add_argument("--updates", type=int, default=150, help="timed updates per update-only run")
     p.add_argument("--episode-steps", type=int, default=250,

@@ -72,7 +72,7 @@ TRAIN_RULE = "train_cell"  # the rule profiles/slurm groups ("cells") and the te
 FAST_POLL = ["--slurm-init-seconds-before-status-checks", "2", "--seconds-between-status-checks", "2"]
 RUN_TIMEOUT_S = 900
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(1500)]  # includes a first-time apt install
+pytestmark = [pytest.mark.slow, pytest.mark.cluster, pytest.mark.timeout(1500)]  # includes a first-time apt install
 
 
 @pytest.fixture(scope="module")

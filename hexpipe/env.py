@@ -454,14 +454,7 @@ class HexapodTrajectoryEnv(gym.Env):
         self._along = pose["along"]
         roll, pitch, yaw = pose["roll"], pose["pitch"], pose["heading"]
         self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
-        terms = {
-            "reward_forward": self._reward_forward(vx),
-            "reward_tilt": self._reward_tilt(roll, pitch, yaw),
-            "reward_offset": self._reward_offset(pose["offset"]),
-            "reward_height": self._reward_height(pose["h"]),
-            "reward_alive": self._reward_alive,
-        }
-        reward = float(sum(terms.values()))
+        reward, terms = self._reward(vx)
         terminated = bool(
             abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2 or abs(self._yaw_unwrapped) > 2 * math.pi
         )
@@ -472,6 +465,18 @@ class HexapodTrajectoryEnv(gym.Env):
         return obs, reward, terminated, truncated, self._info(vx, terms)
 
     # ------------------------------------------------------------------ reward terms (docstring "Rewards")
+    def _reward(self, vx: float) -> tuple[float, dict[str, float]]:
+        """The step's reward and its terms (``info["reward_*"]``), from the pose just measured."""
+        pose = self._pose
+        terms = {
+            "reward_forward": self._reward_forward(vx),
+            "reward_tilt": self._reward_tilt(pose["roll"], pose["pitch"], pose["heading"]),
+            "reward_offset": self._reward_offset(pose["offset"]),
+            "reward_height": self._reward_height(pose["h"]),
+            "reward_alive": self._reward_alive,
+        }
+        return float(sum(terms.values())), terms
+
     def _reward_forward(self, vx: float) -> float:
         return self.reward_k * self.c1 * vx
 

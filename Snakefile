@@ -16,4 +16,4 @@ include: "workflow/rules/report.smk"
 
 rule all:
     input:
-        f"{R}/report.html",
+        P(L.REPORT),

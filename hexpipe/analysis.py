@@ -859,9 +859,14 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
 
 def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
     """Write every table as ``OUT/<name>.parquet`` and ``OUT/model.json`` (atomically); return the paths."""
+    from hexpipe import results as layout
     from hexpipe.io import write_json, write_parquet
 
     out = Path(out)
+    expected = {Path(t).stem for t in layout.analysis_tables(result.settings.transform)}
+    if set(result.tables()) != expected:  # the workflow declares exactly these files (hexpipe/results.py)
+        raise RuntimeError(f"analysis tables {sorted(result.tables())} differ from the results layout's "
+                           f"{sorted(expected)}: update hexpipe/results.py")
     paths = []
     for name, table in result.tables().items():
         write_parquet(table, out / f"{name}.parquet")

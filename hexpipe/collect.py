@@ -22,14 +22,11 @@ from pathlib import Path
 import pandas as pd
 
 from hexpipe import io
-
-
-def cell_dirname(observations: str) -> str:
-    """Directory name of an observation set: its letters, or ``none`` for the empty set."""
-    return observations or "none"
+from hexpipe.results import set_dirname as cell_dirname  # noqa: F401  (the layout's one definition)
 
 
 def cell_path(root: str | Path, observations: str, replicant: int) -> Path:
+    """A cell's directory under a cells root (``R/cells``)."""
     return Path(root) / cell_dirname(observations) / f"rep{replicant}"
 
 

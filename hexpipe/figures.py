@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from hexpipe import io  # noqa: E402
+from hexpipe import results as L  # noqa: E402
 
 #: Report sections, in the order the report shows them.
 SECTIONS = {
@@ -89,14 +90,14 @@ class Results:
         self.factor_names: dict[str, str] = dict(cfg["design"]["factors"])
         self.design_obj = design_from_config(cfg["design"])
         self._canon = lambda o: canonical_observations(o, self.factors)
-        for rel in ("design/design.parquet", "tables/cells.parquet", "analysis/model.json"):
+        for rel in (L.DESIGN, L.CELLS_TABLE, L.MODEL):
             if not (self.root / rel).is_file():
                 raise FileNotFoundError(f"{self.root / rel} not found (run the pipeline up to this stage first)")
-        self.model: dict[str, Any] = json.loads((self.root / "analysis/model.json").read_text())
-        self.design = pd.read_parquet(self.root / "design/design.parquet")
+        self.model: dict[str, Any] = json.loads((self.root / L.MODEL).read_text())
+        self.design = pd.read_parquet(self.root / L.DESIGN)
         self.design["observations"] = [self._canon(o) for o in self.design["observations"]]
         self.run_of: dict[str, int] = dict(zip(self.design["observations"], self.design["run"].astype(int)))
-        cells = pd.read_parquet(self.root / "tables/cells.parquet")
+        cells = pd.read_parquet(self.root / L.CELLS_TABLE)
         missing = [c for c in ("observations", "replicant", RESPONSE) if c not in cells]
         if missing:
             raise ValueError(f"{self.root / 'tables/cells.parquet'} lacks column(s) {missing}")
@@ -124,15 +125,15 @@ class Results:
         return self._cache[rel]
 
     def analysis(self, name: str) -> pd.DataFrame | None:
-        return self.table(f"analysis/{name}.parquet")
+        return self.table(L.analysis_table(name))
 
     @property
     def curves(self) -> pd.DataFrame | None:
-        return self.table("tables/curves.parquet")
+        return self.table(L.CURVES_TABLE)
 
     @property
     def paths(self) -> pd.DataFrame | None:
-        return self.table("tables/paths.parquet")
+        return self.table(L.PATHS_TABLE)
 
     @property
     def test_paths(self) -> dict[str, Any]:
@@ -1157,7 +1158,7 @@ def fig_predictions(res: Results, n: int = 15) -> Drawn:
 
 def fig_validation(res: Results) -> Drawn:
     """Table 26 as a figure: best-k mean ± SE of every design run and validation set, ranked."""
-    v = res.table("tables/validation.parquet").iloc[::-1]
+    v = res.table(L.VALIDATION).iloc[::-1]
     fig, ax = plt.subplots(figsize=(8, 0.25 * len(v) + 1.5))
     y = np.arange(len(v))
     for yi, (_, row) in zip(y, v.iterrows(), strict=True):
@@ -1293,8 +1294,8 @@ def fig_iqm(res: Results) -> Drawn:
 
 def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
     """Figs. 49–50: the agent's path with the goal lines and the points where the goal switched."""
-    path = res.table("follow/follow.parquet")
-    goals = res.table("follow/goals.parquet")
+    path = res.table(L.FOLLOW_PATHS)
+    goals = res.table(L.FOLLOW_GOALS)
     p = path[path["scenario"] == scenario].sort_values("t")
     g = goals[goals["scenario"] == scenario].sort_values("segment").reset_index(drop=True)
     fig, ax = plt.subplots(figsize=(9, 5.5) if scenario == "sweep" else (10, 4.5))
@@ -1390,14 +1391,14 @@ def plan(res: Results, cpg: bool = True) -> tuple[list[Spec], list[str]]:
         (specs.append(Spec(*a, **kw)) if ok else skipped.append(f"{a[0]}: {why}"))
 
     has = lambda rel: (res.root / rel).is_file()  # noqa: E731
-    a = lambda name: has(f"analysis/{name}.parquet")  # noqa: E731
-    curves, paths = has("tables/curves.parquet"), has("tables/paths.parquet")
+    a = lambda name: has(L.analysis_table(name))  # noqa: E731
+    curves, paths = has(L.CURVES_TABLE), has(L.PATHS_TABLE)
     succ = res.successes() is not None
     # experiment
     add(True, "", "fig31_reward_histogram", "experiment", "Figure 31", fig_reward_histogram)
     add(True, "", "fig32_main_effects", "experiment", "Figure 32", fig_main_effects)
     # learning
-    nc, np_ = "no tables/curves.parquet", "no tables/paths.parquet"
+    nc, np_ = f"no {L.CURVES_TABLE}", f"no {L.PATHS_TABLE}"
     add(curves, nc, "fig25_curve_best", "learning", "Figure 25", fig_cell_curve, ("best", 25))
     add(paths, np_, "fig26_paths_best", "learning", "Figure 26", fig_cell_paths, ("best", 26))
     add(curves, nc, "fig27_curve_worst", "learning", "Figure 27", fig_cell_curve, ("worst", 27))
@@ -1408,7 +1409,7 @@ def plan(res: Results, cpg: bool = True) -> tuple[list[Spec], list[str]]:
     add(curves, nc, "appB_curves", "learning", "Appendix B", fig_appendix_curves)
     add(paths, np_, "appB_paths", "learning", "Appendix B", fig_appendix_paths)
     # analysis
-    add(a("stages"), "no analysis/stages.parquet", "stages_r2", "analysis", "Tables 19, 20, 22, 23", fig_stage_r2)
+    add(a("stages"), f"no {L.analysis_table('stages')}", "stages_r2", "analysis", "Tables 19, 20, 22, 23", fig_stage_r2)
     sc = res.analysis("scale_search") if a("scale_search") else None
     add(
         sc is not None and len(sc) > 0,
@@ -1447,8 +1448,8 @@ def plan(res: Results, cpg: bool = True) -> tuple[list[Spec], list[str]]:
         fig_predictions,
     )
     add(
-        has("tables/validation.parquet"),
-        "no tables/validation.parquet",
+        has(L.VALIDATION),
+        f"no {L.VALIDATION}",
         "validation_ranking",
         "validation",
         "Table 26",
@@ -1468,9 +1469,9 @@ def plan(res: Results, cpg: bool = True) -> tuple[list[Spec], list[str]]:
     # robust
     add(a("iqm"), "no analysis/iqm.parquet", "iqm_vs_trimmed_mean", "robust", "beyond the thesis", fig_iqm)
     # deployment
-    fol = has("follow/follow.parquet") and has("follow/goals.parquet")
+    fol = has(L.FOLLOW_PATHS) and has(L.FOLLOW_GOALS)
     for scen, no in (("alternating", 49), ("sweep", 50)):
-        ok = fol and (res.table("follow/follow.parquet")["scenario"] == scen).any()
+        ok = fol and (res.table(L.FOLLOW_PATHS)["scenario"] == scen).any()
         add(
             ok,
             "no follow/follow.parquet for this scenario",
@@ -1543,14 +1544,14 @@ def draw_all(res: Results, out: str | Path, cpg: bool = True, verbose: bool = Tr
             print(f"  {spec.id:28s} {time.perf_counter() - t0:5.1f} s  {drawn.title}")
     for line in skipped:
         print(f"  skipped {line}")
-    io.write_json(manifest, out / "figures.json")
+    io.write_json(manifest, out / Path(L.MANIFEST).name)
     return manifest
 
 
 def load_manifest(directory: str | Path) -> list[dict[str, Any]]:
     """Read ``figures.json`` and check every figure it names exists."""
     d = Path(directory)
-    p = d / "figures.json"
+    p = d / Path(L.MANIFEST).name
     if not p.is_file():
         raise FileNotFoundError(f"figure manifest not found: {p} (run `hexpipe figures` first)")
     manifest = json.loads(p.read_text())
@@ -1568,7 +1569,7 @@ def load_results(results: str | Path, config: str | Path | None = None) -> Resul
     results = Path(results)
     if not results.is_dir():
         raise FileNotFoundError(f"results directory not found: {results}")
-    cfg_path = Path(config) if config else results / "config.yaml"
+    cfg_path = Path(config) if config else results / L.CONFIG
     if not cfg_path.is_file():
         raise FileNotFoundError(f"config not found: {cfg_path}")
     return Results(results, load_config(cfg_path))
@@ -1586,7 +1587,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     res = load_results(args.results, args.config)
-    out = args.out or (Path(args.results) / "figures")
+    out = args.out or (Path(args.results) / L.FIGURES)
     manifest = draw_all(res, out, cpg=not args.no_cpg)
     print(f"hexpipe figures: {len(manifest)} figures in {time.perf_counter() - t0:.1f} s -> {out}/figures.json")
     return 0

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from hexpipe import io
+from hexpipe import results as L
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;max-width:1180px;
@@ -205,7 +206,7 @@ class Report:
         body = "\n".join(f'<section id="{a}"><h2>{esc(t)}</h2>\n{h}\n</section>' for a, t, h in self.sections)
         title = f"hexpipe report — preset {r.cfg.get('preset', '?')}"
         stale = ""
-        man, model = self.fig_dir / "figures.json", r.root / "analysis" / "model.json"
+        man, model = self.fig_dir / Path(L.MANIFEST).name, r.root / L.MODEL
         if man.is_file() and model.is_file() and man.stat().st_mtime < model.stat().st_mtime:
             stale = (
                 '<p class="warn">The figures are older than the analysis (analysis/model.json); rerun '
@@ -294,7 +295,7 @@ class Report:
             + ", ".join(f"<b>{obs_label(o)}</b> ({fmt_num(y)})" for o, y in zip(topk, rewards, strict=False))
             + "."
         )
-        v = r.table("tables/validation.parquet")
+        v = r.table(L.VALIDATION)
         if v is not None and v["solution"].notna().any():
             from hexpipe.validation import summary_lines
 
@@ -327,7 +328,7 @@ class Report:
                 caption="Design runs",
             )
         ]
-        al = r.table("design/aliases.parquet")
+        al = r.table(L.ALIASES)
         if al is not None:
             n_alias = max(len(c.split(" + ")) for c in al["chain"]) - 1
             text += (
@@ -623,7 +624,7 @@ class Report:
                 )
             )
         body.append(self.figure("predictions_top"))
-        v = r.table("tables/validation.parquet")
+        v = r.table(L.VALIDATION)
         if v is not None:
             from hexpipe.validation import summary_lines
 
@@ -735,7 +736,7 @@ class Report:
         if not any(m["section"] == "deployment" for m in self.manifest):
             return
         info = ""
-        fj = r.root / "follow" / "follow.json"
+        fj = r.root / L.FOLLOW_META
         if fj.is_file():
             meta = json.loads(fj.read_text())
             info = (
@@ -826,7 +827,7 @@ class Report:
             body.append(
                 "<details><summary>Cell seeds</summary>" + table(c, text_cols=["observations", "seed"]) + "</details>"
             )
-        cfg_path = r.root / "config.yaml"
+        cfg_path = r.root / L.CONFIG
         import yaml
 
         text = cfg_path.read_text() if cfg_path.is_file() else yaml.safe_dump(r.cfg, sort_keys=True)
@@ -834,7 +835,7 @@ class Report:
         self.add("provenance", "Provenance", "\n".join(body))
 
     def cell_meta(self) -> tuple[Path, dict] | None:
-        cells = self.res.root / "cells"
+        cells = self.res.root / L.CELLS
         if not cells.is_dir():
             return None
         for p in sorted(cells.glob("*/rep*/cell.json")):
@@ -851,7 +852,7 @@ class Report:
         out = []
         if "wall_seconds" in r.cells and len(r.cells):
             out.append(("train (cell.json, design cells)", r.cells))
-        v = r.table("tables/validation_cells.parquet")
+        v = r.table(L.VALIDATION_CELLS)
         if v is not None and "wall_seconds" in v and len(v):
             v = v[~v["observations"].isin(set(r.cells["observations"]))]
             if len(v):
@@ -860,7 +861,7 @@ class Report:
 
     def _benchmarks(self) -> list[dict[str, Any]]:
         """One row per Snakemake benchmark file: stage (its folder, or the file's stem), s, cpu, rss."""
-        bench = self.res.root / "benchmarks"
+        bench = self.res.root / L.BENCHMARKS
         rows = []
         for p in sorted(bench.rglob("*.tsv")) if bench.is_dir() else []:
             try:
@@ -922,7 +923,7 @@ def build_report(results: str | Path, config: str | Path | None = None, figures:
     from hexpipe.figures import load_manifest, load_results
 
     res = load_results(results, config)
-    fig_dir = Path(figures) if figures else Path(results) / "figures"
+    fig_dir = Path(figures) if figures else Path(results) / L.FIGURES
     manifest = load_manifest(fig_dir)
     return Report(res, manifest, fig_dir).build()
 
@@ -935,7 +936,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = args.out or Path(args.results) / "report.html"
+    out = args.out or Path(args.results) / L.REPORT
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--out must be an .html file, got {out}")
     text = build_report(args.results, args.config, args.figures)

@@ -70,7 +70,9 @@ def observation_mask(observations: str) -> int:
 
 def dir_name(observations: str) -> str:
     """The observation set as used in directory names and on the command line ("none" if empty)."""
-    return observations or "none"
+    from hexpipe.results import set_dirname
+
+    return set_dirname(observations)
 
 
 def _seed_from(ss: np.random.SeedSequence) -> int:

@@ -190,7 +190,7 @@ def test_changing_a_training_setting_retrains_exactly_the_cells_it_changes(tmp_p
         ({"presets": {"smoke": {"episodes": 3}}}, both),
         ({"presets": {"smoke": {"control_dt": 0.05}}}, both),
         ({"ddpg": {"tau": 0.01}}, both),
-        ({"ddpg": {"weight_decay": "decoupled"}}, both),
+        ({"ddpg": {"weight_decay": "coupled"}}, both),
         ({"base_seed": 7}, both),
         ({"common_starts": False}, both),
         ({"tilt_scale": 2.0}, c_only),  # scales observation C: the set without C is unchanged

@@ -2,19 +2,19 @@
 # the rest of the DAG asks for (see validate.smk).
 checkpoint analyze:
     input:
-        cells=f"{R}/tables/cells.parquet",
-        design=f"{R}/design/design.parquet",
-    output:
-        model=report(f"{R}/analysis/model.json", category="Analysis"),
-        predictions=f"{R}/analysis/predictions.parquet",
-    log:
-        f"{R}/logs/analyze.log",
-    benchmark:
-        f"{R}/benchmarks/analyze.tsv",
-    params:
+        cells=P(L.CELLS_TABLE),
+        design=P(L.DESIGN),
         cfg=CFG,
-        out=f"{R}/analysis",
+    output:
+        model=report(P(L.MODEL), category="Analysis"),
+        tables=ANALYSIS_TABLES,
+    log:
+        P(f"{L.LOGS}/analyze.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/analyze.tsv"),
+    params:
+        out=P(L.ANALYSIS),
         analysis=config["analysis"],
     threads: 1
     shell:
-        "hexpipe analyze --cells {input.cells} --config {params.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe analyze --cells {input.cells} --config {input.cfg} --out {params.out} > {log} 2>&1"

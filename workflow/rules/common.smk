@@ -5,6 +5,7 @@ import os
 import yaml
 from snakemake.utils import validate
 
+from hexpipe import results as L
 from hexpipe.collect import cell_dirname
 from hexpipe.config import preset as preset_budget, validate_config
 from hexpipe.design import design_from_config
@@ -17,11 +18,18 @@ validate_config(config, source="config (with --config overrides)")
 PRESET = config["preset"]
 BUDGET = preset_budget(config)
 REPLICANTS = BUDGET["replicants"]
-R = f"results/{PRESET}"
-CELLS = f"{R}/cells"
+R = L.root(PRESET)  # every path below comes from hexpipe/results.py, the one owner of the layout
+CELLS = f"{R}/{L.CELLS}"
+
+
+def P(rel):
+    """A path of the results layout (hexpipe.results) under this preset's results directory."""
+    return f"{R}/{rel}"
+
+
 # The effective configuration (config/design.yaml plus --config overrides) is what every stage reads;
 # it is rewritten only when its content changes, so an unchanged rerun touches nothing.
-CFG = f"{R}/config.yaml"
+CFG = P(L.CONFIG)
 _cfg_text = yaml.safe_dump(dict(config), sort_keys=True)
 if not os.path.exists(CFG) or open(CFG).read() != _cfg_text:
     write_text(_cfg_text, CFG)
@@ -44,4 +52,9 @@ wildcard_constraints:
 
 
 def cell_files(sets, name):
-    return [f"{CELLS}/{o}/rep{k}/{name}" for o in sets for k in range(REPLICANTS)]
+    return [f"{R}/{L.cell_dir(o if o != 'none' else '', k)}/{name}" for o in sets for k in range(REPLICANTS)]
+
+
+# a cell's files, with Snakemake wildcards for the set and the replicant
+CELL = f"{CELLS}/{{obs}}/rep{{rep}}"
+ANALYSIS_TABLES = [P(t) for t in L.analysis_tables(config["analysis"].get("transform", "exp"))]

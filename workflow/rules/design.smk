@@ -1,14 +1,14 @@
 rule design:
     output:
-        design=report(f"{R}/design/design.parquet", category="Design"),
-        aliases=f"{R}/design/aliases.parquet",
+        design=report(P(L.DESIGN), category="Design"),
+        aliases=P(L.ALIASES),
     log:
-        f"{R}/logs/design.log",
+        P(f"{L.LOGS}/design.log"),
     benchmark:
-        f"{R}/benchmarks/design.tsv",
+        P(f"{L.BENCHMARKS}/design.tsv"),
     params:
         cfg=CFG,
-        out=f"{R}/design",
+        out=P("design"),
     threads: 1
     shell:
         "hexpipe design --config {params.cfg} --out {params.out} > {log} 2>&1"

@@ -1,17 +1,17 @@
 # Test paths (SPEC §7 item 8): the cell's final actor from 7 start offsets for 30 s.
 rule evaluate_cell:
     input:
-        meta=f"{CELLS}/{{obs}}/rep{{rep}}/cell.json",
-        agent=f"{CELLS}/{{obs}}/rep{{rep}}/agent.pt",
+        meta=f"{CELL}/{L.CELL_META}",
+        agent=f"{CELL}/{L.CELL_AGENT}",
     output:
-        f"{CELLS}/{{obs}}/rep{{rep}}/paths.parquet",
+        f"{CELL}/{L.CELL_PATHS}",
     log:
-        f"{R}/logs/evaluate/{{obs}}_rep{{rep}}.log",
+        P(f"{L.LOGS}/evaluate/{{obs}}_rep{{rep}}.log"),
     benchmark:
-        f"{R}/benchmarks/evaluate/{{obs}}_rep{{rep}}.tsv",
+        P(f"{L.BENCHMARKS}/evaluate/{{obs}}_rep{{rep}}.tsv"),
     params:
         cfg=CFG,
-        cell=lambda wc: f"{CELLS}/{wc.obs}/rep{wc.rep}",
+        cell=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],
         # a preset may shorten the test paths (smoke: plumbing only); otherwise test_paths.seconds
         seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
@@ -23,17 +23,18 @@ rule evaluate_cell:
 
 rule collect_cells:
     input:
-        design=f"{R}/design/design.parquet",
-        meta=cell_files(DESIGN_SETS, "cell.json"),
-        paths=cell_files(DESIGN_SETS, "paths.parquet"),
+        design=P(L.DESIGN),
+        meta=cell_files(DESIGN_SETS, L.CELL_META),
+        episodes=cell_files(DESIGN_SETS, L.CELL_EPISODES),
+        paths=cell_files(DESIGN_SETS, L.CELL_PATHS),
     output:
-        cells=report(f"{R}/tables/cells.parquet", category="Cells"),
-        curves=f"{R}/tables/curves.parquet",
-        paths=f"{R}/tables/paths.parquet",
+        cells=report(P(L.CELLS_TABLE), category="Cells"),
+        curves=P(L.CURVES_TABLE),
+        paths=P(L.PATHS_TABLE),
     log:
-        f"{R}/logs/collect_cells.log",
+        P(f"{L.LOGS}/collect_cells.log"),
     benchmark:
-        f"{R}/benchmarks/collect_cells.tsv",
+        P(f"{L.BENCHMARKS}/collect_cells.tsv"),
     params:
         replicants=REPLICANTS,
     threads: 1

@@ -1,20 +1,24 @@
+# Every figure of the report, from the tables of the stages before (hexpipe.figures reads exactly these).
 rule figures:
     input:
-        design=f"{R}/design/design.parquet",
-        cells=f"{R}/tables/cells.parquet",
-        curves=f"{R}/tables/curves.parquet",
-        paths=f"{R}/tables/paths.parquet",
-        model=f"{R}/analysis/model.json",
-        validation=f"{R}/tables/validation.parquet",
-        follow=f"{R}/follow/follow.parquet",
-    output:
-        manifest=f"{R}/figures/figures.json",
-    log:
-        f"{R}/logs/figures.log",
-    benchmark:
-        f"{R}/benchmarks/figures.tsv",
-    params:
         cfg=CFG,
+        design=P(L.DESIGN),
+        cells=P(L.CELLS_TABLE),
+        curves=P(L.CURVES_TABLE),
+        paths=P(L.PATHS_TABLE),
+        model=P(L.MODEL),
+        analysis=ANALYSIS_TABLES,
+        validation=P(L.VALIDATION),
+        follow=P(L.FOLLOW_PATHS),
+        goals=P(L.FOLLOW_GOALS),
+    output:
+        manifest=P(L.MANIFEST),
+    log:
+        P(f"{L.LOGS}/figures.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/figures.tsv"),
+    params:
+        out=P(L.FIGURES),
     threads: 1
     shell:
-        "hexpipe figures --results {R} --config {params.cfg} --out {R}/figures > {log} 2>&1"
+        "hexpipe figures --results {R} --config {input.cfg} --out {params.out} > {log} 2>&1"

@@ -1,16 +1,25 @@
+# The report: one self-contained HTML page. Besides the figures and tables it reads every design and
+# validation cell's cell.json (provenance, wall times) and the jobs' Snakemake benchmarks.
 rule report:
     input:
-        manifest=f"{R}/figures/figures.json",
-        validation=f"{R}/tables/validation.parquet",
-        model=f"{R}/analysis/model.json",
-    output:
-        report(f"{R}/report.html", category="Report"),
-    log:
-        f"{R}/logs/report.log",
-    benchmark:
-        f"{R}/benchmarks/report.tsv",
-    params:
         cfg=CFG,
+        manifest=P(L.MANIFEST),
+        design=P(L.DESIGN),
+        aliases=P(L.ALIASES),
+        cells=P(L.CELLS_TABLE),
+        model=P(L.MODEL),
+        analysis=ANALYSIS_TABLES,
+        validation=P(L.VALIDATION),
+        validation_cells=P(L.VALIDATION_CELLS),
+        follow=P(L.FOLLOW_META),
+        meta=cell_files(DESIGN_SETS, L.CELL_META),
+        validation_meta=lambda wc: cell_files(validation_sets(), L.CELL_META),
+    output:
+        report(P(L.REPORT), category="Report"),
+    log:
+        P(f"{L.LOGS}/report.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/report.tsv"),
     threads: 1
     shell:
-        "hexpipe report --results {R} --config {params.cfg} --out {output} > {log} 2>&1"
+        "hexpipe report --results {R} --config {input.cfg} --out {output} > {log} 2>&1"

@@ -1,17 +1,17 @@
 # One training cell per (observation set, replicant); resumable from its own checkpoint (<cell>.ckpt).
 rule train_cell:
     output:
-        meta=f"{CELLS}/{{obs}}/rep{{rep}}/cell.json",
-        episodes=f"{CELLS}/{{obs}}/rep{{rep}}/episodes.parquet",
-        agent=f"{CELLS}/{{obs}}/rep{{rep}}/agent.pt",
+        meta=f"{CELL}/{L.CELL_META}",
+        episodes=f"{CELL}/{L.CELL_EPISODES}",
+        agent=f"{CELL}/{L.CELL_AGENT}",
     log:
-        f"{R}/logs/train/{{obs}}_rep{{rep}}.log",
+        P(f"{L.LOGS}/train/{{obs}}_rep{{rep}}.log"),
     benchmark:
-        f"{R}/benchmarks/train/{{obs}}_rep{{rep}}.tsv",
+        P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),
     params:
         cfg=CFG,
         preset=PRESET,
-        out=lambda wc: f"{CELLS}/{wc.obs}/rep{wc.rep}",
+        out=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         train=train_params,
     threads: 1
     resources:

@@ -9,14 +9,15 @@ def validation_sets(wildcards=None):
 
 rule collect_validation:
     input:
-        meta=lambda wc: cell_files(validation_sets(), "cell.json"),
-        paths=lambda wc: cell_files(validation_sets(), "paths.parquet"),
+        meta=lambda wc: cell_files(validation_sets(), L.CELL_META),
+        episodes=lambda wc: cell_files(validation_sets(), L.CELL_EPISODES),
+        paths=lambda wc: cell_files(validation_sets(), L.CELL_PATHS),
     output:
-        f"{R}/tables/validation_cells.parquet",
+        P(L.VALIDATION_CELLS),
     log:
-        f"{R}/logs/collect_validation.log",
+        P(f"{L.LOGS}/collect_validation.log"),
     benchmark:
-        f"{R}/benchmarks/collect_validation.tsv",
+        P(f"{L.BENCHMARKS}/collect_validation.tsv"),
     params:
         sets=lambda wc: ",".join(validation_sets()),
         replicants=REPLICANTS,
@@ -28,17 +29,18 @@ rule collect_validation:
 
 rule validate:
     input:
-        cells=f"{R}/tables/cells.parquet",
-        validation=f"{R}/tables/validation_cells.parquet",
-        model=f"{R}/analysis/model.json",
+        cells=P(L.CELLS_TABLE),
+        validation=P(L.VALIDATION_CELLS),
+        model=P(L.MODEL),
+        predictions=P(L.analysis_table("predictions")),
     output:
-        report(f"{R}/tables/validation.parquet", category="Validation"),
+        report(P(L.VALIDATION), category="Validation"),
     log:
-        f"{R}/logs/validate.log",
+        P(f"{L.LOGS}/validate.log"),
     benchmark:
-        f"{R}/benchmarks/validate.tsv",
+        P(f"{L.BENCHMARKS}/validate.tsv"),
     params:
-        analysis=f"{R}/analysis",
+        analysis=P(L.ANALYSIS),
     threads: 1
     shell:
         "hexpipe validate --cells {input.cells} --validation {input.validation} --analysis {params.analysis}"
@@ -48,17 +50,18 @@ rule validate:
 # Path following (thesis §5.5) with the best validated agent.
 rule follow:
     input:
-        validation=f"{R}/tables/validation_cells.parquet",
-        agents=lambda wc: cell_files(validation_sets(), "agent.pt"),
+        validation=P(L.VALIDATION_CELLS),
+        agents=lambda wc: cell_files(validation_sets(), L.CELL_AGENT),
     output:
-        paths=f"{R}/follow/follow.parquet",
-        goals=f"{R}/follow/goals.parquet",
+        paths=P(L.FOLLOW_PATHS),
+        goals=P(L.FOLLOW_GOALS),
+        meta=P(L.FOLLOW_META),
     log:
-        f"{R}/logs/follow.log",
+        P(f"{L.LOGS}/follow.log"),
     benchmark:
-        f"{R}/benchmarks/follow.tsv",
+        P(f"{L.BENCHMARKS}/follow.tsv"),
     params:
-        out=f"{R}/follow",
+        out=P(L.FOLLOW),
     threads: 1
     shell:
         "hexpipe follow --best-of {input.validation} --root {CELLS} --out {params.out} > {log} 2>&1"

@@ -1,0 +1,81 @@
+"""Where every result lives: the one definition of the layout of ``results/<preset>/``.
+
+Every stage's paths, relative to the preset's results directory R. The workflow (``workflow/rules``) and
+the readers (:mod:`hexpipe.figures`, :mod:`hexpipe.report`) take them from here, so a file moves by
+changing one line::
+
+    R/config.yaml                      the effective configuration every stage reads
+    R/design/design.parquet            the design (runs in standard order) and its alias table
+    R/cells/<set>/rep<k>/              one training cell: cell.json (written last), episodes.parquet,
+                                       agent.pt, paths.parquet (its test paths); <set> "none" = empty
+    R/tables/                          cells, curves, paths (all design cells), validation cells, validation
+    R/analysis/                        model.json and the analysis tables (:func:`analysis_tables`)
+    R/follow/                          path following with the best validated agent
+    R/figures/figures.json             the figure manifest (PNG + SVG beside it)
+    R/report.html                      the report
+    R/logs/, R/benchmarks/             one log and one Snakemake benchmark per job
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+CONFIG = "config.yaml"
+DESIGN = "design/design.parquet"
+ALIASES = "design/aliases.parquet"
+CELLS = "cells"
+CELL_META = "cell.json"  # the completion marker of a cell
+CELL_EPISODES = "episodes.parquet"
+CELL_AGENT = "agent.pt"
+CELL_PATHS = "paths.parquet"
+CELLS_TABLE = "tables/cells.parquet"
+CURVES_TABLE = "tables/curves.parquet"
+PATHS_TABLE = "tables/paths.parquet"
+VALIDATION_CELLS = "tables/validation_cells.parquet"
+VALIDATION = "tables/validation.parquet"
+ANALYSIS = "analysis"
+MODEL = "analysis/model.json"
+FOLLOW = "follow"
+FOLLOW_PATHS = "follow/follow.parquet"
+FOLLOW_GOALS = "follow/goals.parquet"
+FOLLOW_META = "follow/follow.json"
+FIGURES = "figures"
+MANIFEST = "figures/figures.json"
+REPORT = "report.html"
+LOGS = "logs"
+BENCHMARKS = "benchmarks"
+
+#: model stages whose term tables the analysis writes (``terms_<stage>``); "transformed" only with a transform
+MODEL_STAGES = ("all_replicants", "best_k", "transformed", "reduced", "iqm_full", "iqm_reduced")
+_ANALYSIS_TABLES = ("run_summary", "stages", "elimination", "scale_search", "predictions", "top_k", "iqm",
+                    "iqm_factors", "iqm_predictions", "residuals")
+
+
+def root(preset: str) -> str:
+    """The results directory of a preset, relative to the working directory."""
+    return f"results/{preset}"
+
+
+def set_dirname(observations: str) -> str:
+    """An observation set as a directory name: its letters, or ``none`` for the empty set."""
+    return observations or "none"
+
+
+def cell_dir(observations: str, replicant: int) -> str:
+    """A training cell's directory, relative to R."""
+    return f"{CELLS}/{set_dirname(observations)}/rep{int(replicant)}"
+
+
+def analysis_table(name: str) -> str:
+    return f"{ANALYSIS}/{name}.parquet"
+
+
+def analysis_tables(transform: str = "exp") -> list[str]:
+    """Every table ``hexpipe analyze`` writes (besides model.json), relative to R."""
+    stages = [s for s in MODEL_STAGES if transform != "none" or s != "transformed"]
+    return [analysis_table(n) for n in (*_ANALYSIS_TABLES, *(f"terms_{s}" for s in stages))]
+
+
+def path(results: str | Path, rel: str) -> Path:
+    """``results / rel`` as a Path."""
+    return Path(results) / rel

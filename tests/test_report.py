@@ -1,6 +1,6 @@
 """hexpipe.report: the self-contained HTML report, checked as text and rendered in headless Chromium.
 
-The results come from ``tests/test_figures.py``'s synthetic builder (one build per session, shared).
+The results come from tests/synthetic.py (fixture ``results`` of tests/conftest.py, one build per session).
 Chromium is Debian's ``chromium`` package; the session fixture installs it (as root, apt-get) where
 ``/usr/bin/chromium`` is missing, so ``make test`` needs nothing else.
 """
@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from test_figures import PNG_MAGIC, built_results
+from synthetic import PNG_MAGIC
 
 from hexpipe import io
 from hexpipe.analysis import analyze, write_outputs
@@ -44,8 +44,8 @@ CHROMIUM_FLAGS = [
 
 
 @pytest.fixture(scope="session")
-def report(tmp_path_factory) -> Path:
-    root = built_results(tmp_path_factory)
+def report(results) -> Path:
+    root = results
     out = root / "report.html"
     assert main(["report", "--results", str(root), "--config", str(root / "config.yaml"), "--out", str(out)]) == 0
     return out

@@ -21,14 +21,12 @@ import numpy as np
 
 
 def sensitivity(cell: Path, starts: list[float], seconds: float) -> dict:
-    import gymnasium as gym
     import torch
 
-    import hexpipe.env as henv
-    from hexpipe.agent import env_kwargs, load_actor
+    from hexpipe.agent import load_actor, make_env
 
     actor, meta = load_actor(cell / "agent.pt")
-    env = gym.make(henv.ENV_ID, episode_seconds=seconds, **env_kwargs(meta))
+    env = make_env(meta, episode_seconds=seconds)
     groups = env.unwrapped.observation_structure
     per_start, returns, final = [], [], []
     for y0 in starts:

@@ -133,6 +133,23 @@ def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     return kw
 
 
+def make_env(meta: dict[str, Any], *, episode_seconds: float | None = None, env_id: str | None = None):
+    """The env an agent was trained in, rebuilt from its ``agent.pt`` metadata (:func:`env_kwargs`), for
+    evaluation, path following and diagnostics; ``episode_seconds`` sets the episode length. An agent of
+    another gymnasium env (``env_id``) gets that env as gymnasium makes it."""
+    import gymnasium
+
+    from hexpipe import ENV_ID
+
+    env_id = env_id or meta.get("env_id") or ENV_ID
+    if not env_id.startswith("hexpipe/"):
+        return gymnasium.make(env_id)
+    kw = env_kwargs(meta)
+    if episode_seconds is not None:
+        kw["episode_seconds"] = float(episode_seconds)
+    return gymnasium.make(env_id, **kw)
+
+
 def flush_denormals() -> None:
     """Flush subnormal floats to zero (FTZ/DAZ) in this thread, for torch, numpy and MuJoCo alike:
     subnormal arithmetic takes the CPU's slow path (issue 15). Every process that trains or evaluates

@@ -64,11 +64,10 @@ def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[s
 
 def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | None = None):
     """All test paths of one cell as a DataFrame (columns :data:`COLUMNS`)."""
-    import gymnasium as gym
     import pandas as pd
     import torch
 
-    from hexpipe.agent import env_kwargs, flush_denormals, load_actor
+    from hexpipe.agent import flush_denormals, load_actor, make_env
 
     torch.set_num_threads(1)
     flush_denormals()  # as in training
@@ -76,12 +75,7 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     actor, meta = load_actor(cell / "agent.pt")
     env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"
     seconds = float(test_paths["seconds"])
-    if env_id.startswith("hexpipe/"):
-        import hexpipe.env  # noqa: F401
-
-        env = gym.make(env_id, episode_seconds=seconds, **env_kwargs(meta))
-    else:
-        env = gym.make(env_id)
+    env = make_env(meta, episode_seconds=seconds, env_id=env_id)
     n = int(np.prod(env.observation_space.shape))
     if n != meta["obs_dim"]:
         raise ValueError(f"{cell}: the actor expects {meta['obs_dim']} observations, {env_id} gives {n}")

@@ -71,11 +71,10 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     """Run the actor deterministically along ``goals``; return the path and the goals with switch points."""
     import torch
 
-    from hexpipe.agent import env_kwargs, flush_denormals
-    from hexpipe.env import HexapodTrajectoryEnv
+    from hexpipe.agent import flush_denormals, make_env
 
     flush_denormals()  # as in training
-    env = HexapodTrajectoryEnv(episode_seconds=seconds, **env_kwargs(meta))
+    env = make_env(meta, episode_seconds=seconds).unwrapped  # set_goal is the hexapod's own method
     g0 = goals[0]
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:
         raise ValueError("the first goal line must run along +x through x = 0 (the start is the origin)")

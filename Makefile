@@ -32,6 +32,7 @@ test-cluster: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check hexpipe tests benchmarks
+	$(BIN)/ruff format --check hexpipe tests benchmarks
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_speed.py

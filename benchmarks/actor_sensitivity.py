@@ -40,15 +40,20 @@ def sensitivity(cell: Path, starts: list[float], seconds: float) -> dict:
             ret, done = ret + float(r), term or trunc
         o = torch.as_tensor(np.array(seen)).requires_grad_(True)
         acts = actor(o)
-        grads = [torch.autograd.grad(acts[:, j].sum(), o, retain_graph=True)[0].abs().mean(0)
-                 for j in range(acts.shape[1])]
+        grads = [
+            torch.autograd.grad(acts[:, j].sum(), o, retain_graph=True)[0].abs().mean(0) for j in range(acts.shape[1])
+        ]
         per_start.append(torch.stack(grads).mean(0))
         returns.append(ret)
         final.append(abs(info["offset"]))
     env.close()
     g = torch.stack(per_start).mean(0)
-    row = {"cell": str(cell), "observations": meta.get("observations") or "none",
-           "return": float(np.mean(returns)), "final_abs_offset_m": float(np.mean(final))}
+    row = {
+        "cell": str(cell),
+        "observations": meta.get("observations") or "none",
+        "return": float(np.mean(returns)),
+        "final_abs_offset_m": float(np.mean(final)),
+    }
     for name, sl in groups.items():
         row[name] = float(g[sl].mean())
     if "body_tilt" in groups:

@@ -55,8 +55,14 @@ def budget_table(curves: pd.DataFrame, budgets: list[int], window: int) -> pd.Da
         r = g.sort_values("episode")["return"].to_numpy()
         for b in budgets:
             if b <= len(r):
-                rows.append({"observations": obs, "replicant": rep, "episodes": b,
-                             "final_average_reward": float(r[max(0, b - window):b].mean())})
+                rows.append(
+                    {
+                        "observations": obs,
+                        "replicant": rep,
+                        "episodes": b,
+                        "final_average_reward": float(r[max(0, b - window) : b].mean()),
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -72,8 +78,16 @@ def paired_differences(table: pd.DataFrame, reference: str = "") -> pd.DataFrame
         for b, g in d:
             sd = g.std(ddof=1) if len(g) > 1 else float("nan")
             t = g.mean() / (sd / np.sqrt(len(g))) if sd > 0 else float("nan")
-            rows.append({"observations": obs, "episodes": b, "mean_difference": g.mean(), "sd": sd,
-                         "replicants": len(g), "paired_t": t})
+            rows.append(
+                {
+                    "observations": obs,
+                    "episodes": b,
+                    "mean_difference": g.mean(),
+                    "sd": sd,
+                    "replicants": len(g),
+                    "paired_t": t,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -87,8 +101,13 @@ def plot_curves(curves: pd.DataFrame, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for i, (obs, g) in enumerate(curves.groupby("observations")):
         for k, (_, r) in enumerate(g.groupby("replicant")):
-            ax.plot(r["episode"] + 1, r["running_average"], color=f"C{i}", lw=1.2,
-                    label=f"{obs or 'none'}" if k == 0 else None)
+            ax.plot(
+                r["episode"] + 1,
+                r["running_average"],
+                color=f"C{i}",
+                lw=1.2,
+                label=f"{obs or 'none'}" if k == 0 else None,
+            )
     ax.set_xlabel("training episode")
     ax.set_ylabel("running average of the episode return")
     ax.set_title(title)
@@ -109,22 +128,34 @@ def main() -> None:
     p.add_argument("--budgets", default="25,50,100,150,200")
     p.add_argument("--preset", default="demo")
     p.add_argument("--config", default="config/design.yaml")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a hyperparameter (e.g. tau=0.005, actor_preact_penalty=1.0, minibatch=64)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a hyperparameter (e.g. tau=0.005, actor_preact_penalty=1.0, minibatch=64)",
+    )
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", default="results/budget_sweep")
     p.add_argument("--plot-only", action="store_true", help="only redraw OUT/curves.png from OUT/curves.parquet")
-    p.add_argument("--table-only", action="store_true",
-                   help="only recompute the budget table (and the paired differences) from OUT/curves.parquet "
-                        "with --window and --budgets")
-    p.add_argument("--also", action="append", default=[], metavar="DIR",
-                   help="with --plot-only / --table-only: add the curves of another sweep (e.g. more replicants "
-                        "of the same configuration); the figure then goes to OUT/curves_merged.png")
+    p.add_argument(
+        "--table-only",
+        action="store_true",
+        help="only recompute the budget table (and the paired differences) from OUT/curves.parquet "
+        "with --window and --budgets",
+    )
+    p.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="with --plot-only / --table-only: add the curves of another sweep (e.g. more replicants "
+        "of the same configuration); the figure then goes to OUT/curves_merged.png",
+    )
     args = p.parse_args()
     if args.plot_only or args.table_only:
         out = Path(args.out)
-        curves = pd.concat([pd.read_parquet(Path(d) / "curves.parquet") for d in [out, *args.also]],
-                           ignore_index=True)
+        curves = pd.concat([pd.read_parquet(Path(d) / "curves.parquet") for d in [out, *args.also]], ignore_index=True)
         dup = curves.duplicated(["observations", "replicant", "episode"])
         if dup.any():
             raise SystemExit(f"error: the sweeps share {int(dup.sum())} (set, replicant, episode) rows")
@@ -141,9 +172,20 @@ def main() -> None:
     sets = [s.strip() for s in args.sets.split(",")]
     overrides = dict(kv.split("=", 1) for kv in args.set)
     reps = [int(r) for r in args.replicant_ids.split(",")] if args.replicant_ids else list(range(args.replicants))
-    jobs = [{"obs": s, "rep": r, "episodes": args.episodes, "episode_seconds": args.episode_seconds,
-             "preset": args.preset, "config": args.config, "out": args.out, "overrides": overrides}
-            for r in reps for s in sets]
+    jobs = [
+        {
+            "obs": s,
+            "rep": r,
+            "episodes": args.episodes,
+            "episode_seconds": args.episode_seconds,
+            "preset": args.preset,
+            "config": args.config,
+            "out": args.out,
+            "overrides": overrides,
+        }
+        for r in reps
+        for s in sets
+    ]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as pool:
         curves = pd.concat(list(pool.map(_train, jobs)), ignore_index=True)
@@ -162,9 +204,15 @@ def main() -> None:
         print(paired_differences(table).round(2).to_string())
     steps = curves.groupby(["observations", "replicant"])["env_steps"].max()
     cell_wall = curves.groupby(["observations", "replicant"])["cell_wall_seconds"].first()
-    info = {"wall_seconds": wall, "cells": len(jobs), "jobs": args.jobs, "overrides": overrides,
-            "steps_per_cell": float(steps.mean()), "cell_wall_median_s": float(np.median(cell_wall)),
-            "steps_per_second_per_cell": float(steps.sum() / cell_wall.sum())}
+    info = {
+        "wall_seconds": wall,
+        "cells": len(jobs),
+        "jobs": args.jobs,
+        "overrides": overrides,
+        "steps_per_cell": float(steps.mean()),
+        "cell_wall_median_s": float(np.median(cell_wall)),
+        "steps_per_second_per_cell": float(steps.sum() / cell_wall.sum()),
+    }
     (out / "sweep.json").write_text(json.dumps(info, indent=2))
     print(json.dumps(info, indent=2))
 

@@ -29,12 +29,14 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def worktree(commit: str, work: Path) -> tuple[str, Path]:
-    sha = subprocess.run(["git", "rev-parse", commit], cwd=REPO, capture_output=True, text=True,
-                         check=True).stdout.strip()
+    sha = subprocess.run(
+        ["git", "rev-parse", commit], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.strip()
     path = work / sha[:12]
     if not (path / "hexpipe").is_dir():
-        subprocess.run(["git", "worktree", "add", "--detach", "--force", str(path), sha], cwd=REPO,
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", "--force", str(path), sha], cwd=REPO, check=True, capture_output=True
+        )
     return sha, path
 
 
@@ -51,10 +53,13 @@ def rates(cell: Path, edge: int) -> dict:
     ep = pd.read_parquet(cell / "episodes.parquet")
     wall = ep["wall_seconds"].diff().fillna(ep["wall_seconds"].iloc[0])
     first, last = ep.iloc[:edge], ep.iloc[-edge:]
-    return {"steps": meta["steps"], "wall_s": meta["wall_seconds"],
-            "steps_per_s": meta["steps"] / meta["wall_seconds"],
-            "first_steps_per_s": first["steps"].sum() / wall.iloc[:edge].sum(),
-            "last_steps_per_s": last["steps"].sum() / wall.iloc[-edge:].sum()}
+    return {
+        "steps": meta["steps"],
+        "wall_s": meta["wall_seconds"],
+        "steps_per_s": meta["steps"] / meta["wall_seconds"],
+        "first_steps_per_s": first["steps"].sum() / wall.iloc[:edge].sum(),
+        "last_steps_per_s": last["steps"].sum() / wall.iloc[-edge:].sum(),
+    }
 
 
 def main() -> None:
@@ -79,9 +84,24 @@ def main() -> None:
             if out.exists():
                 subprocess.run(["rm", "-rf", str(out), f"{out}.ckpt"], check=True)
             cfg = config_for(tree, args.preset, args.episodes, args.work / f"config-{sha[:12]}.yaml")
-            cmd = [sys.executable, "-m", "hexpipe", "train", "--observations", args.observations,
-                   "--replicant", str(rep), "--preset", args.preset, "--config", str(cfg), "--threads", "1",
-                   "--out", str(out)]
+            cmd = [
+                sys.executable,
+                "-m",
+                "hexpipe",
+                "train",
+                "--observations",
+                args.observations,
+                "--replicant",
+                str(rep),
+                "--preset",
+                args.preset,
+                "--config",
+                str(cfg),
+                "--threads",
+                "1",
+                "--out",
+                str(out),
+            ]
             log = open(args.work / f"{name}-rep{rep}.log", "w")
             procs[name] = (subprocess.Popen(cmd, cwd=tree, stdout=log, stderr=subprocess.STDOUT), out, sha)
         t0 = time.time()
@@ -96,11 +116,13 @@ def main() -> None:
     old = table[table.commit == "old"].set_index("replicant")["steps_per_s"]
     new = table[table.commit == "new"].set_index("replicant")["steps_per_s"]
     ratios = (new / old).tolist()
-    print(f"new/old whole-cell steps/s: {', '.join(f'{r:.2f}' for r in ratios)} "
-          f"(median {statistics.median(ratios):.2f})")
+    print(
+        f"new/old whole-cell steps/s: {', '.join(f'{r:.2f}' for r in ratios)} (median {statistics.median(ratios):.2f})"
+    )
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "ratios": ratios, "args": {
-            k: str(v) for k, v in vars(args).items()}}, indent=2))
+        args.json.write_text(
+            json.dumps({"rows": rows, "ratios": ratios, "args": {k: str(v) for k, v in vars(args).items()}}, indent=2)
+        )
 
 
 if __name__ == "__main__":

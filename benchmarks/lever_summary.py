@@ -31,13 +31,19 @@ def cell_rows(sweep: Path, test_paths: dict) -> list[dict]:
         paths = pd.read_parquet(paths_file)
         ep = pd.read_parquet(cell / "episodes.parquet")
         dead = ep.filter(like="dead_").iloc[-1] if any(c.startswith("dead_") for c in ep) else pd.Series(dtype=float)
-        rows.append({"config": sweep.name, "observations": cell.parent.name, "replicant": meta["replicant"],
-                     "final_average_reward": meta["final_average_reward"],
-                     "successes": int(paths.groupby("offset")["success"].first().sum()),
-                     "paths": int(paths["offset"].nunique()),
-                     "max_dead_share": float(dead.max()) if len(dead) else float("nan"),
-                     "dead_critic_fc1": float(dead.get("dead_critic_fc1", float("nan"))),
-                     "dead_critic_fc2": float(dead.get("dead_critic_fc2", float("nan")))})
+        rows.append(
+            {
+                "config": sweep.name,
+                "observations": cell.parent.name,
+                "replicant": meta["replicant"],
+                "final_average_reward": meta["final_average_reward"],
+                "successes": int(paths.groupby("offset")["success"].first().sum()),
+                "paths": int(paths["offset"].nunique()),
+                "max_dead_share": float(dead.max()) if len(dead) else float("nan"),
+                "dead_critic_fc1": float(dead.get("dead_critic_fc1", float("nan"))),
+                "dead_critic_fc2": float(dead.get("dead_critic_fc2", float("nan"))),
+            }
+        )
     return rows
 
 
@@ -51,12 +57,16 @@ def main() -> None:
 
     test_paths = load_config(args.config)["test_paths"]
     cells = pd.DataFrame([r for s in args.sweeps for r in cell_rows(s, test_paths)])
-    by_set = cells.pivot_table(index="config", columns="observations", values="final_average_reward",
-                               aggfunc="mean")
+    by_set = cells.pivot_table(index="config", columns="observations", values="final_average_reward", aggfunc="mean")
     summary = cells.groupby("config").agg(
-        cells=("final_average_reward", "size"), mean_final=("final_average_reward", "mean"),
-        sd_final=("final_average_reward", "std"), successes=("successes", "sum"), paths=("paths", "sum"),
-        max_dead=("max_dead_share", "max"), mean_dead_critic_fc2=("dead_critic_fc2", "mean"))
+        cells=("final_average_reward", "size"),
+        mean_final=("final_average_reward", "mean"),
+        sd_final=("final_average_reward", "std"),
+        successes=("successes", "sum"),
+        paths=("paths", "sum"),
+        max_dead=("max_dead_share", "max"),
+        mean_dead_critic_fc2=("dead_critic_fc2", "mean"),
+    )
     summary["se_final"] = summary["sd_final"] / summary["cells"] ** 0.5
     table = summary.join(by_set.add_prefix("mean_")).loc[[s.name for s in args.sweeps]]
     pd.set_option("display.width", 200)

@@ -81,8 +81,10 @@ def noise_floor(args: argparse.Namespace) -> None:
     for dt in args.control_dt:
         env = HexapodTrajectoryEnv("", episode_seconds=args.episode_seconds, control_dt=dt)
         zero = np.mean([episode(env, s, 0.0, 0.0)[0] for rep in starts for s in rep])
-        print(f"Ts {dt:g} s  zero action, deterministic: {zero:.0f} (episodes {first + 1}-{last} of "
-              f"replicants 0-{args.replicants - 1})")
+        print(
+            f"Ts {dt:g} s  zero action, deterministic: {zero:.0f} (episodes {first + 1}-{last} of "
+            f"replicants 0-{args.replicants - 1})"
+        )
         for pair in args.ou:
             theta, sigma = (float(v) for v in pair.split(","))
             means = []  # noise stream x replicant: the window mean of each
@@ -90,11 +92,14 @@ def noise_floor(args: argparse.Namespace) -> None:
                 torch.manual_seed(args.base_seed + n)
                 exploration = make_exploration(30, Hyperparameters(control_dt=dt, ou_theta=theta, ou_sigma=sigma))
                 explore = TensorDict({"action": torch.zeros(30), "is_init": torch.ones(1, dtype=torch.bool)}, [])
-                means.append([np.mean([noisy_zero_episode(env, s, exploration, explore) for s in rep])
-                              for rep in starts])
+                means.append(
+                    [np.mean([noisy_zero_episode(env, s, exploration, explore) for s in rep]) for rep in starts]
+                )
             means = np.array(means)
-            print(f"Ts {dt:g} s  zero action + OU(theta {theta:g}, sigma {sigma:g}): {means.mean():.0f}; SD of a "
-                  f"{last - first}-episode mean over noise streams {means.std(axis=0, ddof=1).mean():.0f}")
+            print(
+                f"Ts {dt:g} s  zero action + OU(theta {theta:g}, sigma {sigma:g}): {means.mean():.0f}; SD of a "
+                f"{last - first}-episode mean over noise streams {means.std(axis=0, ddof=1).mean():.0f}"
+            )
         env.close()
 
 
@@ -125,8 +130,10 @@ def main() -> None:
     env = HexapodTrajectoryEnv("C", episode_seconds=args.episode_seconds)
     more = [seeding.start_seed(args.base_seed, 0, args.starts + k) for k in range(args.random_starts)]
     rets, offs = np.array([episode(env, s, 0.0, 0.0) for s in more]).T
-    print(f"zero action, {len(more)} other starts, Ts 0.025 s: {rets.mean():.0f} ± {rets.std(ddof=1):.0f}; "
-          f"correlation with |offset| {np.corrcoef(offs, rets)[0, 1]:.5f}")
+    print(
+        f"zero action, {len(more)} other starts, Ts 0.025 s: {rets.mean():.0f} ± {rets.std(ddof=1):.0f}; "
+        f"correlation with |offset| {np.corrcoef(offs, rets)[0, 1]:.5f}"
+    )
 
 
 if __name__ == "__main__":

@@ -56,8 +56,7 @@ def make_gym(args, seconds):
     if args.env.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401
 
-        return gym.make(args.env, observations=args.observations, episode_seconds=seconds,
-                        control_dt=args.control_dt)
+        return gym.make(args.env, observations=args.observations, episode_seconds=seconds, control_dt=args.control_dt)
     return gym.make(args.env)
 
 
@@ -74,11 +73,19 @@ def dims(args):
 def bench_a(args, precision=None):
     """train_cell; steady-state rate from the per-episode clock after the warm-up episode."""
     ep_steps = args.episode_steps
-    hp = Hyperparameters(env_id=args.env, observations=args.observations, episodes=1 + -(-args.steps // ep_steps),
-                         episode_seconds=ep_steps * args.dt, control_dt=args.dt, window=1,
-                         minibatch=args.minibatch,
-                         warmup_steps=ep_steps, checkpoint_every=10**6, threads=1,
-                         precision=precision or args.precision)
+    hp = Hyperparameters(
+        env_id=args.env,
+        observations=args.observations,
+        episodes=1 + -(-args.steps // ep_steps),
+        episode_seconds=ep_steps * args.dt,
+        control_dt=args.dt,
+        window=1,
+        minibatch=args.minibatch,
+        warmup_steps=ep_steps,
+        checkpoint_every=10**6,
+        threads=1,
+        precision=precision or args.precision,
+    )
     import types
 
     import hexpipe.train as T
@@ -112,8 +119,9 @@ def bench_b(args):
     obs_dim, act_dim = dims(args)
     actor = TensorDictModule(Actor(obs_dim, act_dim), ["observation"], ["action"])
     critic = TensorDictModule(Critic(obs_dim, act_dim), ["observation", "action"], ["state_action_value"])
-    ou = OrnsteinUhlenbeckProcessModule(spec=env.action_spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1,
-                                        theta=0.15, sigma=0.1, dt=0.025)
+    ou = OrnsteinUhlenbeckProcessModule(
+        spec=env.action_spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1, theta=0.15, sigma=0.1, dt=0.025
+    )
     policy = TensorDictSequential(actor, ou)
     loss = DDPGLoss(actor, critic, delay_actor=True, delay_value=True)
     loss.make_value_estimator(gamma=0.99)
@@ -170,10 +178,23 @@ def bench_c(args):
     noise = OrnsteinUhlenbeckActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim), theta=0.15, dt=0.025)
     with tempfile.TemporaryDirectory(prefix="sb3-bench-") as logdir:  # SB3 would leave /tmp/SB3-<date>
         os.environ["SB3_LOGDIR"] = logdir
-        model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warm,
-                     batch_size=args.minibatch, tau=1e-3, gamma=0.99, train_freq=1, gradient_steps=1,
-                     action_noise=noise, policy_kwargs=dict(net_arch=dict(pi=[400, 300], qf=[400, 300])),
-                     device="cpu", seed=0, verbose=0)
+        model = DDPG(
+            "MlpPolicy",
+            env,
+            learning_rate=1e-3,
+            buffer_size=1_000_000,
+            learning_starts=warm,
+            batch_size=args.minibatch,
+            tau=1e-3,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            action_noise=noise,
+            policy_kwargs=dict(net_arch=dict(pi=[400, 300], qf=[400, 300])),
+            device="cpu",
+            seed=0,
+            verbose=0,
+        )
         model.learn(total_timesteps=warm + args.steps, callback=Clock())
     return args.steps / (CLOCK() - Clock.t0)
 
@@ -183,9 +204,13 @@ def bench_c(args):
 
 def random_batch(args, obs_dim, act_dim, g):
     b = args.minibatch
-    return dict(obs=torch.rand(b, obs_dim, generator=g) * 2 - 1, act=torch.rand(b, act_dim, generator=g) * 2 - 1,
-                rew=torch.randn(b, 1, generator=g), nobs=torch.rand(b, obs_dim, generator=g) * 2 - 1,
-                term=torch.zeros(b, 1))
+    return dict(
+        obs=torch.rand(b, obs_dim, generator=g) * 2 - 1,
+        act=torch.rand(b, act_dim, generator=g) * 2 - 1,
+        rew=torch.randn(b, 1, generator=g),
+        nobs=torch.rand(b, obs_dim, generator=g) * 2 - 1,
+        term=torch.zeros(b, 1),
+    )
 
 
 def bench_bare(args, adam_kw=None):
@@ -238,10 +263,21 @@ def bench_hexpipe_update(args, precision):
     tds = []
     for _ in range(8):
         d = random_batch(args, obs_dim, act_dim, g)
-        tds.append(TensorDict({"observation": d["obs"], "action": d["act"],
-                               "next": {"observation": d["nobs"], "reward": d["rew"],
-                                        "terminated": d["term"].bool(), "done": d["term"].bool()}},
-                              [args.minibatch]))
+        tds.append(
+            TensorDict(
+                {
+                    "observation": d["obs"],
+                    "action": d["act"],
+                    "next": {
+                        "observation": d["nobs"],
+                        "reward": d["rew"],
+                        "terminated": d["term"].bool(),
+                        "done": d["term"].bool(),
+                    },
+                },
+                [args.minibatch],
+            )
+        )
 
     def step(td):
         out = loss(td)
@@ -269,8 +305,10 @@ def bench_lockstep(args):
     obs_dim, act_dim = dims(args)
 
     def stack(mods):
-        return (torch.nn.Parameter(torch.stack([m.weight.detach().T.contiguous() for m in mods])),
-                torch.nn.Parameter(torch.stack([m.bias.detach()[None] for m in mods])))
+        return (
+            torch.nn.Parameter(torch.stack([m.weight.detach().T.contiguous() for m in mods])),
+            torch.nn.Parameter(torch.stack([m.bias.detach()[None] for m in mods])),
+        )
 
     actors = [Actor(obs_dim, act_dim) for _ in range(R)]
     critics = [Critic(obs_dim, act_dim) for _ in range(R)]
@@ -298,9 +336,15 @@ def bench_lockstep(args):
 
     g = torch.Generator().manual_seed(0)
     b = args.minibatch
-    batches = [dict(obs=torch.rand(R, b, obs_dim, generator=g), act=torch.rand(R, b, act_dim, generator=g),
-                    rew=torch.randn(R, b, 1, generator=g), nobs=torch.rand(R, b, obs_dim, generator=g))
-               for _ in range(4)]
+    batches = [
+        dict(
+            obs=torch.rand(R, b, obs_dim, generator=g),
+            act=torch.rand(R, b, act_dim, generator=g),
+            rew=torch.randn(R, b, 1, generator=g),
+            nobs=torch.rand(R, b, obs_dim, generator=g),
+        )
+        for _ in range(4)
+    ]
 
     def step(d):
         with torch.no_grad():
@@ -347,8 +391,12 @@ def bench_env(args):
 
 
 BENCH = {
-    "a": bench_a, "a16": lambda args: bench_a(args, "bfloat16"),
-    "b": bench_b, "c": bench_c, "d": bench_bare, "env": bench_env,
+    "a": bench_a,
+    "a16": lambda args: bench_a(args, "bfloat16"),
+    "b": bench_b,
+    "c": bench_c,
+    "d": bench_bare,
+    "env": bench_env,
     "dfe": lambda args: bench_bare(args, {"foreach": True}),
     "dfu": lambda args: bench_bare(args, {"fused": True}),
     "h32": lambda args: bench_hexpipe_update(args, "float32"),
@@ -362,12 +410,17 @@ def main(argv=None) -> int:
     p.add_argument("--env", default=HEXAPOD_ENV)
     p.add_argument("--observations", default="ABCDEFG")
     p.add_argument("--minibatch", type=int, default=250)
-    p.add_argument("--control-dt", type=float, default=0.025,
-                   help="hexapod control step Ts in s (the demo preset: 0.1)")
+    p.add_argument(
+        "--control-dt", type=float, default=0.025, help="hexapod control step Ts in s (the demo preset: 0.1)"
+    )
     p.add_argument("--steps", type=int, default=600, help="timed env steps per loop run (after warm-up)")
     p.add_argument("--updates", type=int, default=150, help="timed updates per update-only run")
-    p.add_argument("--episode-steps", type=int, default=250,
-                   help="episode length and warm-up, in steps (>= minibatch, so every timed step updates)")
+    p.add_argument(
+        "--episode-steps",
+        type=int,
+        default=250,
+        help="episode length and warm-up, in steps (>= minibatch, so every timed step updates)",
+    )
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--lockstep", type=int, default=10, help="replicants trained in lockstep (variant lock)")
     p.add_argument("--precision", default="float32", help="precision of variant a")
@@ -392,12 +445,17 @@ def main(argv=None) -> int:
             v = BENCH[n](args)
             if v is not None:
                 raw[n].append(float(v))
-            print(f"repeat {r + 1}/{args.repeats}  {n:5s} {v if v is None else round(v, 1)} steps/s",
-                  file=sys.stderr, flush=True)
+            print(
+                f"repeat {r + 1}/{args.repeats}  {n:5s} {v if v is None else round(v, 1)} steps/s",
+                file=sys.stderr,
+                flush=True,
+            )
     med = {n: statistics.median(v) for n, v in raw.items() if v}
     floor = med.get("d")
-    print(f"\n{args.env} observations={args.observations or 'none'} minibatch={args.minibatch} threads=1 "
-          f"repeats={args.repeats} (median, {args.clock} clock)  torch {torch.__version__}")
+    print(
+        f"\n{args.env} observations={args.observations or 'none'} minibatch={args.minibatch} threads=1 "
+        f"repeats={args.repeats} (median, {args.clock} clock)  torch {torch.__version__}"
+    )
     print(f"{'variant':8s} {'steps/s':>9s} {'ms/step':>8s} {'vs d':>6s}  runs")
     for n, v in med.items():
         ratio = f"{v / floor:6.2f}" if floor else "     -"
@@ -406,8 +464,9 @@ def main(argv=None) -> int:
         if x in med and y in med:
             print(f"{x}/{y} = {med[x] / med[y]:.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"args": {k: v for k, v in vars(args).items()}, "raw": raw,
-                                               "median": med}, indent=2))
+        Path(args.json).write_text(
+            json.dumps({"args": {k: v for k, v in vars(args).items()}, "raw": raw, "median": med}, indent=2)
+        )
     return 0
 
 

@@ -124,7 +124,8 @@ def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     if version is not None and version != OBSERVATION_VERSION:
         raise ValueError(
             f"agent was trained with observation normalisation version {version}, this hexpipe's env has "
-            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/env.py); retrain the cell")
+            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/env.py); retrain the cell"
+        )
     kw: dict[str, Any] = {"observations": meta.get("observations", "")}
     for name in ("control_dt", "tilt_scale"):
         if name in meta:

@@ -865,8 +865,10 @@ def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
     out = Path(out)
     expected = {Path(t).stem for t in layout.analysis_tables(result.settings.transform)}
     if set(result.tables()) != expected:  # the workflow declares exactly these files (hexpipe/results.py)
-        raise RuntimeError(f"analysis tables {sorted(result.tables())} differ from the results layout's "
-                           f"{sorted(expected)}: update hexpipe/results.py")
+        raise RuntimeError(
+            f"analysis tables {sorted(result.tables())} differ from the results layout's "
+            f"{sorted(expected)}: update hexpipe/results.py"
+        )
     paths = []
     for name, table in result.tables().items():
         write_parquet(table, out / f"{name}.parquet")

@@ -77,9 +77,7 @@ def normalise_factors(factors: Mapping[str, str] | Iterable[str] | str) -> list[
     return letters
 
 
-def parse_generators(
-    factors: list[str], generators: Mapping[str, str] | Iterable[str] | None
-) -> dict[str, str]:
+def parse_generators(factors: list[str], generators: Mapping[str, str] | Iterable[str] | None) -> dict[str, str]:
     """Validate generators given as ``{"F": "ABCD"}`` or ``["F=ABCD"]``; return ``{letter: word}``.
 
     Refused: a generated factor or a word letter that is not a factor, a letter repeated in a word, a
@@ -119,8 +117,7 @@ def parse_generators(
     generated_in_words = {c for w in out.values() for c in w if c in out}
     if generated_in_words:
         raise DesignError(
-            f"generator words may use base factors only; {''.join(sorted(generated_in_words))} "
-            "is itself generated"
+            f"generator words may use base factors only; {''.join(sorted(generated_in_words))} is itself generated"
         )
     return out
 
@@ -390,9 +387,7 @@ def design_from_config(design_cfg: Mapping, runs: int | None = None) -> Design:
         generators = minitab_generators(len(factors), int(wanted))
     design = Design.create(factors, generators)
     if wanted is not None and design.runs != int(wanted):
-        raise DesignError(
-            f"generators {design.generators_text()} give {design.runs} runs, not design.runs = {wanted}"
-        )
+        raise DesignError(f"generators {design.generators_text()} give {design.runs} runs, not design.runs = {wanted}")
     return design
 
 

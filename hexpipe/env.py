@@ -361,8 +361,16 @@ class HexapodTrajectoryEnv(gym.Env):
         # centre of the underside: the torso centre minus half the thickness along the body's z axis
         h = float(pz) - self._half_thickness * float(d.xmat[t, 8])
         self._pose = {
-            "x": float(px), "y": float(py), "z": float(pz), "h": h, "along": float(along), "offset": float(offset),
-            "quat": (w, x, y, z), "roll": roll, "pitch": pitch, "heading": heading,
+            "x": float(px),
+            "y": float(py),
+            "z": float(pz),
+            "h": h,
+            "along": float(along),
+            "offset": float(offset),
+            "quat": (w, x, y, z),
+            "roll": roll,
+            "pitch": pitch,
+            "heading": heading,
         }
 
     # ------------------------------------------------------------------ CPG
@@ -414,8 +422,9 @@ class HexapodTrajectoryEnv(gym.Env):
         d.qpos[0:3] = start[0], start[1], self.robot.stand_height() + self.drop_height
         d.qpos[3:7] = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
         x0, y0 = self._table[0]
-        u0 = np.clip(cpg.joint_commands(x0, y0, cpg.actions_to_params(np.zeros(30))), -self._joint_range,
-                     self._joint_range)
+        u0 = np.clip(
+            cpg.joint_commands(x0, y0, cpg.actions_to_params(np.zeros(30))), -self._joint_range, self._joint_range
+        )
         d.qpos[self._qpos] = u0
         self._filter_state = np.stack([u0, u0])  # (first stage, second stage) outputs
         d.ctrl[:] = u0
@@ -455,9 +464,7 @@ class HexapodTrajectoryEnv(gym.Env):
         roll, pitch, yaw = pose["roll"], pose["pitch"], pose["heading"]
         self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
         reward, terms = self._reward(vx)
-        terminated = bool(
-            abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2 or abs(self._yaw_unwrapped) > 2 * math.pi
-        )
+        terminated = bool(abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2 or abs(self._yaw_unwrapped) > 2 * math.pi)
         truncated = (not terminated) and self._steps >= self._max_steps
         obs = self._observation()
         if not np.isfinite(obs).all():
@@ -509,8 +516,17 @@ class HexapodTrajectoryEnv(gym.Env):
         mujoco.mj_getState(m, d, self._state0[0], _FULL_PHYSICS)
         self._warmstart[0] = d.qacc_warmstart
         self._controls[0] = targets
-        self._rollout.rollout([m], [d], self._state0, self._controls, skip_checks=True, nstep=self.substeps,
-                              initial_warmstart=self._warmstart, state=self._states, sensordata=self._sensors)
+        self._rollout.rollout(
+            [m],
+            [d],
+            self._state0,
+            self._controls,
+            skip_checks=True,
+            nstep=self.substeps,
+            initial_warmstart=self._warmstart,
+            state=self._states,
+            sensordata=self._sensors,
+        )
         np.max(self._sensors[0, :, self._touch], axis=0, out=self._touch_max)
 
     # ------------------------------------------------------------------ observations
@@ -619,5 +635,3 @@ class HexapodTrajectoryEnv(gym.Env):
 def make(observations: str = "", **kwargs) -> HexapodTrajectoryEnv:
     """Construct the env directly (no gymnasium wrappers)."""
     return HexapodTrajectoryEnv(observations=observations, **kwargs)
-
-

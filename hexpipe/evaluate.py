@@ -34,8 +34,9 @@ def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[s
     """One deterministic rollout from ``offset``; returns arrays t, x, y, yaw and ``terminated``."""
     import torch
 
-    obs, info = env.reset(seed=seed, options={"start_offset": float(offset), "heading": 0.0,
-                                              "episode_seconds": float(seconds)})
+    obs, info = env.reset(
+        seed=seed, options={"start_offset": float(offset), "heading": 0.0, "episode_seconds": float(seconds)}
+    )
     u = env.unwrapped
     dt = float(getattr(u, "control_dt", getattr(u, "dt", 0.025)))
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
@@ -58,8 +59,13 @@ def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[s
             yaws.append(float(info["yaw"]))
             if terminated or truncated:
                 break
-    return {"t": np.array(ts), "x": np.array(xs), "y": np.array(ys), "yaw": np.array(yaws),
-            "terminated": bool(terminated)}
+    return {
+        "t": np.array(ts),
+        "x": np.array(xs),
+        "y": np.array(ys),
+        "yaw": np.array(yaws),
+        "terminated": bool(terminated),
+    }
 
 
 def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | None = None):
@@ -82,10 +88,27 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     frames = []
     for offset in test_paths["offsets"]:
         p = run_path(env, actor, offset, seconds)
-        ok = path_success(p["t"], p["x"], p["y"], success_x=test_paths["success_x"],
-                          success_band=test_paths["success_band"], seconds=seconds)
-        frames.append(pd.DataFrame({"offset": float(offset), "t": p["t"], "x": p["x"], "y": p["y"],
-                                    "yaw": p["yaw"], "success": ok, "terminated": p["terminated"]}))
+        ok = path_success(
+            p["t"],
+            p["x"],
+            p["y"],
+            success_x=test_paths["success_x"],
+            success_band=test_paths["success_band"],
+            seconds=seconds,
+        )
+        frames.append(
+            pd.DataFrame(
+                {
+                    "offset": float(offset),
+                    "t": p["t"],
+                    "x": p["x"],
+                    "y": p["y"],
+                    "yaw": p["yaw"],
+                    "success": ok,
+                    "terminated": p["terminated"],
+                }
+            )
+        )
     env.close()
     return pd.concat(frames, ignore_index=True)[COLUMNS]
 
@@ -95,8 +118,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
     parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
     parser.add_argument("--env", default=None, help="env id (default: the one the cell was trained on)")
-    parser.add_argument("--seconds", type=float, default=None,
-                        help="length of each test path (default: the config's test_paths.seconds)")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="length of each test path (default: the config's test_paths.seconds)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

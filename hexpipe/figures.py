@@ -51,9 +51,13 @@ SECTIONS = {
 
 RESPONSE = "final_average_reward"
 #: episodes.parquet's dead-unit diagnostics (hexpipe.train.dead_unit_shares) -> legend label
-DEAD_UNIT_COLUMNS = {"dead_actor_fc1": "actor layer 1", "dead_actor_fc2": "actor layer 2",
-                     "dead_critic_fc1": "critic layer 1", "dead_critic_fc2": "critic layer 2",
-                     "dead_critic_act_fc": "critic action layer"}
+DEAD_UNIT_COLUMNS = {
+    "dead_actor_fc1": "actor layer 1",
+    "dead_actor_fc2": "actor layer 2",
+    "dead_critic_fc1": "critic layer 1",
+    "dead_critic_fc2": "critic layer 2",
+    "dead_critic_act_fc": "critic action layer",
+}
 BLUE, RED, GREEN, ORANGE, GREY = "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#7f7f7f"
 MAX_LINE_POINTS = 400  # lines in grids are decimated to at most this many points (PNG/SVG size)
 
@@ -550,9 +554,12 @@ def fig_start_offsets(res: Results | None, episodes: int = 1000) -> Drawn:
     cfg = res.cfg if res is not None else {}
     base, common = int(cfg.get("base_seed", 0)), bool(cfg.get("common_starts", True))
     env = HexapodTrajectoryEnv(obs, episode_seconds=0.05)
-    offsets = np.array([
-        env.reset(seed=seeding.training_reset_seed(base, obs, rep, ep, common_starts=common))[1]["offset"]
-        for ep in range(episodes)])
+    offsets = np.array(
+        [
+            env.reset(seed=seeding.training_reset_seed(base, obs, rep, ep, common_starts=common))[1]["offset"]
+            for ep in range(episodes)
+        ]
+    )
     rng_half = env.start_offset_range
     env.close()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [2, 1]})
@@ -626,7 +633,8 @@ def fig_cell_curve(res: Results, which: str, fig_no: int) -> Drawn:
         caption += (
             " Below: the share of dead units per hidden layer at each episode's end (every incoming weight "
             "|w| < 1e-6: a unit that has collapsed and no longer learns); at the last episode "
-            + ", ".join(f"{DEAD_UNIT_COLUMNS[k]} {100 * last[k]:.0f} %" for k in dead) + "."
+            + ", ".join(f"{DEAD_UNIT_COLUMNS[k]} {100 * last[k]:.0f} %" for k in dead)
+            + "."
         )
     kind = (
         "Sample learning curve of the most successful cell"

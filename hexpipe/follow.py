@@ -79,15 +79,30 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:
         raise ValueError("the first goal line must run along +x through x = 0 (the start is the origin)")
     # start at the origin heading +x: the origin is -y0 off a line along +x through (0, y0)
-    obs, info = env.reset(seed=0, options={"start_offset": -g0["point"][1], "goal_point": g0["point"],
-                                           "goal_direction": 0.0, "episode_seconds": seconds})
+    obs, info = env.reset(
+        seed=0,
+        options={
+            "start_offset": -g0["point"][1],
+            "goal_point": g0["point"],
+            "goal_direction": 0.0,
+            "episode_seconds": seconds,
+        },
+    )
     rows, switches, k = [], [(info["x"], info["y"], 0.0)], 0
     with torch.no_grad():
         while True:
             a = actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0].numpy()
             obs, _, terminated, truncated, info = env.step(a)
-            rows.append({"scenario": scenario, "t": info["time"], "x": info["x"], "y": info["y"],
-                         "yaw": info["yaw"], "segment": k})
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "t": info["time"],
+                    "x": info["x"],
+                    "y": info["y"],
+                    "yaw": info["yaw"],
+                    "segment": k,
+                }
+            )
             if k + 1 < len(goals) and _passed(goals[k], info["x"], info["y"]):
                 k += 1
                 obs = env.set_goal(goals[k]["point"], goals[k]["direction"])
@@ -95,11 +110,16 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
             if terminated or truncated:
                 break
     goal_rows = [
-        {"scenario": scenario, "segment": i, "point_x": g["point"][0], "point_y": g["point"][1],
-         "direction": g["direction"],
-         "switch_x": switches[i][0] if i < len(switches) else np.nan,
-         "switch_y": switches[i][1] if i < len(switches) else np.nan,
-         "switch_t": switches[i][2] if i < len(switches) else np.nan}
+        {
+            "scenario": scenario,
+            "segment": i,
+            "point_x": g["point"][0],
+            "point_y": g["point"][1],
+            "direction": g["direction"],
+            "switch_x": switches[i][0] if i < len(switches) else np.nan,
+            "switch_y": switches[i][1] if i < len(switches) else np.nan,
+            "switch_t": switches[i][2] if i < len(switches) else np.nan,
+        }
         for i, g in enumerate(goals)
     ]
     return pd.DataFrame(rows), pd.DataFrame(goal_rows)
@@ -112,16 +132,21 @@ def best_cell(cells_table: Path, root: Path) -> Path:
     cells = pd.read_parquet(cells_table)
     if cells.empty:
         raise ValueError(f"{cells_table} has no cells")
-    best = cells.sort_values(["final_average_reward", "observations", "replicant"],
-                             ascending=[False, True, True]).iloc[0]
+    best = cells.sort_values(["final_average_reward", "observations", "replicant"], ascending=[False, True, True]).iloc[
+        0
+    ]
     return cell_path(root, best["observations"], int(best["replicant"]))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--cell", type=Path, help="trained cell directory (agent.pt)")
-    src.add_argument("--best-of", type=Path, metavar="CELLS.parquet",
-                     help="use the best cell (highest final average reward) of this cells table")
+    src.add_argument(
+        "--best-of",
+        type=Path,
+        metavar="CELLS.parquet",
+        help="use the best cell (highest final average reward) of this cells table",
+    )
     p.add_argument("--root", type=Path, help="cells directory for --best-of")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--seconds", type=float, default=60.0, help="length of each scenario (s)")
@@ -150,7 +175,9 @@ def run(args: argparse.Namespace) -> int:
         goals.append(g)
     io.write_parquet(pd.concat(paths, ignore_index=True), args.out / "follow.parquet")
     io.write_parquet(pd.concat(goals, ignore_index=True), args.out / "goals.parquet")
-    io.write_json({"cell": str(args.cell), "observations": meta.get("observations", ""),
-                   "seconds": args.seconds}, args.out / "follow.json")
+    io.write_json(
+        {"cell": str(args.cell), "observations": meta.get("observations", ""), "seconds": args.seconds},
+        args.out / "follow.json",
+    )
     print(f"hexpipe follow: {args.cell} -> {args.out}")
     return 0

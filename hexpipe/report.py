@@ -768,8 +768,12 @@ class Report:
         body = [
             f"<p>Preset <b>{esc(r.cfg.get('preset'))}</b>, base seed {esc(r.cfg.get('base_seed'))}; every cell's "
             "seed is derived from (base seed, observation set, replicant)"
-            + ("; the start offsets of replicant <i>r</i> are the same in every observation set (common starts)"
-               if r.cfg.get("common_starts", True) else "") + ".</p>"
+            + (
+                "; the start offsets of replicant <i>r</i> are the same in every observation set (common starts)"
+                if r.cfg.get("common_starts", True)
+                else ""
+            )
+            + ".</p>"
         ]
         cell = self.cell_meta()
         hp = (cell[1].get("hyperparameters") or {}) if cell is not None else {}
@@ -789,7 +793,8 @@ class Report:
                 f"pre-tanh penalty {esc(hp.get('actor_preact_penalty'))}, "
                 f"reward scale {esc(hp.get('reward_scale'))}, "
                 f"OU θ = {esc(hp.get('ou_theta'))} /s, σ = {esc(hp.get('ou_sigma'))}, "
-                f"L2 {esc(hp.get('weight_decay'))} ({esc(hp.get('rates'))} rates).</p>")
+                f"L2 {esc(hp.get('weight_decay'))} ({esc(hp.get('rates'))} rates).</p>"
+            )
             w = hp.get("reward_weights") or []
             body.append(
                 f"<p>Reward (thesis eq. 12): form <b>{esc(hp.get('reward_form'))}</b>, C₁…C₅ = "
@@ -797,7 +802,8 @@ class Report:
                 f"h_ref = {esc(hp.get('h_ref') if hp.get('h_ref') is not None else 'the nominal gait mean')}"
                 f"{' m' if hp.get('h_ref') is not None else ''}, T_f = "
                 f"{esc(hp.get('reward_horizon') if hp.get('reward_horizon') is not None else 'the episode length')}; "
-                f"behaviour version {esc(cell[1].get('behaviour', 1))}.</p>")
+                f"behaviour version {esc(cell[1].get('behaviour', 1))}.</p>"
+            )
         lib = {"python": platform.python_version()}
         for mod in ("numpy", "pandas", "scipy", "statsmodels", "matplotlib"):
             try:

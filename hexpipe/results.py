@@ -47,8 +47,18 @@ BENCHMARKS = "benchmarks"
 
 #: model stages whose term tables the analysis writes (``terms_<stage>``); "transformed" only with a transform
 MODEL_STAGES = ("all_replicants", "best_k", "transformed", "reduced", "iqm_full", "iqm_reduced")
-_ANALYSIS_TABLES = ("run_summary", "stages", "elimination", "scale_search", "predictions", "top_k", "iqm",
-                    "iqm_factors", "iqm_predictions", "residuals")
+_ANALYSIS_TABLES = (
+    "run_summary",
+    "stages",
+    "elimination",
+    "scale_search",
+    "predictions",
+    "top_k",
+    "iqm",
+    "iqm_factors",
+    "iqm_predictions",
+    "residuals",
+)
 
 
 def root(preset: str) -> str:

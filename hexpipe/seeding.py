@@ -113,8 +113,9 @@ def env_reset_seed(seed: int, episode: int) -> int:
     return stream_seed(seed, "env", episode) & 0xFFFFFFFF
 
 
-def training_reset_seed(base_seed: int, observations: str, replicant: int, episode: int, *,
-                        common_starts: bool = True) -> int:
+def training_reset_seed(
+    base_seed: int, observations: str, replicant: int, episode: int, *, common_starts: bool = True
+) -> int:
     """The seed a training cell resets ``episode`` with: common starts, or the cell's own env stream."""
     if common_starts:
         return start_seed(base_seed, replicant, episode)

@@ -168,9 +168,12 @@ class Hyperparameters:
 
     def env_reward_kwargs(self) -> dict[str, Any]:
         """The reward arguments of the hexapod env (None = the env's default)."""
-        kw: dict[str, Any] = {"reward_form": self.reward_form, "reward_weights": tuple(self.reward_weights),
-                              "reward_reference_dt": self.reward_reference_dt,
-                              "reward_horizon": self.reward_horizon}
+        kw: dict[str, Any] = {
+            "reward_form": self.reward_form,
+            "reward_weights": tuple(self.reward_weights),
+            "reward_reference_dt": self.reward_reference_dt,
+            "reward_horizon": self.reward_horizon,
+        }
         if self.h_ref is not None:
             kw["h_ref"] = self.h_ref
         return kw
@@ -227,15 +230,22 @@ def hyperparameters_from_config(
 
 
 #: config ``reward:`` key -> Hyperparameters field
-REWARD_KEYS = {"form": "reward_form", "weights": "reward_weights", "reference_dt": "reward_reference_dt",
-               "h_ref": "h_ref", "horizon": "reward_horizon"}
+REWARD_KEYS = {
+    "form": "reward_form",
+    "weights": "reward_weights",
+    "reference_dt": "reward_reference_dt",
+    "h_ref": "h_ref",
+    "horizon": "reward_horizon",
+}
 
 
-def training_params(cfg: dict[str, Any], observations: str, replicant: int,
-                    preset_name: str | None = None) -> dict[str, Any]:
+def training_params(
+    cfg: dict[str, Any], observations: str, replicant: int, preset_name: str | None = None
+) -> dict[str, Any]:
     """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
-    return hyperparameters_from_config(cfg, observations=observations, replicant=replicant,
-                                       preset_name=preset_name).fingerprint()
+    return hyperparameters_from_config(
+        cfg, observations=observations, replicant=replicant, preset_name=preset_name
+    ).fingerprint()
 
 
 def check_hyperparameters(hp: Hyperparameters) -> None:
@@ -245,8 +255,15 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.precision must be float32 or bfloat16, got {hp.precision!r}")
     if hp.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {hp.threads}")
-    for name in ("episodes", "window", "minibatch", "update_every", "updates_per_step", "checkpoint_every",
-                 "buffer_size"):
+    for name in (
+        "episodes",
+        "window",
+        "minibatch",
+        "update_every",
+        "updates_per_step",
+        "checkpoint_every",
+        "buffer_size",
+    ):
         if getattr(hp, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(hp, name)}")
     if not hp.reward_scale > 0:
@@ -281,8 +298,7 @@ def build_loss(obs_dim: int, act_dim: int, hp: Hyperparameters, init_seed: int):
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(init_seed)
         actor, critic = Actor(obs_dim, act_dim), Critic(obs_dim, act_dim)
-    loss = ThesisDDPGLoss(actor, critic, gamma=hp.gamma, preact_penalty=hp.actor_preact_penalty,
-                          precision=hp.precision)
+    loss = ThesisDDPGLoss(actor, critic, gamma=hp.gamma, preact_penalty=hp.actor_preact_penalty, precision=hp.precision)
     return loss
 
 
@@ -304,8 +320,7 @@ def _make_loss_class():
         ``preact_penalty * mean(mu_pre(s)^2)`` to the actor loss (SPEC §5's prototype evidence).
         """
 
-        def __init__(self, actor, critic, *, gamma: float, preact_penalty: float = 0.0,
-                     precision: str = "float32"):
+        def __init__(self, actor, critic, *, gamma: float, preact_penalty: float = 0.0, precision: str = "float32"):
             super().__init__(
                 TensorDictModule(actor, in_keys=["observation"], out_keys=["action"]),
                 TensorDictModule(critic, in_keys=["observation", "action"], out_keys=["state_action_value"]),
@@ -327,8 +342,13 @@ def _make_loss_class():
 
         def forward(self, tensordict):  # noqa: D102
             nxt = tensordict.get("next")
-            return self.losses(tensordict.get("observation"), tensordict.get("action"), nxt.get("reward"),
-                               nxt.get("observation"), nxt.get("terminated"))
+            return self.losses(
+                tensordict.get("observation"),
+                tensordict.get("action"),
+                nxt.get("reward"),
+                nxt.get("observation"),
+                nxt.get("terminated"),
+            )
 
         def losses(self, obs, act, reward, next_obs, terminated):
             """The losses from a minibatch's tensors (what ``forward`` reads from a TensorDict)."""
@@ -364,8 +384,15 @@ def _make_loss_class():
             loss_actor = -q_pi.mean()
             if self.preact_penalty:
                 loss_actor = loss_actor + self.preact_penalty * preact.pow(2).mean()
-            return TensorDict({"loss_actor": loss_actor, "loss_value": loss_value,
-                               "pred_value": q.detach().mean(), "target_value": target.mean()}, batch_size=[])
+            return TensorDict(
+                {
+                    "loss_actor": loss_actor,
+                    "loss_value": loss_value,
+                    "pred_value": q.detach().mean(),
+                    "target_value": target.mean(),
+                },
+                batch_size=[],
+            )
 
         def reference_forward(self, tensordict):
             """TorchRL's own DDPGLoss.forward (no penalty, float32) — for tests and comparison."""
@@ -452,8 +479,9 @@ def make_replay_buffer(hp: Hyperparameters, seed: int):
     from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
 
     gen = torch.Generator().manual_seed(seed)
-    return ReplayBuffer(storage=LazyTensorStorage(hp.buffer_size), sampler=RandomSampler(),
-                        batch_size=hp.minibatch, generator=gen)
+    return ReplayBuffer(
+        storage=LazyTensorStorage(hp.buffer_size), sampler=RandomSampler(), batch_size=hp.minibatch, generator=gen
+    )
 
 
 class OUNoise:
@@ -497,8 +525,10 @@ def minibatch_reader(rb, batch_size: int):
     def sample() -> list:
         if not columns:
             st = rb.storage._storage
-            columns.extend(st.get(k) for k in ("observation", "action", ("next", "reward"),
-                                                ("next", "observation"), ("next", "terminated")))
+            columns.extend(
+                st.get(k)
+                for k in ("observation", "action", ("next", "reward"), ("next", "observation"), ("next", "terminated"))
+            )
         index, _ = rb._sampler.sample(rb.storage, batch_size)
         return [c[index] for c in columns]
 
@@ -513,9 +543,15 @@ def make_exploration(act_dim: int, hp: Hyperparameters):
     from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
     spec = Bounded(low=-torch.ones(act_dim), high=torch.ones(act_dim), shape=(act_dim,))
-    return OrnsteinUhlenbeckProcessModule(spec=spec, eps_init=1.0, eps_end=1.0, annealing_num_steps=1,
-                                          theta=hp.ou_theta, sigma=hp.ou_sigma,
-                                          dt=hp.ou_dt if hp.ou_dt is not None else hp.control_dt)
+    return OrnsteinUhlenbeckProcessModule(
+        spec=spec,
+        eps_init=1.0,
+        eps_end=1.0,
+        annealing_num_steps=1,
+        theta=hp.ou_theta,
+        sigma=hp.ou_sigma,
+        dt=hp.ou_dt if hp.ou_dt is not None else hp.control_dt,
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -529,8 +565,15 @@ def make_env(hp: Hyperparameters, **kwargs):
     if hp.env_id.startswith("hexpipe/"):
         import hexpipe.env  # noqa: F401  (registers the hexapod)
 
-        env = gym.make(hp.env_id, observations=hp.observations, episode_seconds=hp.episode_seconds,
-                       control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, **hp.env_reward_kwargs(), **kwargs)
+        env = gym.make(
+            hp.env_id,
+            observations=hp.observations,
+            episode_seconds=hp.episode_seconds,
+            control_dt=hp.control_dt,
+            tilt_scale=hp.tilt_scale,
+            **hp.env_reward_kwargs(),
+            **kwargs,
+        )
     else:
         probe = gym.make(hp.env_id)
         dt = getattr(probe.unwrapped, "dt", None)
@@ -619,12 +662,17 @@ class Checkpointer:
         except (OSError, RuntimeError) as exc:
             free = shutil.disk_usage(self.path).free if self.path.is_dir() else None
             if getattr(exc, "errno", None) == errno.ENOSPC or (free is not None and free < 64 * 2**20):
-                reason = f"no space left on device ({free / 2**20:.0f} MiB free)" if free is not None else \
-                    "no space left on device"
+                reason = (
+                    f"no space left on device ({free / 2**20:.0f} MiB free)"
+                    if free is not None
+                    else "no space left on device"
+                )
             else:
                 reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-            raise CheckpointError(f"checkpoint write failed in {self.path}: {reason}; the last good checkpoint "
-                                  f"({len(self.generations())} generation(s)) is kept") from exc
+            raise CheckpointError(
+                f"checkpoint write failed in {self.path}: {reason}; the last good checkpoint "
+                f"({len(self.generations())} generation(s)) is kept"
+            ) from exc
 
     def _save(self, state: dict, rb, stored: int, capacity: int) -> None:
         torch = _lazy_torch()
@@ -681,7 +729,7 @@ class Checkpointer:
                 rb._writer._cursor = first % capacity
             elif lo != pos:
                 raise CheckpointError(f"checkpoint {self.path}: replay chunks have a gap at {pos}")
-            rb.extend(data[lo - a: hi - a])
+            rb.extend(data[lo - a : hi - a])
             pos = hi
         if (pos or 0) != stored and stored > 0:
             raise CheckpointError(f"checkpoint {self.path}: replay chunks end at {pos}, state says {stored}")
@@ -706,16 +754,27 @@ class CellResult:
     info: dict = field(default_factory=dict)
 
 
-def _progress(hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float,
-              stream=None) -> None:
+def _progress(
+    hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float, stream=None
+) -> None:
     tag = f"[{seeding.dir_name(hp.observations)} r{hp.replicant}]"
     eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}"
-    print(f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "
-          f"return {ret:.1f}  avg({hp.window}) {avg:.1f}", file=stream or sys.stdout, flush=True)
+    print(
+        f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "
+        f"return {ret:.1f}  avg({hp.window}) {avg:.1f}",
+        file=stream or sys.stdout,
+        flush=True,
+    )
 
 
-def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float = 10.0,
-               stop_after_episodes: int | None = None, quiet: bool = False) -> CellResult | None:
+def train_cell(
+    hp: Hyperparameters,
+    out: str | Path,
+    *,
+    progress_seconds: float = 10.0,
+    stop_after_episodes: int | None = None,
+    quiet: bool = False,
+) -> CellResult | None:
     """Train one cell into ``out`` (resuming from ``out.ckpt`` if present); see the module docstring.
 
     ``stop_after_episodes`` (tests) returns ``None`` after that many episodes, checkpoint written and no
@@ -750,11 +809,19 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     exploration = OUNoise(act_dim, hp)
     actor = loss.actor
     # one transition, refilled in place each step and copied into the buffer by rb.add
-    transition = TensorDict({
-        "observation": torch.zeros(obs_dim), "action": torch.zeros(act_dim),
-        "next": {"observation": torch.zeros(obs_dim), "reward": torch.zeros(1),
-                 "terminated": torch.zeros(1, dtype=torch.bool), "done": torch.zeros(1, dtype=torch.bool)},
-    }, batch_size=[])
+    transition = TensorDict(
+        {
+            "observation": torch.zeros(obs_dim),
+            "action": torch.zeros(act_dim),
+            "next": {
+                "observation": torch.zeros(obs_dim),
+                "reward": torch.zeros(1),
+                "terminated": torch.zeros(1, dtype=torch.bool),
+                "done": torch.zeros(1, dtype=torch.bool),
+            },
+        },
+        batch_size=[],
+    )
     t_obs, t_action, t_next = transition["observation"], transition["action"], transition["next"]
     t_next_obs, t_reward, t_term, t_done = (t_next[k] for k in ("observation", "reward", "terminated", "done"))
     torch.manual_seed(seeding.stream_seed(seed, "noise"))
@@ -790,13 +857,19 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         break
     else:
         if ckpt.path.exists() and any(ckpt.path.iterdir()):
-            print(f"warning: no readable checkpoint in {ckpt.path}: training {out} from the start",
-                  file=sys.stderr, flush=True)
+            print(
+                f"warning: no readable checkpoint in {ckpt.path}: training {out} from the start",
+                file=sys.stderr,
+                flush=True,
+            )
             ckpt.committed = 0
     if state is not None:
         if state.get("threads") != hp.threads and not quiet:
-            print(f"warning: checkpoint was written with {state.get('threads')} thread(s), resuming with "
-                  f"{hp.threads}: the result may differ in the last bits", file=sys.stderr)
+            print(
+                f"warning: checkpoint was written with {state.get('threads')} thread(s), resuming with "
+                f"{hp.threads}: the result may differ in the last bits",
+                file=sys.stderr,
+            )
         with torch.no_grad():
             for k, v in loss.state_dict().items():
                 v.copy_(state["loss"][k])
@@ -813,20 +886,28 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
             print(f"resuming {out} from checkpoint after episode {start_episode}", file=sys.stderr, flush=True)
 
     def save_checkpoint(done_episodes: int, wall: float) -> None:
-        ckpt.save({
-            "format": CHECKPOINT_FORMAT,
-            "fingerprint": hp.fingerprint(),
-            "threads": hp.threads,
-            "episode": done_episodes,
-            "steps": steps,
-            "wall_seconds": wall,
-            "rows": rows,
-            "loss": loss.state_dict(),
-            "actor_opt": actor_opt.state_dict(),
-            "critic_opt": critic_opt.state_dict(),
-            "rng": {"torch": torch.get_rng_state(), "replay": rb._rng.get_state(),
-                    "numpy": np_rng.bit_generator.state},
-        }, rb, steps, hp.buffer_size)
+        ckpt.save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "fingerprint": hp.fingerprint(),
+                "threads": hp.threads,
+                "episode": done_episodes,
+                "steps": steps,
+                "wall_seconds": wall,
+                "rows": rows,
+                "loss": loss.state_dict(),
+                "actor_opt": actor_opt.state_dict(),
+                "critic_opt": critic_opt.state_dict(),
+                "rng": {
+                    "torch": torch.get_rng_state(),
+                    "replay": rb._rng.get_state(),
+                    "numpy": np_rng.bit_generator.state,
+                },
+            },
+            rb,
+            steps,
+            hp.buffer_size,
+        )
 
     sample = minibatch_reader(rb, hp.minibatch)
 
@@ -836,7 +917,8 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
         if not torch.isfinite(total):
             raise NonFiniteError(
                 f"non-finite loss at episode {ep} step {t} (env step {steps}): critic "
-                f"{losses['loss_value'].item()}, actor {losses['loss_actor'].item()}")
+                f"{losses['loss_value'].item()}, actor {losses['loss_actor'].item()}"
+            )
         actor_opt.zero_grad(set_to_none=True)
         critic_opt.zero_grad(set_to_none=True)
         total.backward()  # both losses back-propagated before either optimizer steps
@@ -860,8 +942,11 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     for ep in range(start_episode, hp.episodes):
         if stop_after_episodes is not None and ep >= stop_after_episodes:
             return None
-        obs, _ = env.reset(seed=seeding.training_reset_seed(hp.base_seed, hp.observations, hp.replicant, ep,
-                                                            common_starts=hp.common_starts))
+        obs, _ = env.reset(
+            seed=seeding.training_reset_seed(
+                hp.base_seed, hp.observations, hp.replicant, ep, common_starts=hp.common_starts
+            )
+        )
         check_finite(obs, "observation", ep, 0)
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
@@ -905,12 +990,23 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
                 break
         rets = [r["return"] for r in rows] + [ret]
         wall = wall_before + (time.perf_counter() - t_start)
-        rows.append({"episode": ep, "return": ret, **terms, "steps": t, "terminated": bool(terminated),
-                     "running_average": float(np.mean(rets[-hp.window:])), "wall_seconds": wall,
-                     "env_steps": steps, "updates": n_updates,
-                     "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
-                     "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
-                     "actor_saturation": saturated / (t * act_dim), **dead_unit_shares(loss)})
+        rows.append(
+            {
+                "episode": ep,
+                "return": ret,
+                **terms,
+                "steps": t,
+                "terminated": bool(terminated),
+                "running_average": float(np.mean(rets[-hp.window :])),
+                "wall_seconds": wall,
+                "env_steps": steps,
+                "updates": n_updates,
+                "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
+                "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
+                "actor_saturation": saturated / (t * act_dim),
+                **dead_unit_shares(loss),
+            }
+        )
         now = time.perf_counter()
         if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
             last_print = now
@@ -924,10 +1020,15 @@ def train_cell(hp: Hyperparameters, out: str | Path, *, progress_seconds: float 
     wall = wall_before + (time.perf_counter() - t_start)
     episodes = pd.DataFrame(rows)
     episodes["terminated"] = episodes["terminated"].astype(bool)
-    final = float(episodes["return"].iloc[-hp.window:].mean())
-    result = CellResult(episodes, final, steps, wall, resumed_from,
-                        info={"obs_dim": obs_dim, "act_dim": act_dim, "seed": seed,
-                              "normalisation": normalisation_version(env)})
+    final = float(episodes["return"].iloc[-hp.window :].mean())
+    result = CellResult(
+        episodes,
+        final,
+        steps,
+        wall,
+        resumed_from,
+        info={"obs_dim": obs_dim, "act_dim": act_dim, "seed": seed, "normalisation": normalisation_version(env)},
+    )
     write_outputs(out, hp, result, loss.actor)
     ckpt.remove()
     return result
@@ -948,10 +1049,16 @@ def library_versions() -> dict[str, str]:
 def git_commit() -> str | None:
     root = Path(__file__).resolve().parent.parent
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                             timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return (sha + ("-dirty" if dirty else "")) if sha else None
@@ -967,35 +1074,47 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     out.mkdir(parents=True, exist_ok=True)
     (out / "cell.json").unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
     write_parquet(result.episodes, out / "episodes.parquet")
-    save_actor(actor, out / "agent.pt", observations=hp.observations, env_id=hp.env_id,
-               normalisation=result.info["normalisation"], replicant=hp.replicant, seed=result.info["seed"],
-               control_dt=hp.control_dt, tilt_scale=hp.tilt_scale, episode_seconds=hp.episode_seconds,
-               reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
-               behaviour=BEHAVIOUR_VERSION)
-    write_json({
-        "observations": hp.observations,
-        "replicant": hp.replicant,
-        "seed": result.info["seed"],
-        "base_seed": hp.base_seed,
-        "preset": hp.preset,
-        "env_id": hp.env_id,
-        "final_average_reward": result.final_average_reward,
-        "window": hp.window,
-        "episodes": len(result.episodes),
-        "steps": result.steps,
-        "wall_seconds": result.wall_seconds,
-        "resumed_from_episode": result.resumed_from,
-        "threads": hp.threads,
-        "torch_threads": torch.get_num_threads(),
-        "obs_dim": result.info["obs_dim"],
-        "act_dim": result.info["act_dim"],
-        "normalisation": result.info["normalisation"],
-        "behaviour": BEHAVIOUR_VERSION,
-        "hyperparameters": dataclasses.asdict(hp),
-        "versions": library_versions(),
-        "git_commit": git_commit(),
-        "host": platform.node(),
-    }, out / "cell.json")
+    save_actor(
+        actor,
+        out / "agent.pt",
+        observations=hp.observations,
+        env_id=hp.env_id,
+        normalisation=result.info["normalisation"],
+        replicant=hp.replicant,
+        seed=result.info["seed"],
+        control_dt=hp.control_dt,
+        tilt_scale=hp.tilt_scale,
+        episode_seconds=hp.episode_seconds,
+        reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
+        behaviour=BEHAVIOUR_VERSION,
+    )
+    write_json(
+        {
+            "observations": hp.observations,
+            "replicant": hp.replicant,
+            "seed": result.info["seed"],
+            "base_seed": hp.base_seed,
+            "preset": hp.preset,
+            "env_id": hp.env_id,
+            "final_average_reward": result.final_average_reward,
+            "window": hp.window,
+            "episodes": len(result.episodes),
+            "steps": result.steps,
+            "wall_seconds": result.wall_seconds,
+            "resumed_from_episode": result.resumed_from,
+            "threads": hp.threads,
+            "torch_threads": torch.get_num_threads(),
+            "obs_dim": result.info["obs_dim"],
+            "act_dim": result.info["act_dim"],
+            "normalisation": result.info["normalisation"],
+            "behaviour": BEHAVIOUR_VERSION,
+            "hyperparameters": dataclasses.asdict(hp),
+            "versions": library_versions(),
+            "git_commit": git_commit(),
+            "host": platform.node(),
+        },
+        out / "cell.json",
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1003,8 +1122,11 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--observations", required=True,
-                        help="observation-set letters in order, e.g. ABCD; 'none' (or '') for the empty set")
+    parser.add_argument(
+        "--observations",
+        required=True,
+        help="observation-set letters in order, e.g. ABCD; 'none' (or '') for the empty set",
+    )
     parser.add_argument("--replicant", type=int, required=True, help="replicant number (>= 0)")
     parser.add_argument("--preset", default=None, help="budget preset (default: the config's `preset`)")
     parser.add_argument("--out", required=True, help="cell directory to write")
@@ -1034,19 +1156,36 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     threads = args.threads if args.threads is not None else cfg.get("threads", 1)
-    hp = hyperparameters_from_config(cfg, observations=args.observations, replicant=args.replicant,
-                                     preset_name=args.preset, env_id=args.env, threads=threads)
+    hp = hyperparameters_from_config(
+        cfg,
+        observations=args.observations,
+        replicant=args.replicant,
+        preset_name=args.preset,
+        env_id=args.env,
+        threads=threads,
+    )
     out = Path(args.out)
     check_out_path(out, args.force)
     try:
         result = train_cell(hp, out)
     except NonFiniteError as exc:
-        print(f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in "
-              f"{checkpoint_dir(out)})", file=sys.stderr)
+        print(
+            f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in {checkpoint_dir(out)})",
+            file=sys.stderr,
+        )
         return 3
     except CheckpointError as exc:
         print(f"hexpipe train: error: {exc}", file=sys.stderr)
         return 4
-    print(json.dumps({"out": str(out), "final_average_reward": result.final_average_reward,
-                      "steps": result.steps, "wall_seconds": round(result.wall_seconds, 1)}), flush=True)
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                "final_average_reward": result.final_average_reward,
+                "steps": result.steps,
+                "wall_seconds": round(result.wall_seconds, 1),
+            }
+        ),
+        flush=True,
+    )
     return 0

@@ -56,8 +56,11 @@ def _run(cmd: list[str], timeout: float = 60, env: dict | None = None, check: bo
 
 
 def missing_binaries() -> list[str]:
-    return [b for b in ("munged", "mungekey", "slurmctld", "slurmd", "sbatch", "squeue", "scancel")
-            if shutil.which(b) is None and not Path("/usr/sbin", b).exists()]
+    return [
+        b
+        for b in ("munged", "mungekey", "slurmctld", "slurmd", "sbatch", "squeue", "scancel")
+        if shutil.which(b) is None and not Path("/usr/sbin", b).exists()
+    ]
 
 
 def ensure_installed(timeout: float = 900) -> str:
@@ -69,8 +72,9 @@ def ensure_installed(timeout: float = 900) -> str:
     if not missing:
         return "already installed"
     if os.geteuid() != 0:
-        raise SlurmStartError(f"SLURM binaries missing ({', '.join(missing)}) and not root: cannot install "
-                              f"{' '.join(PACKAGES)}")
+        raise SlurmStartError(
+            f"SLURM binaries missing ({', '.join(missing)}) and not root: cannot install {' '.join(PACKAGES)}"
+        )
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
     log = []
     # Debian's way to keep package scripts from starting the system munge/slurm services: a
@@ -81,8 +85,10 @@ def ensure_installed(timeout: float = 900) -> str:
         policy.write_text("#!/bin/sh\n# tests/slurm_cluster.py: no service starts during its install\nexit 101\n")
         policy.chmod(0o755)
     try:
-        for cmd in (["apt-get", "update", "-q"],
-                    ["apt-get", "install", "-y", "-q", "--no-install-recommends", *PACKAGES]):
+        for cmd in (
+            ["apt-get", "update", "-q"],
+            ["apt-get", "install", "-y", "-q", "--no-install-recommends", *PACKAGES],
+        ):
             p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
             log.append(f"$ {' '.join(cmd)}  (rc={p.returncode})\n{p.stdout[-4000:]}{p.stderr[-4000:]}")
             if p.returncode != 0:
@@ -236,8 +242,15 @@ PartitionName={self.partition} Nodes={self.nodename} Default=NO MaxTime=INFINITE
 
     def _spawn(self, name: str, cmd: list[str], **kw) -> None:
         out = open(self.log_dir / f"{name}.stderr", "ab")
-        p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             env=self.env(), start_new_session=True, **kw)
+        p = subprocess.Popen(
+            cmd,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=self.env(),
+            start_new_session=True,
+            **kw,
+        )
         out.close()
         self.procs[name] = p
         self.started_pids[name] = p.pid
@@ -250,18 +263,32 @@ PartitionName={self.partition} Nodes={self.nodename} Default=NO MaxTime=INFINITE
             self._write_config()
             self._write_client_wrappers()
             m = self.munge_dir
-            self._spawn("munged", ["munged", "--foreground", f"--socket={self.munge_socket}",
-                                   f"--key-file={m / 'munge.key'}", f"--pid-file={m / 'munged.pid'}",
-                                   f"--seed-file={m / 'munged.seed'}", f"--log-file={m / 'munged.log'}"],
-                        user="munge", group="munge", extra_groups=[])
+            self._spawn(
+                "munged",
+                [
+                    "munged",
+                    "--foreground",
+                    f"--socket={self.munge_socket}",
+                    f"--key-file={m / 'munge.key'}",
+                    f"--pid-file={m / 'munged.pid'}",
+                    f"--seed-file={m / 'munged.seed'}",
+                    f"--log-file={m / 'munged.log'}",
+                ],
+                user="munge",
+                group="munge",
+                extra_groups=[],
+            )
             self._wait(lambda: self.munge_socket.exists(), 20, "munged socket")
             self._check_alive()
             p = _run(["munge", "-n", f"--socket={self.munge_socket}"], check=False)
             if p.returncode != 0:
                 raise SlurmStartError(f"munge credential test failed: {p.stderr}")
             self._spawn("slurmctld", ["slurmctld", "-D", "-f", str(self.conf)])
-            self._wait(lambda: _run(["scontrol", "ping"], env=self.env(), check=False).stdout.count("UP") > 0,
-                       30, "slurmctld to answer `scontrol ping`")
+            self._wait(
+                lambda: _run(["scontrol", "ping"], env=self.env(), check=False).stdout.count("UP") > 0,
+                30,
+                "slurmctld to answer `scontrol ping`",
+            )
             self._spawn("slurmd", ["slurmd", "-D", "-f", str(self.conf), "-N", self.nodename])
             self._wait(self._node_idle, timeout, f"node {self.nodename} to become idle")
         except BaseException as exc:
@@ -349,12 +376,19 @@ PartitionName={self.partition} Nodes={self.nodename} Default=NO MaxTime=INFINITE
         if ctld is not None and ctld.poll() is None:
             env = self.env()
             user = pwd.getpwuid(os.getuid()).pw_name
-            subprocess.run(["scancel", "--quiet", f"--user={user}"], env=env, capture_output=True,
-                           timeout=15, check=False)
+            subprocess.run(
+                ["scancel", "--quiet", f"--user={user}"], env=env, capture_output=True, timeout=15, check=False
+            )
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline:  # let slurmd end the job steps itself
-                q = subprocess.run(["squeue", "-h", "-t", "PD,R,CG,S", "-o", "%i"], env=env,
-                                   capture_output=True, text=True, timeout=15, check=False)
+                q = subprocess.run(
+                    ["squeue", "-h", "-t", "PD,R,CG,S", "-o", "%i"],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=15,
+                    check=False,
+                )
                 if q.returncode != 0 or not q.stdout.strip():
                     break
                 time.sleep(0.3)
@@ -411,8 +445,10 @@ if __name__ == "__main__":  # bring a cluster up by hand: python tests/slurm_clu
     c = SlurmCluster.create()
     try:
         c.start()
-        print(f"cluster up under {c.root}; in another shell:\n  export SLURM_CONF={c.conf} "
-              f"PATH={c.bin_dir}:$PATH HEXPIPE_SLURM_PARTITION={c.partition}\n{c.scontrol('show', 'node')}")
+        print(
+            f"cluster up under {c.root}; in another shell:\n  export SLURM_CONF={c.conf} "
+            f"PATH={c.bin_dir}:$PATH HEXPIPE_SLURM_PARTITION={c.partition}\n{c.scontrol('show', 'node')}"
+        )
         print("Ctrl-C to stop")
         signal.pause()
     except SlurmStartError as e:

@@ -188,8 +188,15 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
             "versions": {"python": "3.11.7", "torch": "2.13.0+cpu", "mujoco": "4.0.1"},
             "wall_seconds": 6.0,
             "final_average_reward": float(best["final_average_reward"]),
-            "hyperparameters": {"episodes": 60, "episode_seconds": 15.0, "control_dt": 0.1, "minibatch": 64,
-                                "window": 20, "tau": 0.005, "actor_preact_penalty": 1.0},
+            "hyperparameters": {
+                "episodes": 60,
+                "episode_seconds": 15.0,
+                "control_dt": 0.1,
+                "minibatch": 64,
+                "window": 20,
+                "tau": 0.005,
+                "actor_preact_penalty": 1.0,
+            },
         },
         cell_dir / "cell.json",
     )

@@ -53,7 +53,10 @@ def test_env_kwargs_rebuild_the_training_env():
     from hexpipe.agent import env_kwargs
 
     assert env_kwargs({"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}) == {
-        "observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}
+        "observations": "C",
+        "control_dt": 0.1,
+        "tilt_scale": 4.0,
+    }
     assert env_kwargs({"observations": "BE"}) == {"observations": "BE"}
 
 

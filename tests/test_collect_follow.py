@@ -18,13 +18,18 @@ from hexpipe.env import observation_size
 def _fake_cell(root, obs, rep, reward, successes=None):
     d = cell_path(root, obs, rep)
     d.mkdir(parents=True)
-    (d / "cell.json").write_text(json.dumps({"final_average_reward": reward, "seed": 10 + rep, "steps": 100,
-                                             "episodes": 4, "wall_seconds": 1.5}))
+    (d / "cell.json").write_text(
+        json.dumps({"final_average_reward": reward, "seed": 10 + rep, "steps": 100, "episodes": 4, "wall_seconds": 1.5})
+    )
     pd.DataFrame({"episode": [1, 2], "return": [1.0, 2.0], "running_average": [1.0, 1.5]}).to_parquet(
-        d / "episodes.parquet")
+        d / "episodes.parquet"
+    )
     if successes is not None:
-        rows = [{"offset": o, "t": t, "x": 0.0, "y": 0.0, "yaw": 0.0, "success": o in successes, "terminated": False}
-                for o in (0.0, 0.5, -0.5) for t in (0.0, 0.025)]
+        rows = [
+            {"offset": o, "t": t, "x": 0.0, "y": 0.0, "yaw": 0.0, "success": o in successes, "terminated": False}
+            for o in (0.0, 0.5, -0.5)
+            for t in (0.0, 0.025)
+        ]
         pd.DataFrame(rows).to_parquet(d / "paths.parquet")
     return d
 

@@ -166,8 +166,10 @@ def test_offset_penalty_and_observation_follow_the_goal_line():
 
 def test_tilt_scale_multiplies_the_quaternion_vector_part():
     """Same trajectory (the env step does not depend on the gain); w stays, x, y, z are ×4 then saturated."""
-    raw, scaled = henv.HexapodTrajectoryEnv("C", episode_seconds=2.0), henv.HexapodTrajectoryEnv(
-        "C", episode_seconds=2.0, tilt_scale=4.0)
+    raw, scaled = (
+        henv.HexapodTrajectoryEnv("C", episode_seconds=2.0),
+        henv.HexapodTrajectoryEnv("C", episode_seconds=2.0, tilt_scale=4.0),
+    )
     sl = raw.observation_structure["body_tilt"]
     a, _ = raw.reset(seed=3, options={"heading": 0.3})
     b, _ = scaled.reset(seed=3, options={"heading": 0.3})
@@ -220,8 +222,13 @@ def test_observations_in_bounds_and_structured(letters):
     env = gym.make(henv.ENV_ID, observations=letters, episode_seconds=2.0)
     obs, _ = env.reset(seed=3)
     u = env.unwrapped
-    assert obs.shape == (73 + sum(u.observation_structure[g].stop - u.observation_structure[g].start
-                                  for g in list(u.observation_structure)[5:]),)
+    assert obs.shape == (
+        73
+        + sum(
+            u.observation_structure[g].stop - u.observation_structure[g].start
+            for g in list(u.observation_structure)[5:]
+        ),
+    )
     assert list(u.observation_structure)[:5] == ["joint_angle", "joint_velocity", "hopf_x", "previous_action", "offset"]
     assert u.observation_structure[list(u.observation_structure)[-1]].stop == u.obs_size
     rng = np.random.default_rng(0)
@@ -375,8 +382,10 @@ def test_import_hexpipe_registers_the_env():
     import subprocess
     import sys
 
-    code = ("import sys, gymnasium, hexpipe; assert 'mujoco' not in sys.modules; "
-            "env = gymnasium.make(hexpipe.ENV_ID, observations='C'); print(env.observation_space.shape)")
+    code = (
+        "import sys, gymnasium, hexpipe; assert 'mujoco' not in sys.modules; "
+        "env = gymnasium.make(hexpipe.ENV_ID, observations='C'); print(env.observation_space.shape)"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "(77,)"

@@ -93,8 +93,9 @@ def test_evaluate_cell(cell):
     success = per["success"].first()
     assert success[0.0] and not success[[-1.5, -1.0, -0.5, 0.5, 1.0, 1.5]].any()
     for _off, p in per:
-        assert p["success"].iloc[0] == path_success(p["t"], p["x"], p["y"], seconds=tp["seconds"],
-                                                    success_x=tp["success_x"], success_band=tp["success_band"])
+        assert p["success"].iloc[0] == path_success(
+            p["t"], p["x"], p["y"], seconds=tp["seconds"], success_x=tp["success_x"], success_band=tp["success_band"]
+        )
     # deterministic
     pd.testing.assert_frame_equal(df, evaluate_cell(cell, tp))
 
@@ -113,8 +114,18 @@ def test_coarser_control_step_is_trained_and_evaluated_at_the_same_ts(tmp_path):
     from hexpipe.agent import load_actor
     from hexpipe.train import Hyperparameters, train_cell
 
-    hp = Hyperparameters(observations="C", episodes=2, episode_seconds=1.0, control_dt=0.1, window=1,
-                         minibatch=4, warmup_steps=4, checkpoint_every=5, preset="tiny", tilt_scale=4.0)
+    hp = Hyperparameters(
+        observations="C",
+        episodes=2,
+        episode_seconds=1.0,
+        control_dt=0.1,
+        window=1,
+        minibatch=4,
+        warmup_steps=4,
+        checkpoint_every=5,
+        preset="tiny",
+        tilt_scale=4.0,
+    )
     res = train_cell(hp, tmp_path, quiet=True)
     assert res.episodes["steps"].tolist() == [10, 10]  # 1 s at 0.1 s per action
     meta = load_actor(tmp_path / "agent.pt")[1]

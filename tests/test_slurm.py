@@ -47,8 +47,13 @@ PROFILE_LOCAL = REPO / "profiles" / "local"
 # cells plus the validation cells, all through SLURM. configfile: is resolved against the working
 # directory, so the repo's config is named explicitly.
 SNAKEFILE = REPO / "Snakefile"
-WORKFLOW_ARGS: list[str] = ["--configfile", str(REPO / "config" / "design.yaml"),
-                            str(REPO / "tests" / "data" / "slurm_study.yaml"), "--", "report"]
+WORKFLOW_ARGS: list[str] = [
+    "--configfile",
+    str(REPO / "config" / "design.yaml"),
+    str(REPO / "tests" / "data" / "slurm_study.yaml"),
+    "--",
+    "report",
+]
 RES = "results/smoke"
 EXPECTED_OUTPUTS = [
     f"{RES}/report.html",
@@ -60,10 +65,15 @@ EXPECTED_OUTPUTS = [
     f"{RES}/figures/figures.json",
 ]
 # SLURM run == local run: the same cells give the same tables (wall times excluded)
-COMPARED_OUTPUTS = [f"{RES}/tables/cells.parquet", f"{RES}/tables/validation_cells.parquet",
-                    f"{RES}/tables/paths.parquet", f"{RES}/analysis/model.json",
-                    f"{RES}/analysis/predictions.parquet", f"{RES}/tables/validation.parquet",
-                    f"{RES}/follow/follow.parquet"]
+COMPARED_OUTPUTS = [
+    f"{RES}/tables/cells.parquet",
+    f"{RES}/tables/validation_cells.parquet",
+    f"{RES}/tables/paths.parquet",
+    f"{RES}/analysis/model.json",
+    f"{RES}/analysis/predictions.parquet",
+    f"{RES}/tables/validation.parquet",
+    f"{RES}/follow/follow.parquet",
+]
 TRAIN_RULE = "train_cell"  # the rule profiles/slurm groups ("cells") and the test cancels
 # ------------------------------------------------------------------------------------------------
 
@@ -89,8 +99,10 @@ def cluster():
     c.stop()
     leftovers = c.running_daemons(), c.cluster_pids()
     if any(leftovers):
-        pytest.fail(f"SLURM teardown left processes behind: daemons={leftovers[0]} others={leftovers[1]}\n"
-                    f"{c.logs()}", pytrace=False)
+        pytest.fail(
+            f"SLURM teardown left processes behind: daemons={leftovers[0]} others={leftovers[1]}\n{c.logs()}",
+            pytrace=False,
+        )
     c.cleanup()
 
 
@@ -100,13 +112,30 @@ class Run:
     def __init__(self, workdir: Path, profile: Path, env: dict, *extra: str, name: str):
         self.workdir = workdir
         self.log = workdir.parent / f"{workdir.name}-{name}.out"
-        self.cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(SNAKEFILE), "--directory",
-                    str(workdir), "--profile", str(profile), *extra, *WORKFLOW_ARGS]
+        self.cmd = [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "--snakefile",
+            str(SNAKEFILE),
+            "--directory",
+            str(workdir),
+            "--profile",
+            str(profile),
+            *extra,
+            *WORKFLOW_ARGS,
+        ]
         with open(self.log, "w") as out:
             out.write("$ " + " ".join(self.cmd) + "\n")
             out.flush()
-            self.proc = subprocess.Popen(self.cmd, stdout=out, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+            self.proc = subprocess.Popen(
+                self.cmd,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
+            )
         self.start = time.monotonic()
 
     def wait(self, watch=None, timeout: float = RUN_TIMEOUT_S) -> int:
@@ -201,14 +230,30 @@ def compare_outputs(a: Path, b: Path, files: list[str]) -> list[str]:
 
 def run_counts(workdir: Path) -> dict[str, list[str]]:
     """Tiny workflow only: runs/<cell>.txt has one `start job=<SLURM id> ...` line per training."""
-    return {f.stem: [ln for ln in f.read_text().splitlines() if ln.startswith("start")]
-            for f in (workdir / "runs").glob("*.txt")}
+    return {
+        f.stem: [ln for ln in f.read_text().splitlines() if ln.startswith("start")]
+        for f in (workdir / "runs").glob("*.txt")
+    }
 
 
 def summary_rows(workdir: Path, env: dict) -> list[dict]:
-    p = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(SNAKEFILE), "--directory",
-                        str(workdir), "--summary", *WORKFLOW_ARGS], env=env, capture_output=True,
-                       text=True, timeout=120)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "--snakefile",
+            str(SNAKEFILE),
+            "--directory",
+            str(workdir),
+            "--summary",
+            *WORKFLOW_ARGS,
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, f"snakemake --summary failed:\n{p.stdout}\n{p.stderr}"
     lines = [ln.split("\t") for ln in p.stdout.splitlines() if "\t" in ln]
     header, rows = lines[0], lines[1:]
@@ -229,8 +274,13 @@ def test_teardown_leaves_no_daemon():
     try:
         c.start()
         assert set(c.running_daemons()) == {"munged", "slurmctld", "slurmd"}
-        jid = subprocess.run(["sbatch", "--parsable", "-p", c.partition, "-o", "/dev/null", "--wrap",
-                              "sleep 300"], env=c.env(), capture_output=True, text=True, timeout=30)
+        jid = subprocess.run(
+            ["sbatch", "--parsable", "-p", c.partition, "-o", "/dev/null", "--wrap", "sleep 300"],
+            env=c.env(),
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
         assert jid.returncode == 0, jid.stderr
         deadline = time.monotonic() + 30  # a running job: stop() must end its slurmstepd too
         while "RUNNING" not in c.squeue("-h", "-o", "%T") and time.monotonic() < deadline:
@@ -284,16 +334,25 @@ def test_workflow_on_slurm(cluster, tmp_path):
     check(cancel1, "no SLURM job was ever caught mid-training (checkpoint written, cell.json not)", run1)
     check(rc1 != 0, "run 1 succeeded although one of its jobs was cancelled", run1)
     jobs = squeue_jobs(cluster)
-    check(jobs.get(cancel1["job"], {}).get("state") == "CANCELLED",
-          f"job {cancel1['job']} is not CANCELLED: {jobs.get(cancel1['job'])}", run1)
+    check(
+        jobs.get(cancel1["job"], {}).get("state") == "CANCELLED",
+        f"job {cancel1['job']} is not CANCELLED: {jobs.get(cancel1['job'])}",
+        run1,
+    )
     log1 = read(cancel1["log"])
     finished_out = [f for w in cancel1["finished"] for f in outputs_of(log1, w)]  # empty at one cell per job
     victim_out = outputs_of(log1, cancel1["victim"])
     check(victim_out, f"cannot find the cell's outputs in {cancel1['log']}", run1)
-    check(all((wd / f).exists() for f in finished_out),
-          f"the cancelled job's finished cell ({cancel1['finished']}) lost its outputs {finished_out}", run1)
-    check(not any((wd / f).exists() for f in victim_out),
-          f"the cancelled cell ({cancel1['victim']}) left outputs {victim_out}", run1)
+    check(
+        all((wd / f).exists() for f in finished_out),
+        f"the cancelled job's finished cell ({cancel1['finished']}) lost its outputs {finished_out}",
+        run1,
+    )
+    check(
+        not any((wd / f).exists() for f in victim_out),
+        f"the cancelled cell ({cancel1['victim']}) left outputs {victim_out}",
+        run1,
+    )
     check(not (wd / EXPECTED_OUTPUTS[0]).exists(), "the final output exists after a failed run", run1)
     # every declared output that exists now was made by a finished job and must survive run 2
     unfinished = [cancel1["victim"]]  # the cancelled cell
@@ -332,34 +391,40 @@ def test_workflow_on_slurm(cluster, tmp_path):
     victim = dict(kv.strip().split("=", 1) for kv in cancel1["victim"].split(","))
     if "obs" in victim:
         train_log = read(wd / RES / "logs" / "train" / f"{victim['obs']}_rep{victim['rep']}.log")
-        check("from checkpoint" in train_log, f"cancelled cell {cancel1['victim']} did not resume from its "
-                                              f"checkpoint:\n{train_log[-2000:]}", run2)
+        check(
+            "from checkpoint" in train_log,
+            f"cancelled cell {cancel1['victim']} did not resume from its checkpoint:\n{train_log[-2000:]}",
+            run2,
+        )
 
     # retries: the cancelled job of run 2 was resubmitted as attempt 2 and did the work
     jobs = squeue_jobs(cluster)
-    check(jobs.get(cancel2["job"], {}).get("state") == "CANCELLED",
-          f"run 2's cancelled job {cancel2['job']} is {jobs.get(cancel2['job'])}", run2)
-    retried = [jid for jid, log in slurm_job_logs(wd).items()
-               if jid not in jobs_run1 and "--attempt 2" in read(log)]
+    check(
+        jobs.get(cancel2["job"], {}).get("state") == "CANCELLED",
+        f"run 2's cancelled job {cancel2['job']} is {jobs.get(cancel2['job'])}",
+        run2,
+    )
+    retried = [jid for jid, log in slurm_job_logs(wd).items() if jid not in jobs_run1 and "--attempt 2" in read(log)]
     check(retried, "no SLURM job of run 2 ran as attempt 2 (profile retries)", run2)
 
     # -- 3: it really was SLURM: job ids in the executor logs, jobs known to squeue ----------------
     logs = slurm_job_logs(wd)
-    trained_by_slurm = {f for log in logs.values() for w in started_jobs(read(log))
-                        for f in outputs_of(read(log), w)}
+    trained_by_slurm = {f for log in logs.values() for w in started_jobs(read(log)) for f in outputs_of(read(log), w)}
     train_outputs = {r["output_file"] for r in rows if r.get("rule") == TRAIN_RULE}
     check(train_outputs, f"snakemake --summary lists no {TRAIN_RULE} outputs")
     not_slurm = sorted(train_outputs - trained_by_slurm)
-    check(not not_slurm, f"{TRAIN_RULE} outputs not produced by any SLURM job in the executor logs: "
-                         f"{not_slurm}", run2)
+    check(not not_slurm, f"{TRAIN_RULE} outputs not produced by any SLURM job in the executor logs: {not_slurm}", run2)
     for jid in logs:
         check(jid in jobs, f"SLURM job {jid} (from .snakemake/slurm_logs) unknown to squeue: {jobs}")
-        check(jobs[jid]["partition"] == cluster.partition,
-              f"job {jid} ran in partition {jobs[jid]['partition']}, not HEXPIPE_SLURM_PARTITION")
+        check(
+            jobs[jid]["partition"] == cluster.partition,
+            f"job {jid} ran in partition {jobs[jid]['partition']}, not HEXPIPE_SLURM_PARTITION",
+        )
         check(jobs[jid]["cpus"] == "1", f"job {jid} asked for {jobs[jid]['cpus']} CPUs, not 1")
         check(jobs[jid]["state"] in ("COMPLETED", "CANCELLED"), f"job {jid}: {jobs[jid]}")
-    group_jobs = [jid for jid, log in logs.items()
-                  if started_jobs(read(log)) and started_jobs(read(log), "evaluate_cell")]
+    group_jobs = [
+        jid for jid, log in logs.items() if started_jobs(read(log)) and started_jobs(read(log), "evaluate_cell")
+    ]
     check(group_jobs, "no SLURM job trained a cell and evaluated it (groups: train_cell + evaluate_cell)")
     out2 = run2.output() + run1.output()
     check(re.search(r"submitted with SLURM jobid \d+", out2), "no 'submitted with SLURM jobid' line", run2)
@@ -380,6 +445,8 @@ def test_workflow_on_slurm(cluster, tmp_path):
     check(run4.wait() == 0, "the local run failed", run4)
     differ = compare_outputs(wd, local, COMPARED_OUTPUTS)
     check(not differ, f"SLURM and local runs differ in {differ}")
-    print(f"\nSLURM run 1 {run1.seconds:.0f}s (cancelled job {cancel1['job']}: {cancel1['victim']}), "
-          f"run 2 {run2.seconds:.0f}s (cancelled {cancel2['job']}, retried as {retried}), "
-          f"local {run4.seconds:.0f}s")
+    print(
+        f"\nSLURM run 1 {run1.seconds:.0f}s (cancelled job {cancel1['job']}: {cancel1['victim']}), "
+        f"run 2 {run2.seconds:.0f}s (cancelled {cancel2['job']}, retried as {retried}), "
+        f"local {run4.seconds:.0f}s"
+    )

@@ -35,8 +35,16 @@ from hexpipe.train import (
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater:UserWarning")
-TINY = dict(replicants=1, episodes=8, episode_seconds=2.0, window=3, minibatch=32, warmup_steps=64,
-            update_every=1, checkpoint_every=2)
+TINY = dict(
+    replicants=1,
+    episodes=8,
+    episode_seconds=2.0,
+    window=3,
+    minibatch=32,
+    warmup_steps=64,
+    update_every=1,
+    checkpoint_every=2,
+)
 
 
 def tiny_hp(**kw) -> Hyperparameters:
@@ -75,8 +83,9 @@ def config_file(tmp_path) -> Path:
 
 def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "hexpipe", *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "hexpipe", *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def digest(path: Path) -> dict[str, str]:
@@ -104,8 +113,10 @@ def test_common_starts_share_offsets_across_sets_not_replicants():
     env = HexapodTrajectoryEnv("", episode_seconds=0.05)
 
     def offsets(obs, rep, common):
-        return [env.reset(seed=seeding.training_reset_seed(1234, obs, rep, ep, common_starts=common))[1]["offset"]
-                for ep in range(5)]
+        return [
+            env.reset(seed=seeding.training_reset_seed(1234, obs, rep, ep, common_starts=common))[1]["offset"]
+            for ep in range(5)
+        ]
 
     assert offsets("", 0, True) == offsets("ABCDEFG", 0, True) == offsets("C", 0, True)
     assert offsets("", 0, True) != offsets("", 1, True)
@@ -130,8 +141,11 @@ def test_hyperparameters_from_config():
     assert hp.rate_values() == (1e-4, 1e-5, 1e-3, 2e-4)
     with pytest.raises(ValueError, match="unknown preset"):
         hyperparameters_from_config(cfg, observations="A", replicant=0, preset_name="nope")
-    cfg = {**cfg, "tilt_scale": 4.0, "presets": {**cfg["presets"], "demo": {**cfg["presets"]["demo"],
-                                                                          "updates_per_step": 2}}}
+    cfg = {
+        **cfg,
+        "tilt_scale": 4.0,
+        "presets": {**cfg["presets"], "demo": {**cfg["presets"]["demo"], "updates_per_step": 2}},
+    }
     hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
     assert hp.tilt_scale == 4.0 and hp.updates_per_step == 2
     assert hp.reward_form == "thesis" and hp.reward_weights == [50.0, 5.0, 50.0, 50.0, 1000.0]
@@ -154,8 +168,12 @@ def test_fingerprint_holds_what_a_cell_trains_and_nothing_else():
     none = hyperparameters_from_config(cfg, observations="", replicant=0, preset_name="demo")
     assert "tilt_scale" not in none.fingerprint()
     # any ddpg key changes it
-    assert hyperparameters_from_config({**cfg, "ddpg": {**cfg["ddpg"], "tau": 0.01}}, observations="C",
-                                       replicant=0, preset_name="demo").fingerprint() != fp
+    assert (
+        hyperparameters_from_config(
+            {**cfg, "ddpg": {**cfg["ddpg"], "tau": 0.01}}, observations="C", replicant=0, preset_name="demo"
+        ).fingerprint()
+        != fp
+    )
 
 
 def test_dead_unit_shares_count_rows_of_zero_weights():
@@ -163,8 +181,13 @@ def test_dead_unit_shares_count_rows_of_zero_weights():
 
     loss = build_loss(5, 2, tiny_hp(), init_seed=0)
     shares = dead_unit_shares(loss)
-    assert set(shares) == {"dead_actor_fc1", "dead_actor_fc2", "dead_critic_fc1", "dead_critic_fc2",
-                           "dead_critic_act_fc"}
+    assert set(shares) == {
+        "dead_actor_fc1",
+        "dead_actor_fc2",
+        "dead_critic_fc1",
+        "dead_critic_fc2",
+        "dead_critic_act_fc",
+    }
     assert all(v == 0.0 for v in shares.values())
     with torch.no_grad():
         loss.critic.fc1.weight[:100] = 1e-7  # 100 of 400 units: every weight below 1e-6
@@ -185,11 +208,19 @@ def test_loss_matches_torchrl_ddpgloss():
     torch.manual_seed(0)
     loss = build_loss(11, 3, tiny_hp(), init_seed=5)
     n = 17
-    td = TensorDict({
-        "observation": torch.randn(n, 11), "action": torch.rand(n, 3) * 2 - 1,
-        "next": {"observation": torch.randn(n, 11), "reward": torch.randn(n, 1),
-                 "terminated": torch.rand(n, 1) < 0.3, "done": torch.rand(n, 1) < 0.5},
-    }, [n])
+    td = TensorDict(
+        {
+            "observation": torch.randn(n, 11),
+            "action": torch.rand(n, 3) * 2 - 1,
+            "next": {
+                "observation": torch.randn(n, 11),
+                "reward": torch.randn(n, 1),
+                "terminated": torch.rand(n, 1) < 0.3,
+                "done": torch.rand(n, 1) < 0.5,
+            },
+        },
+        [n],
+    )
     with torch.no_grad():  # make the targets differ from the online networks
         for p in loss.target_value_network_params.values(True, True):
             p.add_(0.01)
@@ -212,8 +243,9 @@ def test_loss_matches_torchrl_ddpgloss():
 
 def test_ddpg_learns_pendulum(tmp_path):
     """Average return of the last 5 episodes far above the random/initial policy (about -1200..-1500)."""
-    hp = tiny_hp(episodes=25, episode_seconds=10.0, window=5, minibatch=64, warmup_steps=500,
-                 checkpoint_every=100, tau=5e-3)
+    hp = tiny_hp(
+        episodes=25, episode_seconds=10.0, window=5, minibatch=64, warmup_steps=500, checkpoint_every=100, tau=5e-3
+    )
     res = train_cell(hp, tmp_path / "cell", quiet=True)
     first = res.episodes["return"].iloc[:3].mean()
     assert first < -900
@@ -229,10 +261,24 @@ def test_outputs_and_determinism(tmp_path):
     train_cell(tiny_hp(), tmp_path / "b", quiet=True)
     assert_same_cell(tmp_path / "a", tmp_path / "b")
     ep = pd.read_parquet(tmp_path / "a" / "episodes.parquet")
-    assert list(ep.columns) == ["episode", "return", "steps", "terminated", "running_average",
-                                "wall_seconds", "env_steps", "updates", "critic_loss", "actor_loss",
-                                "actor_saturation", "dead_actor_fc1", "dead_actor_fc2", "dead_critic_fc1",
-                                "dead_critic_fc2", "dead_critic_act_fc"]
+    assert list(ep.columns) == [
+        "episode",
+        "return",
+        "steps",
+        "terminated",
+        "running_average",
+        "wall_seconds",
+        "env_steps",
+        "updates",
+        "critic_loss",
+        "actor_loss",
+        "actor_saturation",
+        "dead_actor_fc1",
+        "dead_actor_fc2",
+        "dead_critic_fc1",
+        "dead_critic_fc2",
+        "dead_critic_act_fc",
+    ]
     assert ep.filter(like="dead_").stack().between(0, 1).all()
     assert ep["updates"].sum() == 320 - 64 and ep["actor_saturation"].between(0, 1).all()
     assert ep["steps"].tolist() == [40] * 8 and ep["env_steps"].iloc[-1] == 320
@@ -271,8 +317,19 @@ def test_checkpoint_of_other_configuration_is_refused(tmp_path):
 
 def test_sigkill_and_resume_identical(tmp_path, config_file):
     """SIGKILL a real `hexpipe train` twice at different moments; reruns finish identical to one clean run."""
-    args = ["train", "--env", "Pendulum-v1", "--observations", "none", "--replicant", "0", "--preset", "tiny",
-            "--config", str(config_file)]
+    args = [
+        "train",
+        "--env",
+        "Pendulum-v1",
+        "--observations",
+        "none",
+        "--replicant",
+        "0",
+        "--preset",
+        "tiny",
+        "--config",
+        str(config_file),
+    ]
     ref = tmp_path / "ref"
     r = cli(*args, "--out", str(ref))
     assert r.returncode == 0, r.stderr
@@ -280,8 +337,13 @@ def test_sigkill_and_resume_identical(tmp_path, config_file):
     ck = checkpoint_dir(out)
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     for delay in (0.0, 0.35):
-        proc = subprocess.Popen([sys.executable, "-m", "hexpipe", *args, "--out", str(out)], cwd=ROOT, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hexpipe", *args, "--out", str(out)],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         seen = set(p.name for p in ck.glob("buffer-*")) if ck.exists() else set()
         deadline = time.time() + 120
         while time.time() < deadline and proc.poll() is None:  # wait for a new checkpoint, then kill
@@ -353,8 +415,10 @@ gym.register("HexpipeTestBad-v0", entry_point=_BadEnv)
 gym.register("HexpipeTestHuge-v0", entry_point=lambda: _BadEnv(mode="huge_reward"))
 
 
-@pytest.mark.parametrize("env_id, what", [("HexpipeTestBad-v0", "observation at episode 0 step 30"),
-                                          ("HexpipeTestHuge-v0", "non-finite loss at episode")])
+@pytest.mark.parametrize(
+    "env_id, what",
+    [("HexpipeTestBad-v0", "observation at episode 0 step 30"), ("HexpipeTestHuge-v0", "non-finite loss at episode")],
+)
 def test_non_finite_stops_with_clear_error(tmp_path, env_id, what):
     with pytest.raises(NonFiniteError, match=what):
         train_cell(tiny_hp(env_id=env_id, warmup_steps=0, minibatch=4), tmp_path / "c", quiet=True)
@@ -374,11 +438,19 @@ def test_bfloat16_update_stays_close_to_float32():
 
     g = torch.Generator().manual_seed(3)
     n = 64
-    td = TensorDict({
-        "observation": torch.rand(n, 11, generator=g) * 2 - 1, "action": torch.rand(n, 3, generator=g) * 2 - 1,
-        "next": {"observation": torch.rand(n, 11, generator=g) * 2 - 1, "reward": torch.randn(n, 1, generator=g),
-                 "terminated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)},
-    }, [n])
+    td = TensorDict(
+        {
+            "observation": torch.rand(n, 11, generator=g) * 2 - 1,
+            "action": torch.rand(n, 3, generator=g) * 2 - 1,
+            "next": {
+                "observation": torch.rand(n, 11, generator=g) * 2 - 1,
+                "reward": torch.randn(n, 1, generator=g),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "done": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        [n],
+    )
     out = {p: build_loss(11, 3, tiny_hp(precision=p), init_seed=5)(td) for p in ("float32", "bfloat16")}
     for k in ("loss_value", "loss_actor"):
         assert out["bfloat16"][k].dtype == torch.float32
@@ -426,8 +498,10 @@ def test_updates_per_step_takes_that_many_gradient_steps(tmp_path):
     one, two = (pd.read_parquet(tmp_path / n / "episodes.parquet") for n in ("one", "two"))
     assert one["updates"].sum() > 0
     assert two["updates"].tolist() == [2 * u for u in one["updates"]]
-    assert not all(torch.equal(actor_state(tmp_path / "one")[k], actor_state(tmp_path / "two")[k])
-                   for k in actor_state(tmp_path / "one"))
+    assert not all(
+        torch.equal(actor_state(tmp_path / "one")[k], actor_state(tmp_path / "two")[k])
+        for k in actor_state(tmp_path / "one")
+    )
     assert train_cell(hp, tmp_path / "cut", quiet=True, stop_after_episodes=2) is None
     train_cell(hp, tmp_path / "cut", quiet=True)
     assert_same_cell(tmp_path / "two", tmp_path / "cut")
@@ -470,18 +544,36 @@ def test_fast_sample_reads_what_rb_sample_returns():
     hp = tiny_hp(minibatch=16, buffer_size=50)
     a, b = make_replay_buffer(hp, 5), make_replay_buffer(hp, 5)
     for i in range(80):  # wraps the ring
-        td = TensorDict({"observation": torch.full((3,), float(i)), "action": torch.full((2,), -float(i)),
-                         "next": {"observation": torch.full((3,), i + 0.5), "reward": torch.tensor([i * 0.1]),
-                                  "terminated": torch.tensor([i % 7 == 0]), "done": torch.tensor([i % 7 == 0])}},
-                        batch_size=[])
+        td = TensorDict(
+            {
+                "observation": torch.full((3,), float(i)),
+                "action": torch.full((2,), -float(i)),
+                "next": {
+                    "observation": torch.full((3,), i + 0.5),
+                    "reward": torch.tensor([i * 0.1]),
+                    "terminated": torch.tensor([i % 7 == 0]),
+                    "done": torch.tensor([i % 7 == 0]),
+                },
+            },
+            batch_size=[],
+        )
         a.add(td)
         b.add(td)
     sample = minibatch_reader(b, hp.minibatch)
     for _ in range(5):
         ref = a.sample()
         got = sample()
-        for want, have in zip((ref["observation"], ref["action"], ref["next", "reward"],
-                               ref["next", "observation"], ref["next", "terminated"]), got, strict=True):
+        for want, have in zip(
+            (
+                ref["observation"],
+                ref["action"],
+                ref["next", "reward"],
+                ref["next", "observation"],
+                ref["next", "terminated"],
+            ),
+            got,
+            strict=True,
+        ):
             assert torch.equal(want, have)
 
 
@@ -554,8 +646,10 @@ def test_full_disk_during_a_checkpoint_says_so_and_keeps_the_last_good_one(tmp_p
     real_usage = _shutil.disk_usage
 
     def torch_full_disk(obj, path):
-        raise RuntimeError("[enforce fail at inline_container.cc:858] . PytorchStreamWriter failed writing file "
-                           "data/0: file write failed; unexpected pos 136384 vs 136272")
+        raise RuntimeError(
+            "[enforce fail at inline_container.cc:858] . PytorchStreamWriter failed writing file "
+            "data/0: file write failed; unexpected pos 136384 vs 136272"
+        )
 
     monkeypatch.setattr(hexpipe.io, "save_torch", torch_full_disk)
     monkeypatch.setattr(_shutil, "disk_usage", lambda p: real_usage(p)._replace(free=1024))

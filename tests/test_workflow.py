@@ -36,8 +36,7 @@ CONFIG = [str(REPO / "config" / "design.yaml"), str(SMALL_DESIGN)]
 def snakemake(workdir: Path, *args: str, configfiles: list[str] | None = None, **kw) -> subprocess.CompletedProcess:
     """snakemake on REPO's Snakefile in ``workdir`` with ``configfiles`` (default: the repo's config)."""
     files = configfiles or [str(REPO / "config" / "design.yaml")]
-    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir),
-           "--configfile", *files, *args]
+    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--configfile", *files, *args]
     return subprocess.run(cmd, env=ENV, capture_output=True, text=True, **kw)
 
 
@@ -56,9 +55,21 @@ def test_dry_run_of_the_thesis_preset_lists_320_training_cells(tmp_path):
 def _group_train_cells(tmp_path, cells_per_job: int) -> list[str]:
     """Training cells in the SLURM profile's group jobs, as a dry run lists them (one entry per listing)."""
     env = {**ENV, "HEXPIPE_CELLS_PER_JOB": str(cells_per_job)}
-    cmd = [str(BIN / "snakemake"), "-n", "-s", str(REPO / "Snakefile"), "-d", str(tmp_path),
-           "--profile", str(REPO / "profiles" / "slurm"), "--configfile", str(REPO / "config" / "design.yaml"),
-           str(REPO / "tests" / "data" / "slurm_study.yaml"), "--", "report"]
+    cmd = [
+        str(BIN / "snakemake"),
+        "-n",
+        "-s",
+        str(REPO / "Snakefile"),
+        "-d",
+        str(tmp_path),
+        "--profile",
+        str(REPO / "profiles" / "slurm"),
+        "--configfile",
+        str(REPO / "config" / "design.yaml"),
+        str(REPO / "tests" / "data" / "slurm_study.yaml"),
+        "--",
+        "report",
+    ]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     return re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout)
@@ -81,9 +92,20 @@ def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):
 def smoke(tmp_path_factory):
     """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run."""
     work = tmp_path_factory.mktemp("smoke")
-    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(work),
-           "--configfile", *CONFIG, "-j2", "--config", "preset=smoke",
-           "--", "report"]
+    cmd = [
+        str(BIN / "snakemake"),
+        "-s",
+        str(REPO / "Snakefile"),
+        "-d",
+        str(work),
+        "--configfile",
+        *CONFIG,
+        "-j2",
+        "--config",
+        "preset=smoke",
+        "--",
+        "report",
+    ]
     log = open(work / "run1.log", "w")
     p = subprocess.Popen(cmd, env=ENV, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     cells = work / "results" / "smoke" / "cells"
@@ -95,15 +117,16 @@ def smoke(tmp_path_factory):
     log.close()
     # a cell whose evaluation had started was certainly recorded as trained: its training outputs
     # must survive the rerun (an evaluation cut off by the kill may legitimately be redone)
-    finished = {str(f.relative_to(work)): f.stat().st_mtime_ns
-                for d in (done.parent for done in cells.glob("*/rep*/paths.parquet"))
-                for f in (d / "cell.json", d / "agent.pt", d / "episodes.parquet")}
+    finished = {
+        str(f.relative_to(work)): f.stat().st_mtime_ns
+        for d in (done.parent for done in cells.glob("*/rep*/paths.parquet"))
+        for f in (d / "cell.json", d / "agent.pt", d / "episodes.parquet")
+    }
     assert finished, (work / "run1.log").read_text()[-3000:]
     # a killed snakemake leaves its directory lock behind: --unlock, as the README says
     u = subprocess.run(cmd[:-2] + ["--unlock"], env=ENV, capture_output=True, text=True)
     assert u.returncode == 0, u.stderr[-3000:]
-    r = subprocess.run(cmd[:-2] + ["--rerun-incomplete", "--", "report"], env=ENV, capture_output=True,
-                       text=True)
+    r = subprocess.run(cmd[:-2] + ["--rerun-incomplete", "--", "report"], env=ENV, capture_output=True, text=True)
     (work / "run2.log").write_text(r.stdout + r.stderr)
     assert r.returncode == 0, (r.stdout + r.stderr)[-5000:]
     return work, finished
@@ -118,8 +141,15 @@ def test_smoke_run_writes_every_declared_output(smoke):
     missing = [row[0] for row in rows if not (work / row[0]).exists()]
     assert not missing
     res = work / "results" / "smoke"
-    for rel in ["design/design.parquet", "tables/cells.parquet", "analysis/model.json",
-                "tables/validation.parquet", "follow/follow.parquet", "figures/figures.json", "report.html"]:
+    for rel in [
+        "design/design.parquet",
+        "tables/cells.parquet",
+        "analysis/model.json",
+        "tables/validation.parquet",
+        "follow/follow.parquet",
+        "figures/figures.json",
+        "report.html",
+    ]:
         assert (res / rel).is_file(), rel
     cells = pd.read_parquet(res / "tables" / "cells.parquet")
     assert len(cells) == 16 and cells["observations"].nunique() == 8
@@ -155,8 +185,10 @@ def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
 
 # ------------------------------------------------------------------------------------- no stale cells
 STALE_CELLS = ["none/rep0", "C/rep0"]
-STALE_BASE = {"preset": "smoke", "presets": {"smoke": {"episodes": 2, "episode_seconds": 1.0, "window": 1,
-                                                       "warmup_steps": 16, "minibatch": 16}}}
+STALE_BASE = {
+    "preset": "smoke",
+    "presets": {"smoke": {"episodes": 2, "episode_seconds": 1.0, "window": 1, "warmup_steps": 16, "minibatch": 16}},
+}
 
 
 def _dry_run_trains(work: Path, overlay: dict) -> set[str]:

@@ -1,7 +1,7 @@
 # hexpipe study configuration. Validated against workflow/schemas/design.schema.yaml.
 # Values marked (adopted) fill gaps in the thesis: see docs/decisions.md.
 
-preset: demo              # smoke | hour | demo | thesis (override: snakemake --config preset=thesis)
+preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
 threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
 common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)
@@ -72,21 +72,11 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     update_every: 1
     checkpoint_every: 2
     test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
-  demo:                   # the default: ~3 h on 2 cores, the smallest budget at which body tilt separated (docs/demo-results.md)
-    replicants: 2
-    episodes: 200
+  demo:                   # the default (issue 14): 32 runs x 3 replicants x 60 episodes; trimming drops 1 per run
+    replicants: 3
+    episodes: 60          # body tilt and all-observation sets learn by 40-60 episodes (docs/demo-results.md)
     episode_seconds: 15.0
     control_dt: 0.1       # the agent acts every 0.1 s (thesis: 0.025): 4x fewer updates per simulated second
-    window: 20
-    minibatch: 64
-    warmup_steps: 1000
-    update_every: 1
-    checkpoint_every: 10
-  hour:                   # demo's settings at 60 episodes: ~1 h on 2 cores; the agents walk, the factors barely matter
-    replicants: 2
-    episodes: 60
-    episode_seconds: 15.0
-    control_dt: 0.1
     window: 20
     minibatch: 64
     warmup_steps: 1000

@@ -11,6 +11,8 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 #: ``gymnasium.make(ENV_ID)`` works without importing hexpipe.env first (the entry point is a string:
 #: MuJoCo is imported only when the env is made).
 ENV_ID = "hexpipe/HexapodTrajectory-v0"
+#: The env's reward forms (hexpipe.env docstring, "Rewards"); here so that config checks need no MuJoCo.
+REWARD_FORMS = ("thesis", "ts_weighted")
 
 
 def _register_env() -> None:

@@ -98,6 +98,7 @@ import mujoco.rollout
 import numpy as np
 
 from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
+from hexpipe import REWARD_FORMS as REWARD_FORMS
 from hexpipe import cpg
 from hexpipe.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
 
@@ -136,8 +137,7 @@ NOMINAL_HEIGHT = 0.1313
 NOMINAL_UNDERSIDE_HEIGHT = 0.1113
 #: Version of the observation normalisation above; stored with trained agents (2: E is the underside).
 OBSERVATION_VERSION = 2
-#: Reward forms (see the class docstring) and the Ts at which the thesis form's k = 1.
-REWARD_FORMS = ("thesis", "ts_weighted")
+#: The Ts at which the thesis reward form's k = 1 (the forms, REWARD_FORMS, are in hexpipe/__init__.py).
 REWARD_REFERENCE_DT = 0.025
 
 _FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value

@@ -19,7 +19,9 @@ env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the
 reward-scale units) and
 actor_saturation (share of the deterministic actor's outputs beyond ±0.99), and per hidden layer the
 share of dead units, ``dead_actor_fc1`` ... ``dead_critic_act_fc`` (all incoming |w| < 1e-6, at the
-episode's end)), ``agent.pt`` (the final
+episode's end), and a profile of the episode's wall time: ``seconds_act`` (actor + noise), ``seconds_env``
+(env.step), ``seconds_store`` (reward terms, checks, buffer add), ``seconds_update`` (gradient steps and
+soft updates) and ``seconds_other`` (the rest: resets, diagnostics)), ``agent.pt`` (the final
 actor, see :mod:`hexpipe.agent`) and, last, ``cell.json`` — a cell is complete exactly when
 ``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
 directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
@@ -272,7 +274,7 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.critic_only_updates must be >= 0, got {hp.critic_only_updates}")
     if hp.weight_decay not in ("coupled", "decoupled"):
         raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
-    from hexpipe.env import REWARD_FORMS
+    from hexpipe import REWARD_FORMS
 
     if hp.reward_form not in REWARD_FORMS:
         raise ValueError(f"reward.form must be one of {REWARD_FORMS}, got {hp.reward_form!r}")
@@ -951,8 +953,12 @@ def train_cell(
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
         n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
+        clock = time.perf_counter
+        spent = dict.fromkeys(("act", "env", "store", "update"), 0.0)  # seconds per part of a step (profile)
+        episode_start = clock()
         while True:
             # act: deterministic actor, then OU noise (reset at each episode start)
+            c0 = clock()
             obs_t = torch.tensor(np.asarray(obs, dtype=np.float32).reshape(-1))  # a copy: envs may reuse buffers
             with torch.no_grad():
                 mu = actor(obs_t)
@@ -962,7 +968,9 @@ def train_cell(
                 action = exploration(mu)
             # step
             env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
+            c1 = clock()
             next_obs, reward, terminated, truncated, info = env.step(env_action)
+            c2 = clock()
             t += 1
             steps += 1
             check_finite(next_obs, "observation", ep, t)
@@ -979,12 +987,18 @@ def train_cell(
             t_term.fill_(bool(terminated))
             t_done.fill_(bool(terminated or truncated))
             rb.add(transition)
+            c3 = clock()
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
                 for _ in range(hp.updates_per_step):
                     lc, la = update(ep, t, train_actor=updates_done >= hp.critic_only_updates)
                     updates_done += 1
                     n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
+            c4 = clock()
+            spent["act"] += c1 - c0
+            spent["env"] += c2 - c1
+            spent["store"] += c3 - c2
+            spent["update"] += c4 - c3
             obs = next_obs
             if terminated or truncated:
                 break
@@ -1004,6 +1018,8 @@ def train_cell(
                 "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
                 "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
                 "actor_saturation": saturated / (t * act_dim),
+                **{f"seconds_{k}": v for k, v in spent.items()},
+                "seconds_other": (clock() - episode_start) - sum(spent.values()),
                 **dead_unit_shares(loss),
             }
         )

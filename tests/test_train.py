@@ -55,7 +55,8 @@ def tiny_hp(**kw) -> Hyperparameters:
 
 
 def episodes_without_wall(out: Path) -> pd.DataFrame:
-    return pd.read_parquet(out / "episodes.parquet").drop(columns="wall_seconds")
+    ep = pd.read_parquet(out / "episodes.parquet")
+    return ep.drop(columns=["wall_seconds", *(c for c in ep.columns if c.startswith("seconds_"))])
 
 
 def actor_state(out: Path) -> dict:
@@ -273,6 +274,11 @@ def test_outputs_and_determinism(tmp_path):
         "critic_loss",
         "actor_loss",
         "actor_saturation",
+        "seconds_act",
+        "seconds_env",
+        "seconds_store",
+        "seconds_update",
+        "seconds_other",
         "dead_actor_fc1",
         "dead_actor_fc2",
         "dead_critic_fc1",
@@ -280,6 +286,11 @@ def test_outputs_and_determinism(tmp_path):
         "dead_critic_act_fc",
     ]
     assert ep.filter(like="dead_").stack().between(0, 1).all()
+    # the step profile accounts for the episode's wall time (first episode: wall_seconds is since the start)
+    parts = ep.filter(like="seconds_")
+    assert (parts.drop(columns="seconds_other") >= 0).all().all() and (parts["seconds_update"].iloc[1:] > 0).all()
+    per_episode, wall = parts.sum(axis=1).iloc[1:], ep["wall_seconds"].diff().iloc[1:]
+    assert (per_episode <= wall + 1e-3).all() and per_episode.sum() >= 0.7 * wall.sum()  # checkpoints fall between
     assert ep["updates"].sum() == 320 - 64 and ep["actor_saturation"].between(0, 1).all()
     assert ep["steps"].tolist() == [40] * 8 and ep["env_steps"].iloc[-1] == 320
     assert ep["running_average"].iloc[-1] == pytest.approx(ep["return"].iloc[-3:].mean())

@@ -15,7 +15,7 @@ rule train_cell:
         train=train_params,
     threads: 1
     resources:
-        runtime=lambda wc: {"smoke": 10, "hour": 60, "demo": 60}.get(PRESET, 720),
+        runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
     shell:
         "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"

@@ -81,8 +81,7 @@ def main() -> None:
         procs = {}
         for name, (sha, tree) in trees.items():
             out = args.work / f"cells-{sha[:12]}" / f"{args.observations}-rep{rep}"
-            if out.exists():
-                subprocess.run(["rm", "-rf", str(out), f"{out}.ckpt"], check=True)
+            subprocess.run(["rm", "-rf", str(out), f"{out}.ckpt"], check=True)  # a fresh cell, no stale checkpoint
             cfg = config_for(tree, args.preset, args.episodes, args.work / f"config-{sha[:12]}.yaml")
             cmd = [
                 sys.executable,

@@ -1,6 +1,6 @@
 """Environment speed: control steps per second of HexapodTrajectory-v0 against a bare mj_step loop.
 
-    .venv/bin/python benchmarks/env_speed.py [--steps 2000] [--repeats 5] [--observations ABCDEFG]
+    .venv/bin/python benchmarks/env_speed.py [--steps 2000] [--repeats 5] [--observations ABCDEFG] [--control-dt 0.1]
 
 Both loops run the same model for the same number of physics steps per control step (10 at Ts = 25 ms,
 dt = 2.5 ms), interleaved, repeated; the medians are printed with the env's Python overhead as a share
@@ -41,8 +41,9 @@ def main():
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--observations", default="ABCDEFG")
+    p.add_argument("--control-dt", type=float, default=0.025, help="control step Ts in s (the demo preset: 0.1)")
     args = p.parse_args()
-    env = HexapodTrajectoryEnv(args.observations)
+    env = HexapodTrajectoryEnv(args.observations, control_dt=args.control_dt)
     rng = np.random.default_rng(0)
     time_env(env, 200, rng)  # warm-up
     envs, bares = [], []

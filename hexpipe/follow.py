@@ -109,20 +109,27 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
                 switches.append((info["x"], info["y"], info["time"]))
             if terminated or truncated:
                 break
-    goal_rows = [
-        {
-            "scenario": scenario,
-            "segment": i,
-            "point_x": g["point"][0],
-            "point_y": g["point"][1],
-            "direction": g["direction"],
-            "switch_x": switches[i][0] if i < len(switches) else np.nan,
-            "switch_y": switches[i][1] if i < len(switches) else np.nan,
-            "switch_t": switches[i][2] if i < len(switches) else np.nan,
-        }
-        for i, g in enumerate(goals)
-    ]
-    return pd.DataFrame(rows), pd.DataFrame(goal_rows)
+    return pd.DataFrame(rows), goal_table(scenario, goals, switches)
+
+
+def goal_table(scenario: str, goals: list[dict], switches: list[tuple[float, float, float]]) -> pd.DataFrame:
+    """``goals.parquet``'s rows: each goal segment with where (x, y in m) and when (s) the path switched
+    to it (NaN for segments never reached)."""
+    return pd.DataFrame(
+        [
+            {
+                "scenario": scenario,
+                "segment": i,
+                "point_x": g["point"][0],
+                "point_y": g["point"][1],
+                "direction": g["direction"],
+                "switch_x": switches[i][0] if i < len(switches) else np.nan,
+                "switch_y": switches[i][1] if i < len(switches) else np.nan,
+                "switch_t": switches[i][2] if i < len(switches) else np.nan,
+            }
+            for i, g in enumerate(goals)
+        ]
+    )
 
 
 def best_cell(cells_table: Path, root: Path) -> Path:

@@ -20,7 +20,7 @@ from hexpipe.analysis import analyze, write_outputs
 from hexpipe.config import load_config
 from hexpipe.design import design_from_config
 from hexpipe.evaluate import path_success
-from hexpipe.follow import _passed, alternating_goals, sweep_goals
+from hexpipe.follow import _passed, alternating_goals, goal_table, sweep_goals
 from hexpipe.validation import validation_table
 
 REPLICANTS = 3
@@ -129,20 +129,7 @@ def _kinematic_follow(goals: list[dict], scenario: str, seconds: float = 40.0, d
         if k + 1 < len(goals) and _passed(g, x, y):
             k += 1
             switches.append((x, y, t))
-    goal_rows = [
-        {
-            "scenario": scenario,
-            "segment": i,
-            "point_x": g["point"][0],
-            "point_y": g["point"][1],
-            "direction": g["direction"],
-            "switch_x": switches[i][0] if i < len(switches) else np.nan,
-            "switch_y": switches[i][1] if i < len(switches) else np.nan,
-            "switch_t": switches[i][2] if i < len(switches) else np.nan,
-        }
-        for i, g in enumerate(goals)
-    ]
-    return pd.DataFrame(rows), pd.DataFrame(goal_rows)
+    return pd.DataFrame(rows), goal_table(scenario, goals, switches)
 
 
 def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:

@@ -94,7 +94,6 @@ from typing import Any
 
 import gymnasium as gym
 import mujoco
-import mujoco.rollout
 import numpy as np
 
 from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
@@ -139,8 +138,6 @@ NOMINAL_UNDERSIDE_HEIGHT = 0.1113
 OBSERVATION_VERSION = 2
 #: The Ts at which the thesis reward form's k = 1 (the forms, REWARD_FORMS, are in hexpipe/__init__.py).
 REWARD_REFERENCE_DT = 0.025
-
-_FULL_PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 
 
 def parse_observations(observations: str | None) -> str:
@@ -300,14 +297,6 @@ class HexapodTrajectoryEnv(gym.Env):
         steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())[0]
         self.hopf_x_scale = float(np.abs(steady[:, 0]).max())
         self._filter = ServoFilter(filter_tau, robot.timestep, self.substeps)
-        # rollout buffers (see _simulate): one trajectory of `substeps` physics steps, on this thread
-        self._rollout = mujoco.rollout.Rollout(nthread=0)
-        nstate = mujoco.mj_stateSize(self.model, _FULL_PHYSICS)
-        self._state0 = np.empty((1, nstate))
-        self._warmstart = np.empty((1, self.model.nv))
-        self._controls = np.empty((1, self.substeps, self.model.nu))
-        self._states = np.empty((1, self.substeps, nstate))
-        self._sensors = np.empty((1, self.substeps, self.model.nsensordata))
 
         self.observation_structure: dict[str, slice] = {}
         start = 0
@@ -504,30 +493,20 @@ class HexapodTrajectoryEnv(gym.Env):
         """Servo filters and physics: one row of joint commands per physics step.
 
         The two filter stages are linear, so their outputs for the whole control step come from one
-        matrix product (:class:`ServoFilter`). MuJoCo's ``rollout`` then runs the physics steps in C with
-        one row of servo targets each, from the data's full physical state and warm start, and leaves
-        the final state in ``self.data`` — bit-identical to setting ``ctrl`` and calling ``mj_step`` in a
-        Python loop (tests/test_env.py), without the ~6 µs of Python per physics step. The tip contact
-        switches are latched from the per-step touch sensors: a tip counts as in contact for this
-        control step if it touched the ground at any physics step of it (a 40 Hz sampled, latched switch).
+        matrix product (:class:`ServoFilter`); the loop only sets the servo targets and steps MuJoCo.
+        It also latches the tip contact switches: a tip counts as in contact for this control step if it
+        touched the ground at any physics step of it (a 40 Hz sampled, latched contact switch).
+        (``mujoco.rollout`` running these steps in C was measured and not kept: docs/benchmarks.md.)
         """
         m, d = self.model, self.data
         targets, self._filter_state = self._filter.run(commands, self._filter_state)
-        mujoco.mj_getState(m, d, self._state0[0], _FULL_PHYSICS)
-        self._warmstart[0] = d.qacc_warmstart
-        self._controls[0] = targets
-        self._rollout.rollout(
-            [m],
-            [d],
-            self._state0,
-            self._controls,
-            skip_checks=True,
-            nstep=self.substeps,
-            initial_warmstart=self._warmstart,
-            state=self._states,
-            sensordata=self._sensors,
-        )
-        np.max(self._sensors[0, :, self._touch], axis=0, out=self._touch_max)
+        touch, sensors, ctrl, sl = self._touch_max, d.sensordata, d.ctrl, self._touch
+        touch[:] = 0.0
+        step = mujoco.mj_step
+        for target in targets:
+            ctrl[:] = target
+            step(m, d)
+            np.maximum(touch, sensors[sl], out=touch)
 
     # ------------------------------------------------------------------ observations
     @property

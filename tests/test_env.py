@@ -347,36 +347,6 @@ def test_set_goal_moves_the_frame_mid_episode():
     assert obs[env.observation_structure["offset"]][0] == pytest.approx(0.0, abs=1e-6)
 
 
-def _simulate_in_python(env, commands):
-    """The reference physics loop that rollout replaced: set ctrl, mj_step, latch the touch sensors."""
-    import mujoco
-
-    m, d = env.model, env.data
-    targets, env._filter_state = env._filter.run(commands, env._filter_state)
-    touch = env._touch_max
-    touch[:] = 0.0
-    for target in targets:
-        d.ctrl[:] = target
-        mujoco.mj_step(m, d)
-        np.maximum(touch, d.sensordata[env._touch], out=touch)
-
-
-@pytest.mark.parametrize("control_dt", [0.025, 0.1])
-def test_rollout_physics_is_bit_identical_to_stepping_in_python(control_dt):
-    a = henv.HexapodTrajectoryEnv("ABCDEFG", episode_seconds=5.0, control_dt=control_dt)
-    b = henv.HexapodTrajectoryEnv("ABCDEFG", episode_seconds=5.0, control_dt=control_dt)
-    b._simulate = lambda commands: _simulate_in_python(b, commands)
-    actions = np.random.default_rng(3).uniform(-1, 1, (int(5.0 / control_dt), 30)).astype(np.float32)
-    oa, _ = a.reset(seed=5)
-    ob, _ = b.reset(seed=5)
-    for act in actions:
-        oa, ra, *_ = a.step(act)
-        ob, rb, *_ = b.step(act)
-        assert np.array_equal(oa, ob) and ra == rb
-    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
-    assert np.array_equal(a._touch_max, b._touch_max) and a.data.time == b.data.time
-
-
 def test_import_hexpipe_registers_the_env():
     """gymnasium.make works after a bare `import hexpipe` (issue 16), without importing hexpipe.env first."""
     import subprocess

@@ -71,9 +71,13 @@ def set_dirname(observations: str) -> str:
     return observations or "none"
 
 
+#: a training cell's directory relative to R: ``obs`` = :func:`set_dirname` of the set, ``rep`` = replicant
+CELL = CELLS + "/{obs}/rep{rep}"
+
+
 def cell_dir(observations: str, replicant: int) -> str:
     """A training cell's directory, relative to R."""
-    return f"{CELLS}/{set_dirname(observations)}/rep{int(replicant)}"
+    return CELL.format(obs=set_dirname(observations), rep=int(replicant))
 
 
 def analysis_table(name: str) -> str:

@@ -19,13 +19,14 @@ PRESET = config["preset"]
 BUDGET = preset_budget(config)
 REPLICANTS = BUDGET["replicants"]
 R = L.root(PRESET)  # every path below comes from hexpipe/results.py, the one owner of the layout
-CELLS = f"{R}/{L.CELLS}"
 
 
 def P(rel):
     """A path of the results layout (hexpipe.results) under this preset's results directory."""
     return f"{R}/{rel}"
 
+
+CELLS = P(L.CELLS)
 
 # The effective configuration (config/design.yaml plus --config overrides) is what every stage reads;
 # it is rewritten only when its content changes, so an unchanged rerun touches nothing.
@@ -51,10 +52,12 @@ wildcard_constraints:
     rep=r"\d+",
 
 
+# a cell's directory, with Snakemake wildcards {obs} (the set's directory name) and {rep}
+CELL = P(L.CELL)
+
+
 def cell_files(sets, name):
-    return [f"{R}/{L.cell_dir(o if o != 'none' else '', k)}/{name}" for o in sets for k in range(REPLICANTS)]
+    """File ``name`` of every replicant of each set (directory names, as DESIGN_SETS)."""
+    return [f"{CELL.format(obs=o, rep=k)}/{name}" for o in sets for k in range(REPLICANTS)]
 
-
-# a cell's files, with Snakemake wildcards for the set and the replicant
-CELL = f"{CELLS}/{{obs}}/rep{{rep}}"
 ANALYSIS_TABLES = [P(t) for t in L.analysis_tables(config["analysis"].get("transform", "exp"))]

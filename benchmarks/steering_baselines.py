@@ -16,7 +16,7 @@ offset| (the start offset is the env's only randomness). docs/demo-results.md qu
 ``--noise-floor`` instead scores the zero action plus Ornstein-Uhlenbeck exploration noise (what an
 untrained actor earns in a training episode) on the training starts of episodes ``--episodes A:B`` of
 replicants 0..``--replicants``−1, for each ``--ou THETA,SIGMA`` pair, over ``--noise-seeds`` noise
-streams (the trainer's own noise module, ``hexpipe.train.make_exploration``, reset at each episode start):
+streams (the trainer's own noise, ``hexpipe.train.OUNoise``, reset at each episode start):
 
     .venv/bin/python benchmarks/steering_baselines.py --noise-floor --control-dt 0.1 \
         --ou 0.15,0.1 --ou 1.0,0.25 --episodes 40:60 --replicants 4
@@ -54,17 +54,15 @@ def episode(env: HexapodTrajectoryEnv, seed: int, k_offset: float, k_yaw: float)
             return ret, start
 
 
-def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, exploration, explore) -> float:
-    """Return of one episode of the zero action plus the trainer's OU noise module (``train.make_exploration``)."""
+def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, noise) -> float:
+    """Return of one episode of the zero action plus the trainer's OU noise (``train.OUNoise``)."""
     import torch
 
     env.reset(seed=seed)
-    ret, first = 0.0, True
+    noise.reset()  # the OU state restarts at the episode start, as in training
+    ret = 0.0
     while True:
-        explore.set("action", torch.zeros(30))
-        explore.set("is_init", torch.tensor([first]))  # resets the OU state at the episode start, as in training
-        first = False
-        _, r, terminated, truncated, _ = env.step(exploration(explore).get("action").numpy())
+        _, r, terminated, truncated, _ = env.step(noise(torch.zeros(30)).numpy())
         ret += float(r)
         if terminated or truncated:
             return ret
@@ -72,9 +70,8 @@ def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, exploration, explor
 
 def noise_floor(args: argparse.Namespace) -> None:
     import torch
-    from tensordict import TensorDict
 
-    from hexpipe.train import Hyperparameters, make_exploration
+    from hexpipe.train import Hyperparameters, OUNoise
 
     first, last = (int(v) for v in args.episodes.split(":"))
     starts = [[seeding.start_seed(args.base_seed, r, k) for k in range(first, last)] for r in range(args.replicants)]
@@ -90,11 +87,8 @@ def noise_floor(args: argparse.Namespace) -> None:
             means = []  # noise stream x replicant: the window mean of each
             for n in range(args.noise_seeds):
                 torch.manual_seed(args.base_seed + n)
-                exploration = make_exploration(30, Hyperparameters(control_dt=dt, ou_theta=theta, ou_sigma=sigma))
-                explore = TensorDict({"action": torch.zeros(30), "is_init": torch.ones(1, dtype=torch.bool)}, [])
-                means.append(
-                    [np.mean([noisy_zero_episode(env, s, exploration, explore) for s in rep]) for rep in starts]
-                )
+                noise = OUNoise(30, Hyperparameters(control_dt=dt, ou_theta=theta, ou_sigma=sigma))
+                means.append([np.mean([noisy_zero_episode(env, s, noise) for s in rep]) for rep in starts])
             means = np.array(means)
             print(
                 f"Ts {dt:g} s  zero action + OU(theta {theta:g}, sigma {sigma:g}): {means.mean():.0f}; SD of a "

@@ -152,6 +152,10 @@ class Hyperparameters:
     def rate_values(self) -> tuple[float, float, float, float]:
         return RATES[self.rates]
 
+    def ou_time_step(self) -> float:
+        """The OU noise's time step in s: ``ou_dt``, else the control step Ts."""
+        return float(self.ou_dt if self.ou_dt is not None else self.control_dt)
+
     def fingerprint(self) -> dict[str, Any]:
         """Everything that decides what this cell trains, and nothing else.
 
@@ -500,7 +504,7 @@ class OUNoise:
 
     def __init__(self, act_dim: int, hp: Hyperparameters):
         torch = _lazy_torch()
-        self.theta, self.dt = float(hp.ou_theta), float(hp.ou_dt if hp.ou_dt is not None else hp.control_dt)
+        self.theta, self.dt = float(hp.ou_theta), hp.ou_time_step()
         self.sigma = torch.full((act_dim,), float(hp.ou_sigma))  # TorchRL's current_sigma(), a float32 tensor
         self.sqrt_dt = np.sqrt(self.dt)
         self.eps = torch.tensor(1.0)
@@ -552,7 +556,7 @@ def make_exploration(act_dim: int, hp: Hyperparameters):
         annealing_num_steps=1,
         theta=hp.ou_theta,
         sigma=hp.ou_sigma,
-        dt=hp.ou_dt if hp.ou_dt is not None else hp.control_dt,
+        dt=hp.ou_time_step(),
     )
 
 

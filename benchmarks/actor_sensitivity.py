@@ -23,7 +23,7 @@ import numpy as np
 def sensitivity(cell: Path, starts: list[float], seconds: float) -> dict:
     import torch
 
-    from hexpipe.agent import load_actor, make_env
+    from hexpipe.rl.agent import load_actor, make_env
 
     actor, meta = load_actor(cell / "agent.pt")
     env = make_env(meta, episode_seconds=seconds)

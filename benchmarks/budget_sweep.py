@@ -28,7 +28,8 @@ import pandas as pd
 
 def _train(job: dict) -> pd.DataFrame:
     from hexpipe.config import load_config
-    from hexpipe.train import hyperparameters_from_config, train_cell
+    from hexpipe.rl.hyperparameters import hyperparameters_from_config
+    from hexpipe.rl.train import train_cell
 
     cfg = load_config(job["config"])
     hp = hyperparameters_from_config(cfg, observations=job["obs"], replicant=job["rep"], preset_name=job["preset"])

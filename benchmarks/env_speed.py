@@ -14,7 +14,7 @@ import time
 import mujoco
 import numpy as np
 
-from hexpipe.env import HexapodTrajectoryEnv
+from hexpipe.sim.env import HexapodTrajectoryEnv
 
 
 def time_env(env, steps, rng):

@@ -19,7 +19,7 @@ import pandas as pd
 
 
 def cell_rows(sweep: Path, test_paths: dict) -> list[dict]:
-    from hexpipe.evaluate import evaluate_cell
+    from hexpipe.rl.evaluate import evaluate_cell
 
     rows = []
     for meta_file in sorted(sweep.glob("*/rep*/cell.json")):

@@ -16,7 +16,7 @@ offset| (the start offset is the env's only randomness). docs/demo-results.md qu
 ``--noise-floor`` instead scores the zero action plus Ornstein-Uhlenbeck exploration noise (what an
 untrained actor earns in a training episode) on the training starts of episodes ``--episodes A:B`` of
 replicants 0..``--replicants``−1, for each ``--ou THETA,SIGMA`` pair, over ``--noise-seeds`` noise
-streams (the trainer's own noise, ``hexpipe.train.OUNoise``, reset at each episode start):
+streams (the trainer's own noise, ``hexpipe.rl.train.OUNoise``, reset at each episode start):
 
     .venv/bin/python benchmarks/steering_baselines.py --noise-floor --control-dt 0.1 \
         --ou 0.15,0.1 --ou 1.0,0.25 --episodes 40:60 --replicants 4
@@ -29,7 +29,7 @@ import argparse
 import numpy as np
 
 from hexpipe import seeding
-from hexpipe.env import HexapodTrajectoryEnv
+from hexpipe.sim.env import HexapodTrajectoryEnv
 
 CONTROLLERS = {  # name -> (k_offset, k_yaw)
     "zero action": (0.0, 0.0),
@@ -71,7 +71,8 @@ def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, noise) -> float:
 def noise_floor(args: argparse.Namespace) -> None:
     import torch
 
-    from hexpipe.train import Hyperparameters, OUNoise
+    from hexpipe.rl.ddpg import OUNoise
+    from hexpipe.rl.hyperparameters import Hyperparameters
 
     first, last = (int(v) for v in args.episodes.split(":"))
     starts = [[seeding.start_seed(args.base_seed, r, k) for k in range(first, last)] for r in range(args.replicants)]

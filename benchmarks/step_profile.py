@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/step_profile.py CELL [CELL ...] [--edge 20]
 
 Reads the per-episode profile columns of each cell's ``episodes.parquet`` (``seconds_act``, ``seconds_env``,
-``seconds_store``, ``seconds_update``, ``seconds_other``; hexpipe.train) and prints milliseconds per
+``seconds_store``, ``seconds_update``, ``seconds_other``; hexpipe.rl.train) and prints milliseconds per
 environment step for the first and the last ``--edge`` episodes after the warm-up (episodes with
 updates), with their share of the step. Train the cells as the workflow does (two at a time, e.g. with
 ``benchmarks/cell_speed.py``) so that the numbers include the two processes' contention.

@@ -7,7 +7,7 @@
 
 Variants (all with the thesis networks' layer sizes and the same minibatch):
 
-  a     hexpipe's loop (``hexpipe.train.train_cell``), float32 (``--precision``)
+  a     hexpipe's loop (``hexpipe.rl.train.train_cell``), float32 (``--precision``)
   a16   the same with ``precision: bfloat16``
   b     a straightforward TorchRL loop: ``Collector`` (1 frame per batch) over ``GymWrapper`` +
         ``InitTracker``, actor + ``OrnsteinUhlenbeckProcessModule``, ``DDPGLoss``, ``SoftUpdate``,
@@ -43,8 +43,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hexpipe.agent import Actor, Critic  # noqa: E402
-from hexpipe.train import HEXAPOD_ENV, Hyperparameters, build_loss, train_cell  # noqa: E402
+from hexpipe import ENV_ID  # noqa: E402
+from hexpipe.rl.agent import Actor, Critic  # noqa: E402
+from hexpipe.rl.ddpg import build_loss
+from hexpipe.rl.hyperparameters import Hyperparameters
+from hexpipe.rl.train import train_cell  # noqa: E402
 
 ALL = ["a", "a16", "b", "c", "d", "env", "dfe", "dfu", "h32", "h16", "lock"]
 CLOCK = time.process_time
@@ -54,7 +57,7 @@ def make_gym(args, seconds):
     import gymnasium as gym
 
     if args.env.startswith("hexpipe/"):
-        import hexpipe.env  # noqa: F401
+        import hexpipe.sim.env  # noqa: F401
 
         return gym.make(args.env, observations=args.observations, episode_seconds=seconds, control_dt=args.control_dt)
     return gym.make(args.env)
@@ -88,7 +91,7 @@ def bench_a(args, precision=None):
     )
     import types
 
-    import hexpipe.train as T
+    import hexpipe.rl.train as T
 
     saved = T.time
     T.time = types.SimpleNamespace(perf_counter=CLOCK)
@@ -248,10 +251,10 @@ def bench_bare(args, adam_kw=None):
 
 
 def bench_hexpipe_update(args, precision):
-    """The update inside hexpipe's loop (hexpipe.train), on random minibatches."""
+    """The update inside hexpipe's loop (hexpipe.rl.train), on random minibatches."""
     from tensordict import TensorDict
 
-    from hexpipe.train import clip_per_parameter_, make_optimizers, make_target_updater
+    from hexpipe.rl.ddpg import clip_per_parameter_, make_optimizers, make_target_updater
 
     obs_dim, act_dim = dims(args)
     hp = Hyperparameters(precision=precision)
@@ -407,7 +410,7 @@ BENCH = {
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default=HEXAPOD_ENV)
+    p.add_argument("--env", default=ENV_ID)
     p.add_argument("--observations", default="ABCDEFG")
     p.add_argument("--minibatch", type=int, default=250)
     p.add_argument(

@@ -7,11 +7,11 @@ import os as _os
 # MuJoCo picks its OpenGL backend when first imported; EGL renders offscreen without a display.
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
-#: The gymnasium id of the hexapod env (hexpipe.env), registered on ``import hexpipe`` so that
-#: ``gymnasium.make(ENV_ID)`` works without importing hexpipe.env first (the entry point is a string:
+#: The gymnasium id of the hexapod env (hexpipe.sim.env), registered on ``import hexpipe`` so that
+#: ``gymnasium.make(ENV_ID)`` works without importing hexpipe.sim.env first (the entry point is a string:
 #: MuJoCo is imported only when the env is made).
 ENV_ID = "hexpipe/HexapodTrajectory-v0"
-#: The env's reward forms (hexpipe.env docstring, "Rewards"); here so that config checks need no MuJoCo.
+#: The env's reward forms (hexpipe.sim.env docstring, "Rewards"); here so that config checks need no MuJoCo.
 REWARD_FORMS = ("thesis", "ts_weighted")
 
 
@@ -19,7 +19,7 @@ def _register_env() -> None:
     import gymnasium
 
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="hexpipe.env:HexapodTrajectoryEnv", disable_env_checker=True)
+        gymnasium.register(id=ENV_ID, entry_point="hexpipe.sim.env:HexapodTrajectoryEnv", disable_env_checker=True)
 
 
 _register_env()

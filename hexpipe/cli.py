@@ -13,17 +13,17 @@ import sys
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("hexpipe.sim", "run the nominal CPG gait and write a trace + path figure"),
-    "train": ("hexpipe.train", "train one DDPG cell (observation set x replicant)"),
-    "evaluate": ("hexpipe.evaluate", "run a trained cell's actor on the test paths"),
-    "design": ("hexpipe.design", "write the fractional-factorial design and alias table"),
-    "cells": ("hexpipe.collect", "collect finished cells into one table"),
-    "analyze": ("hexpipe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
-    "predict": ("hexpipe.analysis", "rank all factor combinations from a published coefficient table"),
-    "validate": ("hexpipe.validation", "rank the validation sets among the design runs"),
-    "follow": ("hexpipe.follow", "path following with the best agent (alternating lines, sweeping turn)"),
-    "figures": ("hexpipe.figures", "draw the thesis figures"),
-    "report": ("hexpipe.report", "assemble the HTML report"),
+    "sim": ("hexpipe.sim.gait", "run the nominal CPG gait and write a trace + path figure"),
+    "train": ("hexpipe.rl.train", "train one DDPG cell (observation set x replicant)"),
+    "evaluate": ("hexpipe.rl.evaluate", "run a trained cell's actor on the test paths"),
+    "design": ("hexpipe.doe.design", "write the fractional-factorial design and alias table"),
+    "cells": ("hexpipe.doe.collect", "collect finished cells into one table"),
+    "analyze": ("hexpipe.doe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
+    "predict": ("hexpipe.doe.analysis", "rank all factor combinations from a published coefficient table"),
+    "validate": ("hexpipe.doe.validation", "rank the validation sets among the design runs"),
+    "follow": ("hexpipe.rl.follow", "path following with the best agent (alternating lines, sweeping turn)"),
+    "figures": ("hexpipe.report.figures", "draw the thesis figures"),
+    "report": ("hexpipe.report.page", "assemble the HTML report"),
 }
 
 

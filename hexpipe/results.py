@@ -1,7 +1,7 @@
 """Where every result lives: the one definition of the layout of ``results/<preset>/``.
 
 Every stage's paths, relative to the preset's results directory R. The workflow (``workflow/rules``) and
-the readers (:mod:`hexpipe.figures`, :mod:`hexpipe.report`) take them from here, so a file moves by
+the readers (:mod:`hexpipe.report.figures`, :mod:`hexpipe.report.page`) take them from here, so a file moves by
 changing one line::
 
     R/config.yaml                      the effective configuration every stage reads

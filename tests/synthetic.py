@@ -2,7 +2,7 @@
 
 :func:`build_results` writes it in the formats the pipeline produces: the design, cells/curves/paths
 tables from a known reward model (body tilt C helps most, B·C and A·E interact), the real analysis
-(:func:`hexpipe.analysis.analyze`) and validation on them, a kinematic path-following run, a cell.json
+(:func:`hexpipe.doe.analysis.analyze`) and validation on them, a kinematic path-following run, a cell.json
 and Snakemake benchmark files. ``tests/conftest.py`` builds it once per session (fixture ``results``).
 """
 
@@ -15,13 +15,13 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from hexpipe import io
-from hexpipe.analysis import analyze, write_outputs
+from hexpipe import atomic
 from hexpipe.config import load_config
-from hexpipe.design import design_from_config
-from hexpipe.evaluate import path_success
-from hexpipe.follow import _passed, alternating_goals, goal_table, sweep_goals
-from hexpipe.validation import validation_table
+from hexpipe.doe.analysis import analyze, write_outputs
+from hexpipe.doe.design import design_from_config
+from hexpipe.doe.validation import validation_table
+from hexpipe.rl.evaluate import path_success
+from hexpipe.rl.follow import _passed, alternating_goals, goal_table, sweep_goals
 
 REPLICANTS = 3
 EPISODES = 40
@@ -114,7 +114,7 @@ def _cells(sets: list[str], cfg: dict, seed: int):
 
 
 def _kinematic_follow(goals: list[dict], scenario: str, seconds: float = 40.0, dt: float = 0.1):
-    """A unicycle that steers onto the current goal line; switches goals with hexpipe.follow's rule."""
+    """A unicycle that steers onto the current goal line; switches goals with hexpipe.rl.follow's rule."""
     x = y = yaw = 0.0
     k, rows, switches = 0, [], [(0.0, 0.0, 0.0)]
     for step in range(int(seconds / dt)):
@@ -139,34 +139,34 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
     cfg["preset"] = "smoke"
     cfg["analysis"] = dict(cfg["analysis"], trim_worst=1, trim_min_keep=2, bootstrap_reps=200, transform=transform)
     cfg["presets"]["smoke"].pop("test_seconds", None)  # full-length (30 s) synthetic test paths
-    io.write_text(yaml.safe_dump(cfg, sort_keys=True), root / "config.yaml")
+    atomic.write_text(yaml.safe_dump(cfg, sort_keys=True), root / "config.yaml")
     design = design_from_config(cfg["design"])
     table = design.table()
-    io.write_parquet(table, root / "design/design.parquet")
-    io.write_parquet(design.alias_table(3), root / "design/aliases.parquet")
+    atomic.write_parquet(table, root / "design/design.parquet")
+    atomic.write_parquet(design.alias_table(3), root / "design/aliases.parquet")
 
     cells, curves, paths = _cells(list(table["observations"]), cfg, seed)
-    io.write_parquet(cells, root / "tables/cells.parquet")
-    io.write_parquet(curves, root / "tables/curves.parquet")
-    io.write_parquet(paths, root / "tables/paths.parquet")
+    atomic.write_parquet(cells, root / "tables/cells.parquet")
+    atomic.write_parquet(curves, root / "tables/curves.parquet")
+    atomic.write_parquet(paths, root / "tables/paths.parquet")
 
     result = analyze(cells, cfg)
     write_outputs(result, root / "analysis")
     model = result.model_document()
     new_sets = [o for o in model["top_k"] if o not in set(table["observations"])]
     vcells, _, _ = _cells(new_sets, cfg, seed + 1) if new_sets else (cells.iloc[:0], None, None)
-    io.write_parquet(vcells, root / "tables/validation_cells.parquet")
-    io.write_parquet(validation_table(cells, vcells, model, result.predictions), root / "tables/validation.parquet")
+    atomic.write_parquet(vcells, root / "tables/validation_cells.parquet")
+    atomic.write_parquet(validation_table(cells, vcells, model, result.predictions), root / "tables/validation.parquet")
 
     fp, fg = zip(
         *(_kinematic_follow(g, s) for s, g in (("alternating", alternating_goals()), ("sweep", sweep_goals())))
     )
-    io.write_parquet(pd.concat(fp, ignore_index=True), root / "follow/follow.parquet")
-    io.write_parquet(pd.concat(fg, ignore_index=True), root / "follow/goals.parquet")
+    atomic.write_parquet(pd.concat(fp, ignore_index=True), root / "follow/follow.parquet")
+    atomic.write_parquet(pd.concat(fg, ignore_index=True), root / "follow/goals.parquet")
 
     best = cells.sort_values("final_average_reward").iloc[-1]
     cell_dir = root / "cells" / (best["observations"] or "none") / f"rep{best['replicant']}"
-    io.write_json(
+    atomic.write_json(
         {
             "observations": best["observations"],
             "replicant": int(best["replicant"]),
@@ -189,5 +189,5 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
     )
     header = "s\th:m:s\tmax_rss\tmax_vms\tmax_uss\tmax_pss\tio_in\tio_out\tmean_load\tcpu_time\n"
     for rel, s in (("analyze.tsv", 3.5), ("train/ABCD_rep0.tsv", 61.0), ("train/none_rep0.tsv", 59.0)):
-        io.write_text(header + f"{s}\t0:01:01\t300\t900\t250\t260\t0\t1\t95\t{s}\n", root / "benchmarks" / rel)
+        atomic.write_text(header + f"{s}\t0:01:01\t300\t900\t250\t260\t0\t1\t95\t{s}\n", root / "benchmarks" / rel)
     return root

@@ -1,11 +1,11 @@
-"""hexpipe.agent: the thesis networks and the agent.pt round trip."""
+"""hexpipe.rl.agent: the thesis networks and the agent.pt round trip."""
 
 import math
 
 import pytest
 import torch
 
-from hexpipe.agent import FINAL_INIT, Actor, Critic, act, load_actor, save_actor
+from hexpipe.rl.agent import FINAL_INIT, Actor, Critic, act, load_actor, save_actor
 
 
 def test_shapes_and_range():
@@ -50,7 +50,7 @@ def test_load_actor_round_trip(tmp_path):
 
 def test_env_kwargs_rebuild_the_training_env():
     """An agent file's control step and tilt gain reach the evaluation env; older files get the defaults."""
-    from hexpipe.agent import env_kwargs
+    from hexpipe.rl.agent import env_kwargs
 
     assert env_kwargs({"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}) == {
         "observations": "C",

@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 import statsmodels.api as sm
 
-from hexpipe import analysis as an
 from hexpipe.cli import main
 from hexpipe.config import load_config
-from hexpipe.design import Design, minitab_generators
+from hexpipe.doe import analysis as an
+from hexpipe.doe.design import Design, minitab_generators
 
 FACTORS = list("ABCDEFG")
 STUDY = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"})
@@ -511,7 +511,7 @@ def validation_cells(sets: list[str], best: float) -> pd.DataFrame:
 
 
 def test_validation_ranks_solutions_among_runs(pipeline, tmp_path, capsys):
-    from hexpipe import validation as va
+    from hexpipe.doe import validation as va
 
     out, result = pipeline
     model, predictions = va.load_analysis(out / "a")

@@ -8,11 +8,11 @@ import pandas as pd
 import pytest
 import torch
 
-from hexpipe import follow
-from hexpipe.agent import Actor, save_actor
 from hexpipe.cli import main
-from hexpipe.collect import cell_path, collect, observation_sets
-from hexpipe.env import observation_size
+from hexpipe.doe.collect import cell_path, collect, observation_sets
+from hexpipe.rl import follow
+from hexpipe.rl.agent import Actor, save_actor
+from hexpipe.sim.env import observation_size
 
 
 def _fake_cell(root, obs, rep, reward, successes=None):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hexpipe import cpg
+from hexpipe.sim import cpg
 
 DT = 0.0025
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import hexpipe.env as henv
-from hexpipe.robot import RobotParams, build_model
+import hexpipe.sim.env as henv
+from hexpipe.sim.robot import RobotParams, build_model
 
 
 @pytest.fixture(scope="module")
@@ -201,7 +201,7 @@ def test_spinning_past_360_degrees_terminates():
     turn = np.zeros((6, 5))
     turn[:3] = [0.3, 0.15, 0.15, 0, 0]  # full hip amplitude on the left,
     turn[3:] = [0.0, 0.15, 0.15, 0, 0]  # none on the right: turns on the spot
-    from hexpipe.cpg import params_to_actions
+    from hexpipe.sim.cpg import params_to_actions
 
     a = params_to_actions(turn)
     for _ in range(2400):
@@ -322,7 +322,7 @@ def test_servo_filter_block_equals_the_step_by_step_recursion():
 
 
 def test_env_commands_match_the_mapping_functions():
-    from hexpipe import cpg
+    from hexpipe.sim import cpg
 
     env = henv.HexapodTrajectoryEnv("")
     env.reset(seed=0)
@@ -348,7 +348,7 @@ def test_set_goal_moves_the_frame_mid_episode():
 
 
 def test_import_hexpipe_registers_the_env():
-    """gymnasium.make works after a bare `import hexpipe` (issue 16), without importing hexpipe.env first."""
+    """gymnasium.make works after a bare `import hexpipe` (issue 16), without importing hexpipe.sim.env first."""
     import subprocess
     import sys
 

@@ -1,4 +1,4 @@
-"""hexpipe.evaluate: the test-path success rule, and a whole evaluation on a kinematic stand-in env."""
+"""hexpipe.rl.evaluate: the test-path success rule, and a whole evaluation on a kinematic stand-in env."""
 
 import json
 
@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 import torch
 
-from hexpipe.agent import Actor, save_actor
 from hexpipe.cli import main
 from hexpipe.config import load_config
-from hexpipe.evaluate import COLUMNS, evaluate_cell, path_success
+from hexpipe.rl.agent import Actor, save_actor
+from hexpipe.rl.evaluate import COLUMNS, evaluate_cell, path_success
 
 RULE = dict(success_x=4.0, success_band=0.25, seconds=30.0)
 
@@ -111,8 +111,9 @@ def test_evaluate_cli(cell, tmp_path, capsys):
 def test_coarser_control_step_is_trained_and_evaluated_at_the_same_ts(tmp_path):
     """A cell trained at Ts = 0.1 s acts every 0.1 s in evaluation too (agent.pt carries its Ts, and its
     body-tilt gain)."""
-    from hexpipe.agent import load_actor
-    from hexpipe.train import Hyperparameters, train_cell
+    from hexpipe.rl.agent import load_actor
+    from hexpipe.rl.hyperparameters import Hyperparameters
+    from hexpipe.rl.train import train_cell
 
     hp = Hyperparameters(
         observations="C",

@@ -1,4 +1,4 @@
-"""hexpipe.figures on the small synthetic results directory of tests/synthetic.py (fixture ``results``,
+"""hexpipe.report.figures on the small synthetic results directory of tests/synthetic.py (fixture ``results``,
 tests/conftest.py; no training needed)."""
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import pytest
 import yaml
 from synthetic import PNG_MAGIC
 
-from hexpipe import io
-from hexpipe.analysis import analyze, write_outputs
+from hexpipe import atomic
 from hexpipe.cli import main
 from hexpipe.config import load_config
+from hexpipe.doe.analysis import analyze, write_outputs
+from hexpipe.report.figures import SECTIONS
 
 
 def _manifest(root: Path) -> list[dict]:
@@ -28,6 +29,7 @@ def _manifest(root: Path) -> list[dict]:
 # ----------------------------------------------------------------------------------------------------
 
 
+SECTIONS_ORDER = {name: i for i, name in enumerate(SECTIONS)}
 EXPECTED = {
     "fig07_joint_filter",
     "fig08_09_hopf_omega",
@@ -76,7 +78,7 @@ def test_every_figure_is_drawn_and_valid(results):
     assert EXPECTED <= set(ids), f"missing: {sorted(EXPECTED - set(ids))}"
     for m in manifest:
         assert set(m) >= {"id", "title", "caption", "png", "svg", "section"}
-        assert m["section"] in __import__("hexpipe.figures").figures.SECTIONS
+        assert m["section"] in SECTIONS
         assert len(m["title"]) > 10 and len(m["caption"]) > 60, m["id"]
         png, svg = results / "figures" / m["png"], results / "figures" / m["svg"]
         data = png.read_bytes()
@@ -96,6 +98,24 @@ def test_every_figure_is_drawn_and_valid(results):
     assert "residuals_iqm_full" not in ids
 
 
+def test_the_registry_is_the_list_of_figures(results, capsys):
+    """Every registered figure is drawn or skipped with a reason; a second registration of an id fails."""
+    from hexpipe.report.figures import REGISTRY, Figure, figure, load_results, plan
+
+    ids = {f.id for f in REGISTRY if isinstance(f, Figure)}
+    assert EXPECTED - {i for i in EXPECTED if i.startswith("residuals_")} <= ids
+    specs, skipped = plan(load_results(results), cpg=True)
+    planned = [s.id for s in specs] + [line.split(":")[0] for line in skipped]
+    assert ids <= set(planned)
+    assert [SECTIONS_ORDER[s.section] for s in specs] == sorted(SECTIONS_ORDER[s.section] for s in specs)
+    n = len(REGISTRY)
+    with pytest.raises(ValueError, match="registered twice"):
+        figure("fig31_reward_histogram", "experiment", "Figure 31")(lambda res: None)
+    with pytest.raises(ValueError, match="unknown section"):
+        figure("fig99_new", "nowhere", "—")
+    assert len(REGISTRY) == n  # the failed registrations added nothing
+
+
 def test_captions_are_computed_from_the_data(results):
     manifest = {m["id"]: m for m in _manifest(results)}
     cells = pd.read_parquet(results / "tables/cells.parquet")
@@ -112,7 +132,7 @@ def test_captions_are_computed_from_the_data(results):
 
 
 def test_test_path_length_follows_the_preset(results):
-    from hexpipe.figures import Results
+    from hexpipe.report.figures import Results
 
     cfg = load_config(results / "config.yaml")
     assert Results(results, cfg).test_paths["seconds"] == cfg["test_paths"]["seconds"]
@@ -121,7 +141,7 @@ def test_test_path_length_follows_the_preset(results):
 
 
 def test_main_effects_table_matches_direct_computation(results):
-    from hexpipe.figures import load_results, main_effects_table
+    from hexpipe.report.figures import load_results, main_effects_table
 
     res = load_results(results)
     t = main_effects_table(res).set_index(["factor", "level"])
@@ -133,7 +153,7 @@ def test_main_effects_table_matches_direct_computation(results):
 
 
 def test_missing_inputs_skip_figures_and_bad_paths_fail_cleanly(tmp_path, results, capsys):
-    from hexpipe.figures import load_results, plan
+    from hexpipe.report.figures import load_results, plan
 
     # a results tree without test paths, follow runs or curves, analysed with transform: none
     root = tmp_path / "r"
@@ -142,7 +162,7 @@ def test_missing_inputs_skip_figures_and_bad_paths_fail_cleanly(tmp_path, result
     )
     cfg = load_config(root / "config.yaml")
     cfg["analysis"]["transform"] = "none"
-    io.write_text(yaml.safe_dump(cfg), root / "config.yaml")
+    atomic.write_text(yaml.safe_dump(cfg), root / "config.yaml")
     shutil.rmtree(root / "analysis")
     write_outputs(analyze(pd.read_parquet(root / "tables/cells.parquet"), cfg), root / "analysis")
     res = load_results(root)
@@ -162,7 +182,7 @@ def test_missing_inputs_skip_figures_and_bad_paths_fail_cleanly(tmp_path, result
     # the figures that depend on the transformation still draw without one
     for spec in specs:
         if spec.id in ("residuals_reduced", "fig46_interactions", "stages_r2", "predictions_top"):
-            drawn = spec.draw(res, *spec.args, **spec.kwargs)
+            drawn = spec.draw(res, *spec.args)
             assert "exp(" not in drawn.caption
             __import__("matplotlib.pyplot").pyplot.close(drawn.fig)
 

@@ -1,4 +1,4 @@
-"""hexpipe.report: the self-contained HTML report, checked as text and rendered in headless Chromium.
+"""hexpipe.report.page: the self-contained HTML report, checked as text and rendered in headless Chromium.
 
 The results come from tests/synthetic.py (fixture ``results`` of tests/conftest.py, one build per session).
 Chromium is Debian's ``chromium`` package; the session fixture installs it (as root, apt-get) where
@@ -25,10 +25,10 @@ import pytest
 import yaml
 from synthetic import PNG_MAGIC
 
-from hexpipe import io
-from hexpipe.analysis import analyze, write_outputs
+from hexpipe import atomic
 from hexpipe.cli import main
 from hexpipe.config import load_config
+from hexpipe.doe.analysis import analyze, write_outputs
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [
@@ -169,13 +169,13 @@ def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
     shutil.copytree(report.parent, root, ignore=shutil.ignore_patterns("benchmarks", "validation.parquet", "*.html"))
     cfg = load_config(root / "config.yaml")
     cfg["analysis"]["transform"] = "none"
-    io.write_text(yaml.safe_dump(cfg), root / "config.yaml")
+    atomic.write_text(yaml.safe_dump(cfg), root / "config.yaml")
     shutil.rmtree(root / "analysis")
     write_outputs(analyze(pd.read_parquet(root / "tables/cells.parquet"), cfg), root / "analysis")
     # the figures of the old analysis that a transform-free one does not have
     manifest = json.loads((root / "figures/figures.json").read_text())
     keep = [m for m in manifest if m["id"] not in ("residuals_transformed", "scale_search")]
-    io.write_json(keep, root / "figures/figures.json")
+    atomic.write_json(keep, root / "figures/figures.json")
     os.utime(root / "figures/figures.json", (1, 1))  # older than the new analysis
     assert main(["report", "--results", str(root)]) == 0
     text = (root / "report.html").read_text()

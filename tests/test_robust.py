@@ -1,4 +1,4 @@
-"""IQM and the stratified bootstrap (rliable's definitions, implemented in hexpipe.robust)."""
+"""IQM and the stratified bootstrap (rliable's definitions, implemented in hexpipe.doe.robust)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from hexpipe import robust
+from hexpipe.doe import robust
 
 
 def test_iqm_equals_scipy_trim_mean():

@@ -47,16 +47,16 @@ def test_sim_bad_input_exits_nonzero_without_writing(tmp_path):
 def test_atomic_writes_replace_whole_files_with_normal_permissions(tmp_path):
     import os
 
-    from hexpipe import io
+    from hexpipe import atomic
 
     target = tmp_path / "t.json"
-    io.write_json({"a": 1}, target)
+    atomic.write_json({"a": 1}, target)
     mode = target.stat().st_mode & 0o777
     umask = os.umask(0)
     os.umask(umask)
     assert mode == 0o666 & ~umask
     try:
-        with io.atomic_path(target) as tmp:
+        with atomic.atomic_path(target) as tmp:
             tmp.write_text("half a fi")
             raise RuntimeError("crash mid-write")
     except RuntimeError:

@@ -1,4 +1,4 @@
-"""hexpipe.train / hexpipe.seeding: learning, determinism, kill-and-resume, errors.
+"""hexpipe.rl.train / hexpipe.seeding: learning, determinism, kill-and-resume, errors.
 
 Everything runs on Pendulum-v1 (the trainer works on any Box-action gymnasium env), one thread.
 """
@@ -22,16 +22,12 @@ import torch
 import yaml
 
 from hexpipe import seeding
-from hexpipe.agent import load_actor
 from hexpipe.config import DEFAULT_CONFIG, load_config
-from hexpipe.train import (
-    Hyperparameters,
-    NonFiniteError,
-    build_loss,
-    checkpoint_dir,
-    hyperparameters_from_config,
-    train_cell,
-)
+from hexpipe.rl.agent import load_actor
+from hexpipe.rl.checkpoint import checkpoint_dir
+from hexpipe.rl.ddpg import build_loss
+from hexpipe.rl.hyperparameters import Hyperparameters, hyperparameters_from_config
+from hexpipe.rl.train import NonFiniteError, train_cell
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater:UserWarning")
@@ -109,7 +105,7 @@ def test_cell_seed_is_stable_and_distinct():
 
 
 def test_common_starts_share_offsets_across_sets_not_replicants():
-    from hexpipe.env import HexapodTrajectoryEnv
+    from hexpipe.sim.env import HexapodTrajectoryEnv
 
     env = HexapodTrajectoryEnv("", episode_seconds=0.05)
 
@@ -161,7 +157,7 @@ def test_fingerprint_holds_what_a_cell_trains_and_nothing_else():
     cfg = load_config()
     hp = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
     fp = hp.fingerprint()
-    from hexpipe.train import BEHAVIOUR_VERSION
+    from hexpipe.rl.hyperparameters import BEHAVIOUR_VERSION
 
     assert fp["behaviour"] == BEHAVIOUR_VERSION and "threads" not in fp
     assert {"reward_form", "reward_weights", "h_ref", "reward_horizon", "common_starts", "tilt_scale"} <= set(fp)
@@ -178,7 +174,7 @@ def test_fingerprint_holds_what_a_cell_trains_and_nothing_else():
 
 
 def test_dead_unit_shares_count_rows_of_zero_weights():
-    from hexpipe.train import dead_unit_shares
+    from hexpipe.rl.ddpg import dead_unit_shares
 
     loss = build_loss(5, 2, tiny_hp(), init_seed=0)
     shares = dead_unit_shares(loss)
@@ -471,7 +467,7 @@ def test_bfloat16_update_stays_close_to_float32():
 def test_critic_only_updates_hold_the_actor_then_release_it(tmp_path):
     """The actor keeps its initial weights through the critic-only updates, learns after them, and a
     resume inside the critic-only phase continues the count."""
-    from hexpipe.agent import Actor
+    from hexpipe.rl.agent import Actor
 
     torch.manual_seed(seeding.stream_seed(seeding.cell_seed(1234, "", 0), "init"))
     initial = Actor(3, 1).state_dict()
@@ -525,7 +521,7 @@ def test_ou_noise_matches_torchrl_module_bit_for_bit():
     arithmetic, same clipping, same reset at episode starts)."""
     from tensordict import TensorDict
 
-    from hexpipe.train import OUNoise, make_exploration
+    from hexpipe.rl.ddpg import OUNoise, make_exploration
 
     hp = tiny_hp(ou_theta=1.0, ou_sigma=0.25, control_dt=0.1)
     module, fast = make_exploration(30, hp), OUNoise(30, hp)
@@ -550,7 +546,7 @@ def test_ou_noise_matches_torchrl_module_bit_for_bit():
 def test_fast_sample_reads_what_rb_sample_returns():
     from tensordict import TensorDict
 
-    from hexpipe.train import make_replay_buffer, minibatch_reader
+    from hexpipe.rl.ddpg import make_replay_buffer, minibatch_reader
 
     hp = tiny_hp(minibatch=16, buffer_size=50)
     a, b = make_replay_buffer(hp, 5), make_replay_buffer(hp, 5)
@@ -649,8 +645,8 @@ def test_truncated_buffer_chunk_falls_back_and_nothing_readable_restarts(tmp_pat
 def test_full_disk_during_a_checkpoint_says_so_and_keeps_the_last_good_one(tmp_path, monkeypatch):
     import shutil as _shutil
 
-    import hexpipe.io
-    from hexpipe.train import CheckpointError
+    import hexpipe.atomic
+    from hexpipe.rl.checkpoint import CheckpointError
 
     hp = tiny_hp()
     train_cell(hp, tmp_path / "c", quiet=True, stop_after_episodes=3)  # one good checkpoint (episode 2)
@@ -662,7 +658,7 @@ def test_full_disk_during_a_checkpoint_says_so_and_keeps_the_last_good_one(tmp_p
             "data/0: file write failed; unexpected pos 136384 vs 136272"
         )
 
-    monkeypatch.setattr(hexpipe.io, "save_torch", torch_full_disk)
+    monkeypatch.setattr(hexpipe.atomic, "save_torch", torch_full_disk)
     monkeypatch.setattr(_shutil, "disk_usage", lambda p: real_usage(p)._replace(free=1024))
     with pytest.raises(CheckpointError, match="no space left on device") as info:
         train_cell(hp, tmp_path / "c", quiet=True)

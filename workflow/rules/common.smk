@@ -6,11 +6,11 @@ import yaml
 from snakemake.utils import validate
 
 from hexpipe import results as L
-from hexpipe.collect import cell_dirname
+from hexpipe.doe.collect import cell_dirname
 from hexpipe.config import preset as preset_budget, validate_config
-from hexpipe.design import design_from_config
-from hexpipe.io import write_text
-from hexpipe.train import training_params
+from hexpipe.doe.design import design_from_config
+from hexpipe.atomic import write_text
+from hexpipe.rl.train import training_params
 
 validate(config, "../schemas/design.schema.yaml")  # a typo fails here, with the key named
 validate_config(config, source="config (with --config overrides)")
@@ -40,7 +40,7 @@ DESIGN_SETS = [cell_dirname(o) for o in DESIGN["observations"]]
 
 
 def train_params(wildcards):
-    """The cell's fingerprint (hexpipe.train.Hyperparameters.fingerprint): every setting that changes what
+    """The cell's fingerprint (hexpipe.rl.train.Hyperparameters.fingerprint): every setting that changes what
     the cell trains, the behaviour version included, and nothing else. Changing one retrains exactly the
     cells it changes; changing an analysis setting retrains nothing."""
     obs = "" if wildcards.obs == "none" else wildcards.obs

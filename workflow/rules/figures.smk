@@ -1,4 +1,4 @@
-# Every figure of the report, from the tables of the stages before (hexpipe.figures reads exactly these).
+# Every figure of the report, from the tables of the stages before (hexpipe.report.figures reads exactly these).
 rule figures:
     input:
         cfg=CFG,

@@ -81,7 +81,7 @@ class Critic(nn.Module):
 
 def save_actor(actor: Actor, path: str | Path, **meta: Any) -> None:
     """Write ``agent.pt`` atomically: weights + sizes + ``meta`` (observations, normalisation version...)."""
-    from hexpipe.io import save_torch
+    from hexpipe.atomic import save_torch
 
     payload = {
         "format": AGENT_FORMAT,
@@ -118,13 +118,13 @@ def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
     control step Ts, tilt gain and reward where the agent file records them (older files: the env's
     defaults). An agent whose observation normalisation is not this env's is refused: it would see
     different numbers than it was trained on."""
-    from hexpipe.env import OBSERVATION_VERSION
+    from hexpipe.sim.env import OBSERVATION_VERSION
 
     version = meta.get("normalisation")
     if version is not None and version != OBSERVATION_VERSION:
         raise ValueError(
             f"agent was trained with observation normalisation version {version}, this hexpipe's env has "
-            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/env.py); retrain the cell"
+            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/sim/env.py); retrain the cell"
         )
     kw: dict[str, Any] = {"observations": meta.get("observations", "")}
     for name in ("control_dt", "tilt_scale"):

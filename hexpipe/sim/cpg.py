@@ -1,7 +1,7 @@
 """Central pattern generator: six coupled Hopf oscillators (thesis eqs. 4–6) and the mapping functions
 (eqs. 9–11) that turn oscillator states into 18 joint commands.
 
-Oscillator i (legs in :data:`hexpipe.robot.LEG_NAMES` order, leg 1 = LF is the leader)::
+Oscillator i (legs in :data:`hexpipe.sim.robot.LEG_NAMES` order, leg 1 = LF is the leader)::
 
     ẋᵢ = α(μ − rᵢ²)xᵢ − ω yᵢ
     ẏᵢ = β(μ − rᵢ²)yᵢ + ω xᵢ + δ Σⱼ Δⱼᵢ,      Δⱼᵢ = yⱼ cos θⱼⁱ − xⱼ sin θⱼⁱ

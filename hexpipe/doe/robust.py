@@ -14,7 +14,7 @@ stratum this is the ordinary bootstrap.
 
 This module implements both (≈40 lines of numpy) rather than depending on rliable/arch; the tests check
 the IQM against scipy and the stratification and coverage of the interval. The replicates' variance is
-also returned: :mod:`hexpipe.analysis` uses it as the known sampling variance of each run's IQM.
+also returned: :mod:`hexpipe.doe.analysis` uses it as the known sampling variance of each run's IQM.
 """
 
 from __future__ import annotations

@@ -414,8 +414,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hexpipe.atomic import write_parquet
     from hexpipe.config import load_config
-    from hexpipe.io import write_parquet
 
     cfg = load_config(args.config)
     design = design_from_config(cfg["design"], runs=args.runs)

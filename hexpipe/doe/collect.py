@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from hexpipe import io
+from hexpipe import atomic
 from hexpipe.results import set_dirname as cell_dirname  # noqa: F401  (the layout's one definition)
 
 
@@ -32,7 +32,7 @@ def cell_path(root: str | Path, observations: str, replicant: int) -> Path:
 
 def observation_sets(design: str | Path | None, sets: str | None) -> list[str]:
     """Observation sets from a design table and/or a comma-separated list (``none`` = empty set)."""
-    from hexpipe.env import parse_observations
+    from hexpipe.sim.env import parse_observations
 
     out: list[str] = []
     if design:
@@ -105,10 +105,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--replicants must be >= 1, got {args.replicants}")
     sets = observation_sets(args.design, args.sets)
     cells, curves, paths = collect(args.root, sets, args.replicants)
-    io.write_parquet(cells, args.out)
+    atomic.write_parquet(cells, args.out)
     if args.curves:
-        io.write_parquet(curves, args.curves)
+        atomic.write_parquet(curves, args.curves)
     if args.paths:
-        io.write_parquet(paths, args.paths)
+        atomic.write_parquet(paths, args.paths)
     print(f"hexpipe cells: {len(cells)} cells of {len(sets)} observation sets -> {args.out}")
     return 0

@@ -23,15 +23,15 @@ import html
 import json
 import math
 import platform
-import subprocess
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
 import pandas as pd
 
-from hexpipe import io
+from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.provenance import git_commit
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;max-width:1180px;
@@ -151,7 +151,7 @@ def pm(v: Any) -> str:
 
 
 class Report:
-    """Builds the HTML page from a :class:`hexpipe.figures.Results` and its figure manifest."""
+    """Builds the HTML page from a :class:`hexpipe.report.figures.Results` and its figure manifest."""
 
     def __init__(self, res, manifest: list[dict[str, Any]], figures_dir: Path):
         self.res = res
@@ -239,7 +239,7 @@ class Report:
         self.add("summary", "Summary of findings", "\n".join(parts))
 
     def findings(self) -> list[str]:
-        from hexpipe.figures import main_effects_table
+        from hexpipe.report.figures import main_effects_table
 
         r, m = self.res, self.res.model
         out = []
@@ -297,7 +297,7 @@ class Report:
         )
         v = r.table(L.VALIDATION)
         if v is not None and v["solution"].notna().any():
-            from hexpipe.validation import summary_lines
+            from hexpipe.doe.validation import summary_lines
 
             out.append("Validation: " + esc(summary_lines(v)[-1]) + ".")
         su = r.successes()
@@ -626,7 +626,7 @@ class Report:
         body.append(self.figure("predictions_top"))
         v = r.table(L.VALIDATION)
         if v is not None:
-            from hexpipe.validation import summary_lines
+            from hexpipe.doe.validation import summary_lines
 
             v = v.copy()
             v["observations"] = [o or "none" for o in v["observations"]]
@@ -778,7 +778,7 @@ class Report:
         cell = self.cell_meta()
         hp = (cell[1].get("hyperparameters") or {}) if cell is not None else {}
         if hp:
-            from hexpipe.train import Hyperparameters
+            from hexpipe.rl.hyperparameters import Hyperparameters
 
             # a field missing from an older cell.json was trained at the trainer's default for it
             hp = {**dataclasses.asdict(Hyperparameters()), **hp}
@@ -822,7 +822,7 @@ class Report:
                 for k, v in sorted(meta.get("versions", {}).items())
             ]
         rows += [{"library": k, "version": v, "where": "analysis/report (this run)"} for k, v in lib.items()]
-        commit = git_commit()
+        commit = git_commit() or "unknown"
         body.append(f"<p>Report generated from git commit <code>{esc(commit)}</code>.</p>")
         body.append(table(pd.DataFrame(rows), text_cols=["library", "version", "where"], caption="Library versions"))
         body.append(self.wall_times())
@@ -906,27 +906,9 @@ class Report:
         )
 
 
-def git_commit() -> str:
-    """The repository's HEAD commit (with '-dirty' when tracked files changed), or 'unknown'."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        ).stdout.strip()
-        return head + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def build_report(results: str | Path, config: str | Path | None = None, figures: str | Path | None = None) -> str:
     """The report's HTML for a results directory (figures from ``figures``, default RESULTS/figures)."""
-    from hexpipe.figures import load_manifest, load_results
+    from hexpipe.report.figures import load_manifest, load_results
 
     res = load_results(results, config)
     fig_dir = Path(figures) if figures else Path(results) / L.FIGURES
@@ -946,6 +928,6 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--out must be an .html file, got {out}")
     text = build_report(args.results, args.config, args.figures)
-    io.write_text(text, out)
+    atomic.write_text(text, out)
     print(f"hexpipe report: {len(text) / 1e6:.1f} MB -> {out}")
     return 0

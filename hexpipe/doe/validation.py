@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexpipe.analysis import RESPONSE, n_dropped
-from hexpipe.design import canonical_observations
+from hexpipe.doe.analysis import RESPONSE, n_dropped
+from hexpipe.doe.design import canonical_observations
 
 
 def load_analysis(directory: str | Path) -> tuple[dict, pd.DataFrame]:
@@ -166,7 +166,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.io import write_parquet
+    from hexpipe.atomic import write_parquet
 
     for p in (args.cells, args.validation):
         if not Path(p).is_file():

@@ -1,8 +1,8 @@
 """``hexpipe/HexapodTrajectory-v0``: a CPG-driven hexapod that learns to walk onto and along a goal line.
 
 ## Description
-The Fire Ant hexapod (:mod:`hexpipe.robot`) walks with a central pattern generator of six coupled Hopf
-oscillators (:mod:`hexpipe.cpg`). The agent does not command joints: every control step (Ts = 0.025 s)
+The Fire Ant hexapod (:mod:`hexpipe.sim.robot`) walks with a central pattern generator of six coupled Hopf
+oscillators (:mod:`hexpipe.sim.cpg`). The agent does not command joints: every control step (Ts = 0.025 s)
 it sets the 30 parameters of the mapping functions that turn oscillator states into joint angles, and so
 modulates stride, lift and posture leg by leg to steer. The task (thesis §3.7): starting at a random
 offset from a goal line, walk towards it and along it, fast, level and at the nominal height.
@@ -83,7 +83,7 @@ the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG g
 | h_ref | NOMINAL_UNDERSIDE_HEIGHT | reference underside height (m): the nominal gait's mean |
 | tilt_scale | 1.0 | gain on the quaternion's vector part in C (1 = the raw unit quaternion, SPEC) |
 | filter_tau | 0.05 | time constant of each of the two servo input filters (s) |
-| robot, hopf | defaults | :class:`~hexpipe.robot.RobotParams`, :class:`~hexpipe.cpg.HopfParams` |
+| robot, hopf | defaults | :class:`~hexpipe.sim.robot.RobotParams`, :class:`~hexpipe.sim.cpg.HopfParams` |
 | render_mode | None | "rgb_array" renders the tracking camera offscreen |
 """
 
@@ -98,8 +98,8 @@ import numpy as np
 
 from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
 from hexpipe import REWARD_FORMS as REWARD_FORMS
-from hexpipe import cpg
-from hexpipe.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
+from hexpipe.sim import cpg
+from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
 
 #: Observation groups switched by the designed experiment: letter -> (name, size).
 FACTOR_GROUPS: dict[str, tuple[str, int]] = {

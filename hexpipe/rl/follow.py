@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexpipe import io
+from hexpipe import atomic
 
 
 def alternating_goals(n: int = 6, spacing: float = 1.5, lanes: tuple[float, float] = (-1.0, 0.0)):
@@ -71,7 +71,7 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     """Run the actor deterministically along ``goals``; return the path and the goals with switch points."""
     import torch
 
-    from hexpipe.agent import flush_denormals, make_env
+    from hexpipe.rl.agent import flush_denormals, make_env
 
     flush_denormals()  # as in training
     env = make_env(meta, episode_seconds=seconds).unwrapped  # set_goal is the hexapod's own method
@@ -134,7 +134,7 @@ def goal_table(scenario: str, goals: list[dict], switches: list[tuple[float, flo
 
 def best_cell(cells_table: Path, root: Path) -> Path:
     """Directory of the cell with the highest final average reward in a cells table."""
-    from hexpipe.collect import cell_path
+    from hexpipe.doe.collect import cell_path
 
     cells = pd.read_parquet(cells_table)
     if cells.empty:
@@ -162,7 +162,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from hexpipe.agent import load_actor
+    from hexpipe.rl.agent import load_actor
 
     torch.set_num_threads(1)
     if args.seconds <= 0:
@@ -180,9 +180,9 @@ def run(args: argparse.Namespace) -> int:
         p, g = follow(actor, meta, gl, args.seconds, name)
         paths.append(p)
         goals.append(g)
-    io.write_parquet(pd.concat(paths, ignore_index=True), args.out / "follow.parquet")
-    io.write_parquet(pd.concat(goals, ignore_index=True), args.out / "goals.parquet")
-    io.write_json(
+    atomic.write_parquet(pd.concat(paths, ignore_index=True), args.out / "follow.parquet")
+    atomic.write_parquet(pd.concat(goals, ignore_index=True), args.out / "goals.parquet")
+    atomic.write_json(
         {"cell": str(args.cell), "observations": meta.get("observations", ""), "seconds": args.seconds},
         args.out / "follow.json",
     )

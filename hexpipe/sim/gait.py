@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from hexpipe import io
-from hexpipe.robot import JOINT_NAMES, LEG_NAMES
+from hexpipe import atomic
+from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,7 +46,7 @@ def simulate(
     observations: str = "ABCDEFG",
 ) -> pd.DataFrame:
     """Run the nominal gait and return the per-control-step trace."""
-    from hexpipe.env import HexapodTrajectoryEnv
+    from hexpipe.sim.env import HexapodTrajectoryEnv
 
     if seconds <= 0:
         raise ValueError(f"--seconds must be > 0, got {seconds}")
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     )
     wall = time.perf_counter() - t0
     out: Path = args.out
-    io.write_parquet(trace, out / "trace.parquet")
+    atomic.write_parquet(trace, out / "trace.parquet")
     last = trace.iloc[-1]
     speed = (last["x"] - trace["x"].iloc[0]) / last["time"]
     title = (
@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     fig = plot_trace(trace, title)
-    io.save_figure(fig, out / "path")
+    atomic.save_figure(fig, out / "path")
     plt.close(fig)
     print(
         f"hexpipe sim: {len(trace)} control steps in {wall:.1f} s wall "

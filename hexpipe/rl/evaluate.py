@@ -73,7 +73,7 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     import pandas as pd
     import torch
 
-    from hexpipe.agent import flush_denormals, load_actor, make_env
+    from hexpipe.rl.agent import flush_denormals, load_actor, make_env
 
     torch.set_num_threads(1)
     flush_denormals()  # as in training
@@ -127,8 +127,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hexpipe.atomic import write_parquet
     from hexpipe.config import load_config
-    from hexpipe.io import write_parquet
 
     cfg = load_config(args.config)
     cell = Path(args.cell)

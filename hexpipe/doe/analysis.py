@@ -20,11 +20,11 @@ matched to design runs by their observation set. The steps, each a small functio
    the mean and prediction intervals for one new cell, back-transformed Y = s·ln(Y'), ranked; the top
    ``top_k`` are the validation sets (thesis Table 25).
 8. :func:`iqm_table` / :func:`iqm_factor_table` – interquartile mean per run and per factor level with
-   stratified-bootstrap 95 % intervals (:mod:`hexpipe.robust`), and the same model fitted to the run
+   stratified-bootstrap 95 % intervals (:mod:`hexpipe.doe.robust`), and the same model fitted to the run
    IQMs (:func:`fit_known_variance`: OLS with the bootstrap variances as known error variances, z-tests),
    untransformed, reduced by the same rule.
 
-The validation table (thesis Table 26) is :mod:`hexpipe.validation`.
+The validation table (thesis Table 26) is :mod:`hexpipe.doe.validation`.
 
 ``hexpipe analyze --cells CELLS.parquet --config config/design.yaml --out DIR`` writes into DIR:
 ``run_summary``, ``stages``, ``terms_<stage>`` for each stage, ``elimination``, ``scale_search``,
@@ -53,8 +53,8 @@ import pandas as pd
 import statsmodels.api as sm
 from scipy import optimize, stats
 
-from hexpipe import robust
-from hexpipe.design import CONSTANT, Design, canonical_observations, design_from_config
+from hexpipe.doe import robust
+from hexpipe.doe.design import CONSTANT, Design, canonical_observations, design_from_config
 
 RESPONSE = "final_average_reward"
 STAGE_LABELS = {
@@ -860,7 +860,7 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
 def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
     """Write every table as ``OUT/<name>.parquet`` and ``OUT/model.json`` (atomically); return the paths."""
     from hexpipe import results as layout
-    from hexpipe.io import write_json, write_parquet
+    from hexpipe.atomic import write_json, write_parquet
 
     out = Path(out)
     expected = {Path(t).stem for t in layout.analysis_tables(result.settings.transform)}
@@ -1070,7 +1070,7 @@ def run_predict(args: argparse.Namespace) -> int:
 
 
 def _write_table(table: pd.DataFrame, path: Path) -> None:
-    from hexpipe.io import write_json, write_parquet, write_text
+    from hexpipe.atomic import write_json, write_parquet, write_text
 
     suffix = path.suffix.lower()
     if suffix == ".parquet":

@@ -3,18 +3,21 @@
     hexpipe figures --results results/demo --config results/demo/config.yaml --out results/demo/figures
 
 One function per figure (``fig_*`` below); each returns a :class:`Drawn` (the matplotlib figure, a title
-and a caption that says what the reader is looking at). :func:`plan` decides which figures the results
-directory supports — a figure whose input is missing (no path-following run yet, ``transform: none`` so
-no transformed stage, ...) is skipped with a printed reason instead of failing the whole stage — and
-:func:`draw_all` draws them and writes ``figures.json``, the manifest the report reads: a list of
-``{id, title, caption, png, svg, section, thesis}`` with file names relative to the manifest.
+and a caption that says what the reader is looking at) and is registered where it is defined, by
+``@figure(id, section, thesis, args=..., needs=..., check=...)``: adding a figure touches only this file.
+:data:`REGISTRY` is the one list of figures that the figures stage, the report and the tests read.
+:func:`plan` decides which registered figures the results directory supports — a figure whose input is
+missing (``needs``: no path-following run yet; ``check``: ``transform: none`` so no transformed stage, ...)
+is skipped with a printed reason instead of failing the whole stage — and :func:`draw_all` draws them and
+writes ``figures.json``, the manifest the report reads: a list of ``{id, title, caption, png, svg,
+section, thesis}`` with file names relative to the manifest.
 
 Inputs under ``--results`` (R): ``design/design.parquet``, ``tables/cells.parquet`` and
 ``analysis/model.json`` are required; ``tables/curves.parquet``, ``tables/paths.parquet``, the other
 ``analysis/*.parquet`` tables, ``tables/validation.parquet`` and ``follow/*.parquet`` are used when
 present. The CPG figures (7–18, 24) need no results: they run the oscillators and the environment.
 
-Every file is written atomically (:func:`hexpipe.io.save_figure`); the manifest is written last, so an
+Every file is written atomically (:func:`hexpipe.atomic.save_figure`); the manifest is written last, so an
 interrupted run never leaves a manifest that names a figure that is not there.
 """
 
@@ -23,7 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -35,7 +38,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from hexpipe import io  # noqa: E402
+from hexpipe import atomic  # noqa: E402
 from hexpipe import results as L  # noqa: E402
 
 #: Report sections, in the order the report shows them.
@@ -50,7 +53,7 @@ SECTIONS = {
 }
 
 RESPONSE = "final_average_reward"
-#: episodes.parquet's dead-unit diagnostics (hexpipe.train.dead_unit_shares) -> legend label
+#: episodes.parquet's dead-unit diagnostics (hexpipe.rl.train.dead_unit_shares) -> legend label
 DEAD_UNIT_COLUMNS = {
     "dead_actor_fc1": "actor layer 1",
     "dead_actor_fc2": "actor layer 2",
@@ -84,7 +87,7 @@ class Results:
     """A results directory (``results/<preset>``) and its configuration; tables load on first use."""
 
     def __init__(self, root: str | Path, cfg: dict[str, Any]):
-        from hexpipe.design import canonical_observations, design_from_config
+        from hexpipe.doe.design import canonical_observations, design_from_config
 
         self.root = Path(root)
         self.cfg = cfg
@@ -167,7 +170,7 @@ class Results:
             rs = rs.copy()
             rs["observations"] = [self._canon(o) for o in rs["observations"]]
             return rs
-        from hexpipe.analysis import n_dropped
+        from hexpipe.doe.analysis import n_dropped
 
         trim = int(self.model.get("trim_worst", self.cfg.get("analysis", {}).get("trim_worst", 3)))
         keep = int(self.model.get("trim_min_keep", self.cfg.get("analysis", {}).get("trim_min_keep", 2)))
@@ -214,16 +217,101 @@ class Drawn:
     caption: str
 
 
-@dataclass
-class Spec:
-    """A planned figure: manifest id, section, thesis reference and the function that draws it."""
+@dataclass(frozen=True)
+class Figure:
+    """A registered figure: manifest id, report section, thesis reference, the function that draws it and
+    the arguments it is drawn with, the results files it needs (paths in :mod:`hexpipe.results`) and an
+    optional further check that returns why the results cannot support it (or None)."""
 
     id: str
     section: str
     thesis: str
     draw: Callable[..., Drawn]
     args: tuple = ()
-    kwargs: dict = field(default_factory=dict)
+    needs: tuple[str, ...] = ()
+    check: Callable[["Results"], str | None] | None = None
+
+
+@dataclass(frozen=True)
+class Variants:
+    """Figures made per row of the results (one residual plot per analysis stage): ``expand(res)`` yields
+    ``(id, thesis, args, reason)`` with ``reason`` None when the figure can be drawn."""
+
+    section: str
+    draw: Callable[..., Drawn]
+    needs: tuple[str, ...]
+    expand: Callable[["Results"], list[tuple[str, str, tuple, str | None]]]
+
+
+#: Every figure of the study, in registration order; :func:`figure` adds to it, :func:`plan` reads it.
+REGISTRY: list[Figure | Variants] = []
+
+
+def figure(
+    id: str,
+    section: str,
+    thesis: str,
+    *,
+    args: tuple = (),
+    needs: tuple[str, ...] = (),
+    check: Callable[["Results"], str | None] | None = None,
+):
+    """Register the decorated ``fig_*`` function as figure ``id`` of report ``section``. Stacked decorators
+    register one figure each (drawn with different ``args``), in the order they are written."""
+    if section not in SECTIONS:
+        raise ValueError(f"figure {id}: unknown section {section!r} (one of {sorted(SECTIONS)})")
+
+    def register(fn: Callable[..., Drawn]) -> Callable[..., Drawn]:
+        if any(f.id == id for f in REGISTRY if isinstance(f, Figure)):
+            raise ValueError(f"figure {id} is registered twice")
+        entry = Figure(id, section, thesis, fn, tuple(args), tuple(needs), check)
+        # stacked decorators apply bottom-up: put this one before the function's entries made already
+        first = next((i for i, f in enumerate(REGISTRY) if f.draw is fn), len(REGISTRY))
+        REGISTRY.insert(first, entry)
+        return fn
+
+    return register
+
+
+def figure_variants(section: str, *, needs: tuple[str, ...], expand):
+    """Register the decorated function as a family of figures, one per item ``expand(res)`` yields."""
+
+    def register(fn):
+        REGISTRY.append(Variants(section, fn, tuple(needs), expand))
+        return fn
+
+    return register
+
+
+def _needs_successes(res: "Results") -> str | None:
+    return None if res.successes() is not None else "no test-path successes in cells.parquet"
+
+
+def _needs_transformation(res: "Results") -> str | None:
+    has = (res.root / L.analysis_table("scale_search")).is_file()
+    return None if has and len(res.analysis("scale_search")) else "no transformation (transform: none)"
+
+
+def _needs_follow(scenario: str):
+    def check(res: "Results") -> str | None:
+        ok = (res.table(L.FOLLOW_PATHS)["scenario"] == scenario).any()
+        return None if ok else "no follow/follow.parquet for this scenario"
+
+    return check
+
+
+def _residual_figures(res: "Results") -> list[tuple[str, str, tuple, str | None]]:
+    present = set(res.analysis("residuals")["stage"])
+    out = []
+    for row in res.analysis("stages").itertuples():
+        fig_nos = STAGE_FIGS.get(row.stage, "—")
+        reason = None
+        if row.stage not in present:
+            reason = "no residuals"
+        elif row.df_resid <= 0:
+            reason = "saturated model (no residual degrees of freedom)"
+        out.append((f"residuals_{row.stage}", f"Figures {fig_nos}", (row.stage, row.label, fig_nos), reason))
+    return out
 
 
 def _decimate(*arrays: np.ndarray, n: int = MAX_LINE_POINTS):
@@ -306,16 +394,29 @@ def _success_text(res: Results, obs: str, replicant: int | None = None) -> str:
 
 
 def _hopf_states(params, seconds: float = 5.0, dt: float = 0.002, x0: float = 0.1, y0: float = 0.0):
-    from hexpipe.cpg import HopfCPG
+    from hexpipe.sim.cpg import HopfCPG
 
     n = int(round(seconds / dt))
     tab = HopfCPG(params).table(n, dt, x0=np.full(6, x0), y0=np.full(6, y0))
     return np.arange(n + 1) * dt, tab[:, 0, 0], tab[:, 1, 0]
 
 
+@figure(
+    "fig08_09_hopf_omega",
+    "cpg",
+    "Figures 8–9",
+    args=("omega", [math.pi, 2 * math.pi], ["ω = π rad/s", "ω = 2π rad/s"], "8–9"),
+)
+@figure("fig10_11_hopf_mu", "cpg", "Figures 10–11", args=("mu", [1.0, 4.0], ["μ = 1", "μ = 4"], "10–11"))
+@figure(
+    "fig12_14_hopf_beta",
+    "cpg",
+    "Figures 12–14",
+    args=("beta", [1.0, 5.0, 10.0], ["β = 1", "β = 5", "β = 10"], "12–14"),
+)
 def fig_hopf_parameter(res: Results | None, name: str, values: list[float], labels: list[str], figs: str) -> Drawn:
     """Figs. 8–14: a single Hopf oscillator (δ = 0) for several values of one parameter."""
-    from hexpipe.cpg import HopfParams
+    from hexpipe.sim.cpg import HopfParams
 
     base = {"mu": 1.0, "alpha": 1.0, "beta": 5.0, "delta": 0.0, "frequency": 1.0}
     fig, axes = plt.subplots(len(values), 1, figsize=(8, 2.3 * len(values)), sharex=True, squeeze=False)
@@ -352,7 +453,7 @@ def fig_hopf_parameter(res: Results | None, name: str, values: list[float], labe
 
 
 def _transition_table(delta: float, seconds: float = 15.0, dt: float = 0.0025):
-    from hexpipe.cpg import HopfCPG, HopfParams
+    from hexpipe.sim.cpg import HopfCPG, HopfParams
 
     cpg = HopfCPG(HopfParams(delta=delta), "tripod")
     x0, y0 = cpg.steady_state(dt, settle_s=5.0)
@@ -387,7 +488,7 @@ def _settling_time(t: np.ndarray, tab: np.ndarray, t_switch: float, frequency: f
 
 
 def _transition_axes(t, tab, sel, title: str, switches=(5.0, 10.0)):
-    from hexpipe.robot import LEG_NAMES
+    from hexpipe.sim.robot import LEG_NAMES
 
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True, gridspec_kw={"height_ratios": [1.3, 1]})
     cmap = plt.get_cmap("tab10")
@@ -415,9 +516,10 @@ def _transition_axes(t, tab, sel, title: str, switches=(5.0, 10.0)):
     return fig
 
 
+@figure("fig15_gait_transition", "cpg", "Figure 15")
 def fig_gait_transition(res: Results | None) -> Drawn:
     """Fig. 15: x of the six oscillators, tripod → wave at 5 s → tripod at 10 s (δ = 10)."""
-    from hexpipe.robot import LEG_NAMES
+    from hexpipe.sim.robot import LEG_NAMES
 
     t, tab, p = _transition_table(10.0)
     fig = _transition_axes(t, tab, t <= t[-1], "tripod gait → wave gait (at 5 s) → tripod gait (at 10 s)")
@@ -433,9 +535,11 @@ def fig_gait_transition(res: Results | None) -> Drawn:
     return Drawn(fig, "Gait transition tripod → wave → tripod (thesis Fig. 15)", caption)
 
 
+@figure("fig16_transition_delta10", "cpg", "Figure 16", args=(10.0, 16))
+@figure("fig17_transition_delta2", "cpg", "Figure 17", args=(2.0, 17))
 def fig_transition_zoom(res: Results | None, delta: float, fig_no: int) -> Drawn:
     """Figs. 16–17: the wave → tripod switch at 10 s, δ = 10 (abrupt) and δ = 2 (slow, blended)."""
-    from hexpipe.robot import LEG_NAMES
+    from hexpipe.sim.robot import LEG_NAMES
 
     t, tab, p = _transition_table(delta)
     t_settle = _settling_time(t, tab, 10.0, p.frequency)
@@ -456,8 +560,8 @@ def _rollout_filter_trace(ddpg: dict[str, Any], seconds: float = 3.0, seed: int 
     A fresh actor outputs ≈ 0 (its last layer is initialised in ±3e-3), so the first episode's actions
     are the Ornstein–Uhlenbeck noise a ← a − θ·a·dt + σ·√dt·N(0, 1) with the config's θ, σ, dt.
     """
-    from hexpipe.env import HexapodTrajectoryEnv
-    from hexpipe.robot import JOINT_NAMES
+    from hexpipe.sim.env import HexapodTrajectoryEnv
+    from hexpipe.sim.robot import JOINT_NAMES
 
     j = JOINT_NAMES.index("LF_knee")
     env = HexapodTrajectoryEnv("", episode_seconds=seconds)
@@ -480,9 +584,10 @@ def _rollout_filter_trace(ddpg: dict[str, Any], seconds: float = 3.0, seed: int 
     return pd.DataFrame(rows)
 
 
+@figure("fig07_joint_filter", "cpg", "Figure 7")
 def fig_joint_filter(res: Results | None) -> Drawn:
     """Fig. 7: commanded vs filtered joint angle (servo model: two first-order filters, τ = 0.05 s)."""
-    from hexpipe.sim import simulate
+    from hexpipe.sim.gait import simulate
 
     ddpg = dict(res.cfg.get("ddpg", {})) if res is not None else {}
     nominal = simulate(seconds=3.0, observations="")
@@ -520,9 +625,10 @@ def fig_joint_filter(res: Results | None) -> Drawn:
     return Drawn(fig, "Commanded and filtered joint angles (thesis Fig. 7)", caption)
 
 
+@figure("fig18_offset_normalisation", "cpg", "Figure 18")
 def fig_offset_normalisation(res: Results | None) -> Drawn:
     """Fig. 18: the offset observation tanh(Δy / 2)."""
-    from hexpipe.env import OFFSET_SCALE
+    from hexpipe.sim.env import OFFSET_SCALE
 
     dy = np.linspace(-6, 6, 601)
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -542,10 +648,11 @@ def fig_offset_normalisation(res: Results | None) -> Drawn:
     return Drawn(fig, "Offset observation normalisation (thesis Fig. 18)", caption)
 
 
+@figure("fig24_start_offsets", "cpg", "Figure 24")
 def fig_start_offsets(res: Results | None, episodes: int = 1000) -> Drawn:
     """Fig. 24: distribution of the random start offsets the environment draws during training."""
     from hexpipe import seeding
-    from hexpipe.env import HexapodTrajectoryEnv
+    from hexpipe.sim.env import HexapodTrajectoryEnv
 
     obs, rep = "", 0
     if res is not None and len(res.cells):
@@ -594,6 +701,8 @@ def fig_start_offsets(res: Results | None, episodes: int = 1000) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+@figure("fig25_curve_best", "learning", "Figure 25", args=("best", 25), needs=(L.CURVES_TABLE,))
+@figure("fig27_curve_worst", "learning", "Figure 27", args=("worst", 27), needs=(L.CURVES_TABLE,))
 def fig_cell_curve(res: Results, which: str, fig_no: int) -> Drawn:
     """Figs. 25/27: one cell's episode returns with the running average (best or worst cell)."""
     best, worst = _best_worst_cells(res)
@@ -644,6 +753,8 @@ def fig_cell_curve(res: Results, which: str, fig_no: int) -> Drawn:
     return Drawn(fig, f"{kind} (thesis Fig. {fig_no})", caption)
 
 
+@figure("fig26_paths_best", "learning", "Figure 26", args=("best", 26), needs=(L.PATHS_TABLE,))
+@figure("fig28_paths_worst", "learning", "Figure 28", args=("worst", 28), needs=(L.PATHS_TABLE,))
 def fig_cell_paths(res: Results, which: str, fig_no: int) -> Drawn:
     """Figs. 26/28: test paths of one cell's final agent from the 7 start offsets."""
     best, worst = _best_worst_cells(res)
@@ -712,6 +823,8 @@ def _pick_run(res: Results, how: str) -> str:
     raise ValueError(how)
 
 
+@figure("fig29_run_curves", "learning", "Figure 29", args=("best", 29), needs=(L.CURVES_TABLE,))
+@figure("fig35_run_curves_spread", "learning", "Figure 35", args=("spread", 35), needs=(L.CURVES_TABLE,))
 def fig_run_curves(res: Results, how: str, fig_no: int) -> Drawn:
     """Figs. 29/35: running-average curves of every replicant of one run (black) and their mean (red)."""
     obs = _pick_run(res, how)
@@ -736,6 +849,15 @@ def fig_run_curves(res: Results, how: str, fig_no: int) -> Drawn:
     return Drawn(fig, f"Learning curves of all replicants of {res.run_label(obs)} (thesis Fig. {fig_no})", caption)
 
 
+@figure("fig30_run_paths", "learning", "Figure 30", args=("best", 30), needs=(L.PATHS_TABLE,))
+@figure(
+    "fig47_success_area",
+    "validation",
+    "Figure 47",
+    args=("success", 47),
+    needs=(L.PATHS_TABLE,),
+    check=_needs_successes,
+)
 def fig_run_paths(res: Results, how: str, fig_no: int) -> Drawn:
     """Figs. 30/47: the test paths of every replicant of one run, with the success area."""
     obs = _pick_run(res, how)
@@ -805,6 +927,7 @@ def _common_limits(axes, n: int) -> None:
             ax.set_xlabel("")
 
 
+@figure("appB_curves", "learning", "Appendix B", needs=(L.CURVES_TABLE,))
 def fig_appendix_curves(res: Results) -> Drawn:
     """Appendix B (first plot per run): each run's replicant curves and their mean, one panel per run."""
     d = res.design.sort_values("run")
@@ -822,6 +945,7 @@ def fig_appendix_curves(res: Results) -> Drawn:
     return Drawn(fig, "Learning curves of all design runs (thesis Appendix B)", caption)
 
 
+@figure("appB_paths", "learning", "Appendix B", needs=(L.PATHS_TABLE,))
 def fig_appendix_paths(res: Results) -> Drawn:
     """Appendix B (second plot per run): each run's test paths with the success area."""
     d = res.design.sort_values("run")
@@ -849,6 +973,7 @@ def fig_appendix_paths(res: Results) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+@figure("fig31_reward_histogram", "experiment", "Figure 31")
 def fig_reward_histogram(res: Results) -> Drawn:
     """Fig. 31: histogram of the final average reward of every design cell."""
     y = res.cells[RESPONSE].to_numpy(float)
@@ -889,6 +1014,7 @@ def main_effects_table(res: Results) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+@figure("fig32_main_effects", "experiment", "Figure 32")
 def fig_main_effects(res: Results) -> Drawn:
     """Fig. 32: mean final reward with each factor off and on, standard-error bars."""
     t = main_effects_table(res)
@@ -923,6 +1049,7 @@ def fig_main_effects(res: Results) -> Drawn:
     return Drawn(fig, "Main effects of the seven observation groups (thesis Fig. 32)", caption)
 
 
+@figure("stages_r2", "analysis", "Tables 19, 20, 22, 23", needs=(L.analysis_table("stages"),))
 def fig_stage_r2(res: Results) -> Drawn:
     """Tables 19, 20, 22, 23 as a figure: R², adjusted R² and predicted R² of every model stage."""
     st = res.analysis("stages")
@@ -957,6 +1084,7 @@ def fig_stage_r2(res: Results) -> Drawn:
     return Drawn(fig, "Model fit at each stage of the analysis (thesis Tables 19, 20, 22, 23)", caption)
 
 
+@figure("scale_search", "analysis", "Equation 23", check=_needs_transformation)
 def fig_scale_search(res: Results) -> Drawn:
     """Eq. 23's scale s: R² of the full model on exp(Y/s) against s, and the chosen value."""
     c = res.analysis("scale_search")
@@ -998,6 +1126,9 @@ def _probability_axis(ax, r: np.ndarray):
     ax.set_xlabel("residual")
 
 
+@figure_variants(
+    "analysis", needs=(L.analysis_table("residuals"), L.analysis_table("stages")), expand=_residual_figures
+)
 def fig_residuals(res: Results, stage: str, label: str, fig_nos: str) -> Drawn:
     """Figs. 33–45: residuals of one model stage vs run order, histogram, normal probability, vs fits."""
     r = res.analysis("residuals")
@@ -1065,6 +1196,7 @@ def _final_response(res: Results) -> tuple[pd.DataFrame, str]:
     return r.join(levels, on="run"), name
 
 
+@figure("fig46_interactions", "analysis", "Figure 46", needs=(L.analysis_table("residuals"),))
 def fig_interactions(res: Results) -> Drawn:
     """Fig. 46: two-factor interaction plots as a lower-triangular matrix; final-model terms on white."""
     data, resp = _final_response(res)
@@ -1135,6 +1267,7 @@ def fig_interactions(res: Results) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+@figure("predictions_top", "validation", "Table 25", needs=(L.analysis_table("predictions"),))
 def fig_predictions(res: Results, n: int = 15) -> Drawn:
     """Table 25 as a figure: the best predicted combinations with their back-transformed 90 % CIs."""
     p = res.analysis("predictions").head(n).iloc[::-1]
@@ -1164,6 +1297,7 @@ def fig_predictions(res: Results, n: int = 15) -> Drawn:
     return Drawn(fig, "Predicted best observation sets (thesis Table 25)", caption)
 
 
+@figure("validation_ranking", "validation", "Table 26", needs=(L.VALIDATION,))
 def fig_validation(res: Results) -> Drawn:
     """Table 26 as a figure: best-k mean ± SE of every design run and validation set, ranked."""
     v = res.table(L.VALIDATION).iloc[::-1]
@@ -1198,6 +1332,7 @@ def fig_validation(res: Results) -> Drawn:
     return Drawn(fig, "Validation: ranking of all runs and the predicted sets (thesis Table 26)", caption)
 
 
+@figure("fig48_reward_vs_success", "validation", "Figure 48", check=_needs_successes)
 def fig_reward_vs_success(res: Results) -> Drawn:
     """Fig. 48: per run, mean reward (all and best replicants) and the number of successful test paths."""
     s = res.summary().merge(res.successes()[["observations", "successes", "n_paths"]], on="observations")
@@ -1237,6 +1372,7 @@ def fig_reward_vs_success(res: Results) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+@figure("iqm_vs_trimmed_mean", "robust", "beyond the thesis", needs=(L.analysis_table("iqm"),))
 def fig_iqm(res: Results) -> Drawn:
     """IQM per run with stratified-bootstrap CIs against the thesis's trimmed (best-k) mean and the mean."""
     iqm = res.analysis("iqm")
@@ -1300,6 +1436,22 @@ def fig_iqm(res: Results) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+@figure(
+    "fig49_follow_alternating",
+    "deployment",
+    "Figure 49",
+    args=("alternating", 49),
+    needs=(L.FOLLOW_PATHS, L.FOLLOW_GOALS),
+    check=_needs_follow("alternating"),
+)
+@figure(
+    "fig50_follow_sweep",
+    "deployment",
+    "Figure 50",
+    args=("sweep", 50),
+    needs=(L.FOLLOW_PATHS, L.FOLLOW_GOALS),
+    check=_needs_follow("sweep"),
+)
 def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
     """Figs. 49–50: the agent's path with the goal lines and the points where the goal switched."""
     path = res.table(L.FOLLOW_PATHS)
@@ -1390,136 +1542,28 @@ def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
-def plan(res: Results, cpg: bool = True) -> tuple[list[Spec], list[str]]:
-    """The figures this results directory supports, and one line per figure skipped (and why)."""
-    specs: list[Spec] = []
+def plan(res: Results, cpg: bool = True) -> tuple[list[Figure], list[str]]:
+    """The registered figures this results directory supports (in report-section order), and one line
+    per figure skipped and why."""
+    order = {name: i for i, name in enumerate(SECTIONS)}
+    specs: list[Figure] = []
     skipped: list[str] = []
-
-    def add(ok: bool, why: str, *a, **kw):
-        (specs.append(Spec(*a, **kw)) if ok else skipped.append(f"{a[0]}: {why}"))
-
-    has = lambda rel: (res.root / rel).is_file()  # noqa: E731
-    a = lambda name: has(L.analysis_table(name))  # noqa: E731
-    curves, paths = has(L.CURVES_TABLE), has(L.PATHS_TABLE)
-    succ = res.successes() is not None
-    # experiment
-    add(True, "", "fig31_reward_histogram", "experiment", "Figure 31", fig_reward_histogram)
-    add(True, "", "fig32_main_effects", "experiment", "Figure 32", fig_main_effects)
-    # learning
-    nc, np_ = f"no {L.CURVES_TABLE}", f"no {L.PATHS_TABLE}"
-    add(curves, nc, "fig25_curve_best", "learning", "Figure 25", fig_cell_curve, ("best", 25))
-    add(paths, np_, "fig26_paths_best", "learning", "Figure 26", fig_cell_paths, ("best", 26))
-    add(curves, nc, "fig27_curve_worst", "learning", "Figure 27", fig_cell_curve, ("worst", 27))
-    add(paths, np_, "fig28_paths_worst", "learning", "Figure 28", fig_cell_paths, ("worst", 28))
-    add(curves, nc, "fig29_run_curves", "learning", "Figure 29", fig_run_curves, ("best", 29))
-    add(paths, np_, "fig30_run_paths", "learning", "Figure 30", fig_run_paths, ("best", 30))
-    add(curves, nc, "fig35_run_curves_spread", "learning", "Figure 35", fig_run_curves, ("spread", 35))
-    add(curves, nc, "appB_curves", "learning", "Appendix B", fig_appendix_curves)
-    add(paths, np_, "appB_paths", "learning", "Appendix B", fig_appendix_paths)
-    # analysis
-    add(a("stages"), f"no {L.analysis_table('stages')}", "stages_r2", "analysis", "Tables 19, 20, 22, 23", fig_stage_r2)
-    sc = res.analysis("scale_search") if a("scale_search") else None
-    add(
-        sc is not None and len(sc) > 0,
-        "no transformation (transform: none)",
-        "scale_search",
-        "analysis",
-        "Equation 23",
-        fig_scale_search,
-    )
-    if a("residuals") and a("stages"):
-        st = res.analysis("stages")
-        present = set(res.analysis("residuals")["stage"])
-        for row in st.itertuples():
-            ok = row.stage in present and row.df_resid > 0
-            add(
-                ok,
-                "saturated model (no residual degrees of freedom)" if row.stage in present else "no residuals",
-                f"residuals_{row.stage}",
-                "analysis",
-                f"Figures {STAGE_FIGS.get(row.stage, '—')}",
-                fig_residuals,
-                (row.stage, row.label, STAGE_FIGS.get(row.stage, "—")),
-            )
-    else:
-        skipped.append("residuals_*: no analysis/residuals.parquet or stages.parquet")
-    add(
-        a("residuals"), "no analysis/residuals.parquet", "fig46_interactions", "analysis", "Figure 46", fig_interactions
-    )
-    # validation
-    add(
-        a("predictions"),
-        "no analysis/predictions.parquet",
-        "predictions_top",
-        "validation",
-        "Table 25",
-        fig_predictions,
-    )
-    add(
-        has(L.VALIDATION),
-        f"no {L.VALIDATION}",
-        "validation_ranking",
-        "validation",
-        "Table 26",
-        fig_validation,
-    )
-    add(
-        paths and succ, "no test paths", "fig47_success_area", "validation", "Figure 47", fig_run_paths, ("success", 47)
-    )
-    add(
-        succ,
-        "no test-path successes in cells.parquet",
-        "fig48_reward_vs_success",
-        "validation",
-        "Figure 48",
-        fig_reward_vs_success,
-    )
-    # robust
-    add(a("iqm"), "no analysis/iqm.parquet", "iqm_vs_trimmed_mean", "robust", "beyond the thesis", fig_iqm)
-    # deployment
-    fol = has(L.FOLLOW_PATHS) and has(L.FOLLOW_GOALS)
-    for scen, no in (("alternating", 49), ("sweep", 50)):
-        ok = fol and (res.table(L.FOLLOW_PATHS)["scenario"] == scen).any()
-        add(
-            ok,
-            "no follow/follow.parquet for this scenario",
-            f"fig{no}_follow_{scen}",
-            "deployment",
-            f"Figure {no}",
-            fig_follow,
-            (scen, no),
-        )
-    # CPG and environment
-    if cpg:
-        specs += [
-            Spec("fig07_joint_filter", "cpg", "Figure 7", fig_joint_filter),
-            Spec(
-                "fig08_09_hopf_omega",
-                "cpg",
-                "Figures 8–9",
-                fig_hopf_parameter,
-                ("omega", [math.pi, 2 * math.pi], ["ω = π rad/s", "ω = 2π rad/s"], "8–9"),
-            ),
-            Spec(
-                "fig10_11_hopf_mu",
-                "cpg",
-                "Figures 10–11",
-                fig_hopf_parameter,
-                ("mu", [1.0, 4.0], ["μ = 1", "μ = 4"], "10–11"),
-            ),
-            Spec(
-                "fig12_14_hopf_beta",
-                "cpg",
-                "Figures 12–14",
-                fig_hopf_parameter,
-                ("beta", [1.0, 5.0, 10.0], ["β = 1", "β = 5", "β = 10"], "12–14"),
-            ),
-            Spec("fig15_gait_transition", "cpg", "Figure 15", fig_gait_transition),
-            Spec("fig16_transition_delta10", "cpg", "Figure 16", fig_transition_zoom, (10.0, 16)),
-            Spec("fig17_transition_delta2", "cpg", "Figure 17", fig_transition_zoom, (2.0, 17)),
-            Spec("fig18_offset_normalisation", "cpg", "Figure 18", fig_offset_normalisation),
-            Spec("fig24_start_offsets", "cpg", "Figure 24", fig_start_offsets),
-        ]
+    for entry in sorted(REGISTRY, key=lambda f: order[f.section]):  # stable: registration order within
+        if entry.section == "cpg" and not cpg:
+            continue
+        missing = [rel for rel in entry.needs if not (res.root / rel).is_file()]
+        if isinstance(entry, Variants):
+            if missing:
+                skipped.append(f"{entry.draw.__name__}: no {', '.join(missing)}")
+                continue
+            for id_, thesis, args, reason in entry.expand(res):
+                if reason is None:
+                    specs.append(Figure(id_, entry.section, thesis, entry.draw, args))
+                else:
+                    skipped.append(f"{id_}: {reason}")
+            continue
+        reason = f"no {', '.join(missing)}" if missing else (entry.check(res) if entry.check else None)
+        (skipped.append(f"{entry.id}: {reason}") if reason else specs.append(entry))
     return specs, skipped
 
 
@@ -1532,9 +1576,9 @@ def draw_all(res: Results, out: str | Path, cpg: bool = True, verbose: bool = Tr
     manifest = []
     for spec in specs:
         t0 = time.perf_counter()
-        drawn = spec.draw(res, *spec.args, **spec.kwargs)
+        drawn = spec.draw(res, *spec.args)
         try:
-            png, svg = io.save_figure(drawn.fig, out / spec.id)
+            png, svg = atomic.save_figure(drawn.fig, out / spec.id)
         finally:
             plt.close(drawn.fig)
         manifest.append(
@@ -1552,7 +1596,7 @@ def draw_all(res: Results, out: str | Path, cpg: bool = True, verbose: bool = Tr
             print(f"  {spec.id:28s} {time.perf_counter() - t0:5.1f} s  {drawn.title}")
     for line in skipped:
         print(f"  skipped {line}")
-    io.write_json(manifest, out / Path(L.MANIFEST).name)
+    atomic.write_json(manifest, out / Path(L.MANIFEST).name)
     return manifest
 
 

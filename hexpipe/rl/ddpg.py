@@ -1,0 +1,284 @@
+"""The TorchRL pieces of DDPG (SPEC §5): the loss with the thesis's critic input, optimizers, soft target updates,
+the replay buffer, Ornstein-Uhlenbeck exploration and the minibatch reader."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hexpipe.rl.hyperparameters import Hyperparameters
+
+DEAD_WEIGHT = 1e-6  # a unit is dead when every incoming weight has |w| below this (episodes.dead_*)
+
+
+# --------------------------------------------------------------------------------------------------
+# the TorchRL pieces
+
+
+def _lazy_torch():
+    import torch  # noqa: F401  (imported lazily: `hexpipe --help` must stay fast)
+
+    return torch
+
+
+def build_loss(obs_dim: int, act_dim: int, hp: Hyperparameters, init_seed: int):
+    """Actor, critic, their targets and the loss, with weights drawn from ``init_seed`` only."""
+    torch = _lazy_torch()
+    from hexpipe.rl.agent import Actor, Critic
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(init_seed)
+        actor, critic = Actor(obs_dim, act_dim), Critic(obs_dim, act_dim)
+    loss = ThesisDDPGLoss(actor, critic, gamma=hp.gamma, preact_penalty=hp.actor_preact_penalty, precision=hp.precision)
+    return loss
+
+
+def _make_loss_class():
+    torch = _lazy_torch()
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+    from torchrl.objectives import DDPGLoss
+
+    class _ThesisDDPGLoss(DDPGLoss):
+        """TorchRL's DDPGLoss with the thesis's networks, computed in one pass.
+
+        Same losses as :class:`torchrl.objectives.DDPGLoss` (``super().forward`` gives the reference,
+        tested equal): critic ``mean((Q(s,a) - y)^2)`` with ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))``
+        and actor ``-mean(Q(s, mu(s)))`` through a detached copy of the critic. Two savings: the critic's
+        observation branch (which does not depend on the action) is evaluated once and shared by both
+        losses, and the hidden layers' matmuls can run under bfloat16 autocast (output layers stay
+        float32). Adds the optional pre-tanh penalty
+        ``preact_penalty * mean(mu_pre(s)^2)`` to the actor loss (SPEC §5's prototype evidence).
+        """
+
+        def __init__(self, actor, critic, *, gamma: float, preact_penalty: float = 0.0, precision: str = "float32"):
+            super().__init__(
+                TensorDictModule(actor, in_keys=["observation"], out_keys=["action"]),
+                TensorDictModule(critic, in_keys=["observation", "action"], out_keys=["state_action_value"]),
+                delay_actor=True,
+                delay_value=True,
+            )
+            self.make_value_estimator(gamma=gamma)
+            self.gamma = float(gamma)
+            self.preact_penalty = float(preact_penalty)
+            self.autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None
+
+        @property
+        def actor(self):
+            return self.actor_network.module
+
+        @property
+        def critic(self):
+            return self.value_network.module
+
+        def forward(self, tensordict):  # noqa: D102
+            nxt = tensordict.get("next")
+            return self.losses(
+                tensordict.get("observation"),
+                tensordict.get("action"),
+                nxt.get("reward"),
+                nxt.get("observation"),
+                nxt.get("terminated"),
+            )
+
+        def losses(self, obs, act, reward, next_obs, terminated):
+            """The losses from a minibatch's tensors (what ``forward`` reads from a TensorDict)."""
+            reward = reward.reshape(-1)
+            not_term = (~terminated).reshape(-1).to(reward.dtype)
+            actor, critic = self.actor, self.critic
+            amp = self.autocast_dtype is not None
+
+            def q_head(features, a):  # output layer in float32 (Q needs more than bf16's 3 digits)
+                h = torch.relu(features + critic.act_fc(a))
+                with torch.autocast("cpu", enabled=False):
+                    return critic.out(h.float()).reshape(-1)
+
+            def pre_tanh(o):  # likewise the actor's output layer
+                h = torch.relu(actor.fc2(torch.relu(actor.fc1(o))))
+                with torch.autocast("cpu", enabled=False):
+                    return actor.out(h.float())
+
+            with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16, enabled=amp):
+                with torch.no_grad():
+                    with self.target_actor_network_params.to_module(self.actor_network):
+                        next_act = torch.tanh(pre_tanh(next_obs))
+                    with self.target_value_network_params.to_module(self.value_network):
+                        next_q = q_head(critic.obs_features(next_obs), next_act)
+                    target = reward + self.gamma * not_term * next_q
+                # the online networks' parameters *are* actor_network_params / value_network_params
+                features = critic.obs_features(obs)
+                q = q_head(features, act)
+                preact = pre_tanh(obs)
+                with self._cached_detached_value_params.to_module(self.value_network):
+                    q_pi = q_head(features.detach(), torch.tanh(preact))
+            loss_value = (q - target).pow(2).mean()
+            loss_actor = -q_pi.mean()
+            if self.preact_penalty:
+                loss_actor = loss_actor + self.preact_penalty * preact.pow(2).mean()
+            return TensorDict(
+                {
+                    "loss_actor": loss_actor,
+                    "loss_value": loss_value,
+                    "pred_value": q.detach().mean(),
+                    "target_value": target.mean(),
+                },
+                batch_size=[],
+            )
+
+        def reference_forward(self, tensordict):
+            """TorchRL's own DDPGLoss.forward (no penalty, float32) — for tests and comparison."""
+            return DDPGLoss.forward(self, tensordict)
+
+    return _ThesisDDPGLoss
+
+
+_LOSS_CLASS = None
+
+
+def ThesisDDPGLoss(*args, **kwargs):  # noqa: N802  (a class factory; torch is imported lazily)
+    """See ``_ThesisDDPGLoss`` in :func:`_make_loss_class`."""
+    global _LOSS_CLASS
+    if _LOSS_CLASS is None:
+        _LOSS_CLASS = _make_loss_class()
+    return _LOSS_CLASS(*args, **kwargs)
+
+
+def make_optimizers(loss, hp: Hyperparameters):
+    """Adam for actor and critic; L2 on weights only (MATLAB's BiasL2Factor is 0); fused kernels."""
+    torch = _lazy_torch()
+    a_lr, a_l2, c_lr, c_l2 = hp.rate_values()
+
+    def groups(params, l2):
+        named = list(params.items(True, True))
+        return [
+            {"params": [p for k, p in named if k[-1] == "weight"], "weight_decay": l2},
+            {"params": [p for k, p in named if k[-1] != "weight"], "weight_decay": 0.0},
+        ]
+
+    adam = torch.optim.AdamW if hp.weight_decay == "decoupled" else torch.optim.Adam
+    actor_opt = adam(groups(loss.actor_network_params, a_l2), lr=a_lr, fused=True)
+    critic_opt = adam(groups(loss.value_network_params, c_l2), lr=c_lr, fused=True)
+    return actor_opt, critic_opt
+
+
+def dead_unit_shares(loss) -> dict[str, float]:
+    """Per hidden layer of actor and critic: the share of units whose incoming weights all have
+    |w| < :data:`DEAD_WEIGHT` (a unit that has collapsed to zero and, under ReLU, no longer learns)."""
+    torch = _lazy_torch()
+    out = {}
+    with torch.no_grad():
+        for net, module in (("actor", loss.actor), ("critic", loss.critic)):
+            for name in ("fc1", "fc2", "act_fc"):
+                layer = getattr(module, name, None)
+                if layer is not None:
+                    dead = (layer.weight.abs() < DEAD_WEIGHT).all(dim=1)
+                    out[f"dead_{net}_{name}"] = float(dead.float().mean())
+    return out
+
+
+def make_target_updater(loss, tau: float):
+    """TorchRL's SoftUpdate, stepped with one fused ``lerp`` over all target tensors."""
+    torch = _lazy_torch()
+    from torchrl.objectives import SoftUpdate
+
+    class _FusedSoftUpdate(SoftUpdate):
+        def step(self) -> None:
+            if not hasattr(self, "_pairs"):
+                src, dst = [], []
+                for key, source in self._sources.items():
+                    target = self._targets.get(f"target_{key}")
+                    for leaf in source.keys(True, True):
+                        src.append(source.get(leaf).data)
+                        dst.append(target.get(leaf).data)
+                self._pairs = (dst, src)
+            torch._foreach_lerp_(self._pairs[0], self._pairs[1], 1.0 - self.eps)
+
+    return _FusedSoftUpdate(loss, tau=tau)
+
+
+def clip_per_parameter_(params: list, max_norm: float) -> None:
+    """Scale each gradient tensor to L2 norm <= max_norm (MATLAB's GradientThresholdMethod "l2norm")."""
+    torch = _lazy_torch()
+    grads = [p.grad for p in params if p.grad is not None]
+    norms = torch.stack(torch._foreach_norm(grads))
+    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    torch._foreach_mul_(grads, list(scale.unbind()))
+
+
+def make_replay_buffer(hp: Hyperparameters, seed: int):
+    torch = _lazy_torch()
+    from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
+
+    gen = torch.Generator().manual_seed(seed)
+    return ReplayBuffer(
+        storage=LazyTensorStorage(hp.buffer_size), sampler=RandomSampler(), batch_size=hp.minibatch, generator=gen
+    )
+
+
+class OUNoise:
+    """Ornstein-Uhlenbeck noise added to the actor's action, clipped to [-1, 1]; :meth:`reset` at each
+    episode start.
+
+    The same tensor operations, in the same order and on torch's global generator, as TorchRL's
+    ``OrnsteinUhlenbeckProcessModule`` (:func:`make_exploration`) with ``eps`` 1 and no sigma annealing —
+    tests/test_train.py checks the two bit for bit — without its per-step TensorDict traffic (~0.2–0.4 ms
+    per control step, measured in docs/benchmarks.md)::
+
+        n ← n + θ (0 − n) dt + σ √dt ε,   ε ~ N(0, I);   action = clip(μ(s) + n, −1, 1)
+    """
+
+    def __init__(self, act_dim: int, hp: Hyperparameters):
+        torch = _lazy_torch()
+        self.theta, self.dt = float(hp.ou_theta), hp.ou_time_step()
+        self.sigma = torch.full((act_dim,), float(hp.ou_sigma))  # TorchRL's current_sigma(), a float32 tensor
+        self.sqrt_dt = np.sqrt(self.dt)
+        self.eps = torch.tensor(1.0)
+        self.noise = torch.zeros(act_dim)
+
+    def reset(self) -> None:
+        self.noise = self.noise.new_zeros(self.noise.shape)
+
+    def __call__(self, mu):
+        torch = _lazy_torch()
+        prev = self.noise + 0.0
+        noise = prev + self.theta * (0.0 - prev) * self.dt + self.sigma * self.sqrt_dt * torch.randn_like(prev)
+        self.noise = noise - 0.0
+        return (mu + self.eps * noise).clamp(-1.0, 1.0)
+
+
+def minibatch_reader(rb, batch_size: int):
+    """A function returning one minibatch of ``rb`` as tensors in ``ThesisDDPGLoss.losses``' order
+    (observation, action, reward, next observation, terminated): the indices come from the buffer's own
+    sampler and generator, the rows straight from its storage tensors — what ``rb.sample()`` returns
+    (tested), without its TensorDict indexing."""
+    columns = []  # the storage's tensors, fixed once the lazy storage exists (at the first sample)
+
+    def sample() -> list:
+        if not columns:
+            st = rb.storage._storage
+            columns.extend(
+                st.get(k)
+                for k in ("observation", "action", ("next", "reward"), ("next", "observation"), ("next", "terminated"))
+            )
+        index, _ = rb._sampler.sample(rb.storage, batch_size)
+        return [c[index] for c in columns]
+
+    return sample
+
+
+def make_exploration(act_dim: int, hp: Hyperparameters):
+    """TorchRL's OU module, as :class:`OUNoise` computes it: OU noise added to the actor's action, clipped
+    to [-1, 1]; state reset where ``is_init`` is set (the reference for OUNoise, and steering baselines)."""
+    torch = _lazy_torch()
+    from torchrl.data import Bounded
+    from torchrl.modules import OrnsteinUhlenbeckProcessModule
+
+    spec = Bounded(low=-torch.ones(act_dim), high=torch.ones(act_dim), shape=(act_dim,))
+    return OrnsteinUhlenbeckProcessModule(
+        spec=spec,
+        eps_init=1.0,
+        eps_end=1.0,
+        annealing_num_steps=1,
+        theta=hp.ou_theta,
+        sigma=hp.ou_sigma,
+        dt=hp.ou_time_step(),
+    )

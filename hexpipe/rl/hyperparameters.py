@@ -1,0 +1,240 @@
+"""The hyperparameters of one training cell (SPEC §5): one dataclass, its mapping from the config, its checks
+and its fingerprint."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from hexpipe import ENV_ID, seeding
+
+#: Version of what the env and the trainer make of a given configuration. Bump it whenever a code change
+#: alters what a cell would produce: it is part of every cell's fingerprint and of train_cell's Snakemake
+#: params, so cells trained by older code are retrained rather than mixed in. History:
+#: 1 = up to commit 376d912; 2 = the reward in [48]'s form (SPEC §4), E and h from the body's underside,
+#: flush-to-zero of subnormal floats, dead-unit diagnostics.
+BEHAVIOUR_VERSION = 2
+RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
+    "reference48": (1e-4, 1e-5, 1e-3, 2e-4),
+    "thesis_text": (1e-3, 2e-4, 1e-4, 1e-5),
+}
+
+
+@dataclass
+class Hyperparameters:
+    """Everything that determines a cell's training; presets fill the budget fields, ``ddpg:`` the rest."""
+
+    # --- identity of the cell
+    env_id: str = ENV_ID
+    """gymnasium environment id; any env with a Box action space works (the hexapod gets ``observations``)"""
+    observations: str = "ABCDEFG"
+    """observation-set letters in order ("" = none); only passed to the hexapod env"""
+    replicant: int = 0
+    """replicant number within the observation set (enters the seed)"""
+    base_seed: int = 1234
+    """study-wide base seed; the cell seed is ``seeding.cell_seed(base_seed, observations, replicant)``"""
+    preset: str = "custom"
+    """name of the budget preset (recorded only)"""
+    common_starts: bool = True
+    """episode k of replicant r starts from the same offset in every observation set (seeding.start_seed)"""
+    # --- budget (presets)
+    episodes: int = 60
+    """number of training episodes"""
+    episode_seconds: float = 5.0
+    """episode length in simulated seconds (steps = seconds / env dt)"""
+    control_dt: float = 0.025
+    """control sample time Ts of the hexapod env in seconds: the agent acts (and learns) once per Ts"""
+    tilt_scale: float = 1.0
+    """gain on the vector part (x, y, z) of the body-tilt quaternion observation C, then saturated at ±1
+    (1 = the raw unit quaternion)"""
+    # --- reward (config reward:, SPEC §4; hexapod env only)
+    reward_form: str = "thesis"
+    """thesis ([48]'s form: k = Ts / reward_reference_dt) or ts_weighted (k = Ts, hexpipe before version 2)"""
+    reward_weights: list = field(default_factory=lambda: [50.0, 5.0, 50.0, 50.0, 1000.0])
+    """C1..C5 of eq. 12 (Table 7): forward speed, tilt, offset, height, constant"""
+    reward_reference_dt: float = 0.025
+    """Ts in seconds at which the thesis form's k is 1 (the thesis's Ts)"""
+    h_ref: float | None = None
+    """reference height of the body's underside in m; None = the nominal gait's mean (env default)"""
+    reward_horizon: float | None = None
+    """T_f of the constant term C5 * Ts / T_f in seconds; None = the episode length"""
+    window: int = 15
+    """running-average window in episodes; final average reward = mean return of the last ``window``"""
+    minibatch: int = 64
+    """transitions per gradient step"""
+    warmup_steps: int = 1000
+    """environment steps collected (with the noisy actor) before the first gradient step"""
+    update_every: int = 1
+    """one update every this many environment steps (1 = one per step, the thesis)"""
+    updates_per_step: int = 1
+    """gradient steps (each with its own minibatch and soft update) per update (1 = the thesis)"""
+    checkpoint_every: int = 10
+    """episodes between checkpoints"""
+    # --- algorithm (config ddpg:, identical for every preset)
+    rates: str = "reference48"
+    """learning-rate/L2 set: reference48 (actor 1e-4/1e-5, critic 1e-3/2e-4) or thesis_text (swapped)"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 1e-3
+    """target-network smoothing factor (Polyak)"""
+    buffer_size: int = 1_000_000
+    """replay-buffer capacity in transitions"""
+    ou_theta: float = 0.15
+    """Ornstein-Uhlenbeck mean-attraction constant"""
+    ou_sigma: float = 0.1
+    """Ornstein-Uhlenbeck noise scale (standard deviation per sqrt(second))"""
+    ou_dt: float | None = None
+    """Ornstein-Uhlenbeck time step in seconds; None = the control sample time Ts (as MATLAB's noise uses)"""
+    grad_clip: float = 1.0
+    """gradient threshold: each parameter tensor's gradient is scaled to L2 norm <= this (MATLAB's l2norm)"""
+    actor_preact_penalty: float = 0.0
+    """weight of mean(pre-tanh actor output ** 2) added to the actor loss (0 = plain DDPG)"""
+    reward_scale: float = 1.0
+    """rewards are multiplied by this before they are stored (the critic learns Q in these units; returns
+    are reported unscaled; the optimal policy does not change)"""
+    critic_only_updates: int = 0
+    """gradient steps that train the critic alone before the actor starts learning (0 = from the first)"""
+    weight_decay: str = "coupled"
+    """how the L2 factors act: coupled (L2 * w added to the gradient before Adam, as MATLAB's
+    L2RegularizationFactor) or decoupled (AdamW: w shrinks by lr * L2 * w per step, outside Adam)"""
+    precision: str = "float32"
+    """matmul precision of the update: float32, or bfloat16 (CPU autocast; weights and Adam stay float32)"""
+    threads: int = 1
+    """torch intra-op threads (bit-identity holds for a fixed thread count)"""
+
+    def rate_values(self) -> tuple[float, float, float, float]:
+        return RATES[self.rates]
+
+    def ou_time_step(self) -> float:
+        """The OU noise's time step in s: ``ou_dt``, else the control step Ts."""
+        return float(self.ou_dt if self.ou_dt is not None else self.control_dt)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """Everything that decides what this cell trains, and nothing else.
+
+        A checkpoint resumes only under an equal fingerprint, and the workflow passes it as train_cell's
+        params, so changing any of it retrains exactly the cells it changes. The thread count is left out
+        (it changes only the last bits), and so is ``tilt_scale`` for a hexapod cell without C (it
+        scales an observation that cell does not have). ``behaviour`` is :data:`BEHAVIOUR_VERSION`.
+        """
+        d = dataclasses.asdict(self)
+        d.pop("threads")
+        if self.env_id.startswith("hexpipe/") and "C" not in self.observations:
+            d.pop("tilt_scale")
+        d["reward_weights"] = [float(c) for c in d["reward_weights"]]
+        d["behaviour"] = BEHAVIOUR_VERSION
+        return d
+
+    def env_reward_kwargs(self) -> dict[str, Any]:
+        """The reward arguments of the hexapod env (None = the env's default)."""
+        kw: dict[str, Any] = {
+            "reward_form": self.reward_form,
+            "reward_weights": tuple(self.reward_weights),
+            "reward_reference_dt": self.reward_reference_dt,
+            "reward_horizon": self.reward_horizon,
+        }
+        if self.h_ref is not None:
+            kw["h_ref"] = self.h_ref
+        return kw
+
+
+# --------------------------------------------------------------------------------------------------
+# configuration -> hyperparameters
+
+
+def hyperparameters_from_config(
+    cfg: dict[str, Any],
+    *,
+    observations: str,
+    replicant: int,
+    preset_name: str | None = None,
+    env_id: str = ENV_ID,
+    threads: int | None = None,
+) -> Hyperparameters:
+    """Build the hyperparameters of one cell from a loaded config (``hexpipe.config.load_config``)."""
+    from hexpipe.config import preset as get_preset
+
+    letters = "".join(cfg["design"]["factors"])
+    obs = seeding.canonical_observations(observations, letters)
+    if int(replicant) < 0:
+        raise ValueError(f"replicant must be >= 0, got {replicant}")
+    budget = get_preset(cfg, preset_name)
+    ddpg = dict(cfg.get("ddpg", {}))
+    fields_ = {f.name for f in dataclasses.fields(Hyperparameters)}
+    unknown = set(ddpg) - fields_
+    if unknown:
+        raise ValueError(f"config ddpg: unknown key(s) {sorted(unknown)}")
+    budget_keys = {k: v for k, v in budget.items() if k in fields_ and k not in ("preset",)}
+    reward = dict(cfg.get("reward", {}))
+    unknown = set(reward) - set(REWARD_KEYS)
+    if unknown:
+        raise ValueError(f"config reward: unknown key(s) {sorted(unknown)}; known: {sorted(REWARD_KEYS)}")
+    reward_fields = {REWARD_KEYS[k]: (list(map(float, v)) if k == "weights" else v) for k, v in reward.items()}
+    hp = Hyperparameters(
+        env_id=env_id,
+        observations=obs,
+        replicant=int(replicant),
+        base_seed=int(cfg["base_seed"]),
+        common_starts=bool(cfg.get("common_starts", Hyperparameters.common_starts)),
+        tilt_scale=float(cfg.get("tilt_scale", Hyperparameters.tilt_scale)),
+        preset=budget["name"],
+        **budget_keys,
+        **ddpg,
+        **reward_fields,
+    )
+    if threads is not None:
+        hp.threads = int(threads)
+    check_hyperparameters(hp)
+    return hp
+
+
+#: config ``reward:`` key -> Hyperparameters field
+REWARD_KEYS = {
+    "form": "reward_form",
+    "weights": "reward_weights",
+    "reference_dt": "reward_reference_dt",
+    "h_ref": "h_ref",
+    "horizon": "reward_horizon",
+}
+
+
+def training_params(
+    cfg: dict[str, Any], observations: str, replicant: int, preset_name: str | None = None
+) -> dict[str, Any]:
+    """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
+    return hyperparameters_from_config(
+        cfg, observations=observations, replicant=replicant, preset_name=preset_name
+    ).fingerprint()
+
+
+def check_hyperparameters(hp: Hyperparameters) -> None:
+    if hp.rates not in RATES:
+        raise ValueError(f"ddpg.rates must be one of {sorted(RATES)}, got {hp.rates!r}")
+    if hp.precision not in ("float32", "bfloat16"):
+        raise ValueError(f"ddpg.precision must be float32 or bfloat16, got {hp.precision!r}")
+    if hp.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {hp.threads}")
+    for name in (
+        "episodes",
+        "window",
+        "minibatch",
+        "update_every",
+        "updates_per_step",
+        "checkpoint_every",
+        "buffer_size",
+    ):
+        if getattr(hp, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(hp, name)}")
+    if not hp.reward_scale > 0:
+        raise ValueError(f"ddpg.reward_scale must be > 0, got {hp.reward_scale}")
+    if hp.critic_only_updates < 0:
+        raise ValueError(f"ddpg.critic_only_updates must be >= 0, got {hp.critic_only_updates}")
+    if hp.weight_decay not in ("coupled", "decoupled"):
+        raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
+    from hexpipe import REWARD_FORMS
+
+    if hp.reward_form not in REWARD_FORMS:
+        raise ValueError(f"reward.form must be one of {REWARD_FORMS}, got {hp.reward_form!r}")
+    if len(hp.reward_weights) != 5:
+        raise ValueError(f"reward.weights needs 5 values C1..C5, got {len(hp.reward_weights)}")

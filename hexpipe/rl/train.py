@@ -1,0 +1,552 @@
+"""Train one DDPG cell (observation set x replicant) — SPEC §5, issue 3.
+
+    hexpipe train --observations ABCD --replicant 3 --preset demo --out results/cells/ABCD/r3
+
+The loop (:func:`train_cell`) reads top to bottom: act (actor + Ornstein-Uhlenbeck noise), step the
+environment, store the transition (reward × ``reward_scale``) in a TorchRL replay buffer, update (both
+DDPG losses back-propagated before either optimizer steps; the critic alone for the first
+``critic_only_updates``), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
+a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``) and the replay buffer and
+its sampler. The per-step path avoids TensorDict traffic where it costs (issue 15): :class:`OUNoise`
+computes TorchRL's ``OrnsteinUhlenbeckProcessModule`` bit for bit, one transition TensorDict is refilled
+in place, and :func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (both
+tested against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
+resets and the per-step ``info`` reward terms stay simple. Subnormal floats are flushed to zero.
+
+A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each
+``reward_*`` term of the env's ``info`` summed, steps, terminated, running_average, wall_seconds,
+env_steps, and the diagnostics updates, critic_loss / actor_loss (means over the episode's updates, in
+reward-scale units) and
+actor_saturation (share of the deterministic actor's outputs beyond ±0.99), and per hidden layer the
+share of dead units, ``dead_actor_fc1`` ... ``dead_critic_act_fc`` (all incoming |w| < 1e-6, at the
+episode's end), and a profile of the episode's wall time: ``seconds_act`` (actor + noise), ``seconds_env``
+(env.step), ``seconds_store`` (reward terms, checks, buffer add), ``seconds_update`` (gradient steps and
+soft updates) and ``seconds_other`` (the rest: resets, diagnostics)), ``agent.pt`` (the final
+actor, see :mod:`hexpipe.rl.agent`) and, last, ``cell.json`` — a cell is complete exactly when
+``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
+directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
+there and ends bit-identical to an uninterrupted run on the same machine with the same thread count
+(``wall_seconds`` aside). The checkpoint is removed when the cell completes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexpipe import ENV_ID, seeding
+from hexpipe.provenance import git_commit, library_versions
+from hexpipe.rl.checkpoint import CHECKPOINT_FORMAT, Checkpointer, CheckpointError, checkpoint_dir
+from hexpipe.rl.ddpg import (
+    OUNoise,
+    _lazy_torch,
+    build_loss,
+    clip_per_parameter_,
+    dead_unit_shares,
+    make_optimizers,
+    make_replay_buffer,
+    make_target_updater,
+    minibatch_reader,
+)
+from hexpipe.rl.hyperparameters import (
+    BEHAVIOUR_VERSION,
+    Hyperparameters,
+    check_hyperparameters,
+    hyperparameters_from_config,
+)
+
+OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
+SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output (episodes.actor_saturation)
+
+
+# --------------------------------------------------------------------------------------------------
+# environment
+
+
+def make_env(hp: Hyperparameters, **kwargs):
+    """The cell's environment: the hexapod with its observation set, or any gymnasium env id."""
+    import gymnasium as gym
+
+    if hp.env_id.startswith("hexpipe/"):
+        import hexpipe.sim.env  # noqa: F401  (registers the hexapod)
+
+        env = gym.make(
+            hp.env_id,
+            observations=hp.observations,
+            episode_seconds=hp.episode_seconds,
+            control_dt=hp.control_dt,
+            tilt_scale=hp.tilt_scale,
+            **hp.env_reward_kwargs(),
+            **kwargs,
+        )
+    else:
+        probe = gym.make(hp.env_id)
+        dt = getattr(probe.unwrapped, "dt", None)
+        probe.close()
+        steps = max(1, round(hp.episode_seconds / dt)) if dt else None
+        env = gym.make(hp.env_id, max_episode_steps=steps, **kwargs) if steps else gym.make(hp.env_id, **kwargs)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(f"{hp.env_id}: DDPG needs a Box action space, got {env.action_space}")
+    return env
+
+
+def normalisation_version(env) -> Any:
+    u = env.unwrapped
+    for name in ("normalisation_version", "normalization_version", "observation_version"):
+        if hasattr(u, name):
+            return getattr(u, name)
+    mod = sys.modules.get(type(u).__module__)
+    for name in ("NORMALISATION_VERSION", "OBSERVATION_VERSION"):
+        if mod is not None and hasattr(mod, name):
+            return getattr(mod, name)
+    return None
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN or infinity in an observation, a reward or a loss."""
+
+
+# --------------------------------------------------------------------------------------------------
+# the training loop
+
+
+@dataclass
+class CellResult:
+    episodes: Any  # pandas.DataFrame
+    final_average_reward: float
+    steps: int
+    wall_seconds: float
+    resumed_from: int | None = None
+    info: dict = field(default_factory=dict)
+
+
+def _progress(
+    hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float, stream=None
+) -> None:
+    tag = f"[{seeding.dir_name(hp.observations)} r{hp.replicant}]"
+    eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}"
+    print(
+        f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "
+        f"return {ret:.1f}  avg({hp.window}) {avg:.1f}",
+        file=stream or sys.stdout,
+        flush=True,
+    )
+
+
+def train_cell(
+    hp: Hyperparameters,
+    out: str | Path,
+    *,
+    progress_seconds: float = 10.0,
+    stop_after_episodes: int | None = None,
+    quiet: bool = False,
+) -> CellResult | None:
+    """Train one cell into ``out`` (resuming from ``out.ckpt`` if present); see the module docstring.
+
+    ``stop_after_episodes`` (tests) returns ``None`` after that many episodes, checkpoint written and no
+    outputs, as if the process had been killed right after a checkpoint.
+    """
+    torch = _lazy_torch()
+    import pandas as pd
+    from tensordict import TensorDict
+
+    check_hyperparameters(hp)
+    out = Path(out)
+    torch.set_num_threads(hp.threads)
+    from hexpipe.rl.agent import flush_denormals
+
+    flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
+    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
+
+    env = make_env(hp)
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(np.prod(env.action_space.shape))
+    low = env.action_space.low.astype(np.float64)
+    high = env.action_space.high.astype(np.float64)
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ValueError(f"{hp.env_id}: action space must be bounded, got {env.action_space}")
+
+    loss = build_loss(obs_dim, act_dim, hp, seeding.stream_seed(seed, "init"))
+    actor_opt, critic_opt = make_optimizers(loss, hp)
+    target_updater = make_target_updater(loss, hp.tau)
+    actor_params = list(loss.actor_network_params.values(True, True))
+    critic_params = list(loss.value_network_params.values(True, True))
+    rb = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
+    exploration = OUNoise(act_dim, hp)
+    actor = loss.actor
+    # one transition, refilled in place each step and copied into the buffer by rb.add
+    transition = TensorDict(
+        {
+            "observation": torch.zeros(obs_dim),
+            "action": torch.zeros(act_dim),
+            "next": {
+                "observation": torch.zeros(obs_dim),
+                "reward": torch.zeros(1),
+                "terminated": torch.zeros(1, dtype=torch.bool),
+                "done": torch.zeros(1, dtype=torch.bool),
+            },
+        },
+        batch_size=[],
+    )
+    t_obs, t_action, t_next = transition["observation"], transition["action"], transition["next"]
+    t_next_obs, t_reward, t_term, t_done = (t_next[k] for k in ("observation", "reward", "terminated", "done"))
+    torch.manual_seed(seeding.stream_seed(seed, "noise"))
+    np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
+
+    ckpt = Checkpointer(checkpoint_dir(out))
+    rows: list[dict] = []
+    steps = 0
+    wall_before = 0.0
+    start_episode = 0
+    resumed_from = None
+    # resume from the newest readable checkpoint generation; an unreadable file is moved aside and the
+    # generation before it tried; with none left the cell restarts, saying so
+    state = None
+    for generation in ckpt.generations():
+        try:
+            candidate = ckpt.load(generation)
+        except CheckpointError as exc:
+            print(f"warning: {exc}", file=sys.stderr, flush=True)
+            continue
+        if candidate.get("format") != CHECKPOINT_FORMAT or candidate["fingerprint"] != hp.fingerprint():
+            raise ValueError(
+                f"checkpoint {ckpt.path} belongs to a different configuration (or format); "
+                f"remove it to start this cell afresh"
+            )
+        fresh = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
+        try:
+            ckpt.restore_buffer(fresh, candidate["stored"], hp.buffer_size)
+        except CheckpointError as exc:
+            print(f"warning: {exc}; trying an older checkpoint generation", file=sys.stderr, flush=True)
+            continue
+        state, rb = candidate, fresh
+        break
+    else:
+        if ckpt.path.exists() and any(ckpt.path.iterdir()):
+            print(
+                f"warning: no readable checkpoint in {ckpt.path}: training {out} from the start",
+                file=sys.stderr,
+                flush=True,
+            )
+            ckpt.committed = 0
+    if state is not None:
+        if state.get("threads") != hp.threads and not quiet:
+            print(
+                f"warning: checkpoint was written with {state.get('threads')} thread(s), resuming with "
+                f"{hp.threads}: the result may differ in the last bits",
+                file=sys.stderr,
+            )
+        with torch.no_grad():
+            for k, v in loss.state_dict().items():
+                v.copy_(state["loss"][k])
+        actor_opt.load_state_dict(state["actor_opt"])
+        critic_opt.load_state_dict(state["critic_opt"])
+        rb._rng.set_state(state["rng"]["replay"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np_rng.bit_generator.state = state["rng"]["numpy"]
+        rows = list(state["rows"])
+        steps = int(state["steps"])
+        wall_before = float(state["wall_seconds"])
+        start_episode = resumed_from = int(state["episode"])
+        if not quiet:
+            print(f"resuming {out} from checkpoint after episode {start_episode}", file=sys.stderr, flush=True)
+
+    def save_checkpoint(done_episodes: int, wall: float) -> None:
+        ckpt.save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "fingerprint": hp.fingerprint(),
+                "threads": hp.threads,
+                "episode": done_episodes,
+                "steps": steps,
+                "wall_seconds": wall,
+                "rows": rows,
+                "loss": loss.state_dict(),
+                "actor_opt": actor_opt.state_dict(),
+                "critic_opt": critic_opt.state_dict(),
+                "rng": {
+                    "torch": torch.get_rng_state(),
+                    "replay": rb._rng.get_state(),
+                    "numpy": np_rng.bit_generator.state,
+                },
+            },
+            rb,
+            steps,
+            hp.buffer_size,
+        )
+
+    sample = minibatch_reader(rb, hp.minibatch)
+
+    def update(ep: int, t: int, train_actor: bool) -> tuple[float, float]:
+        losses = loss.losses(*sample())
+        total = losses["loss_value"] + losses["loss_actor"] if train_actor else losses["loss_value"]
+        if not torch.isfinite(total):
+            raise NonFiniteError(
+                f"non-finite loss at episode {ep} step {t} (env step {steps}): critic "
+                f"{losses['loss_value'].item()}, actor {losses['loss_actor'].item()}"
+            )
+        actor_opt.zero_grad(set_to_none=True)
+        critic_opt.zero_grad(set_to_none=True)
+        total.backward()  # both losses back-propagated before either optimizer steps
+        clip_per_parameter_(critic_params, hp.grad_clip)
+        critic_opt.step()
+        if train_actor:
+            clip_per_parameter_(actor_params, hp.grad_clip)
+            actor_opt.step()
+        target_updater.step()
+        return losses["loss_value"].item(), losses["loss_actor"].item()
+
+    def check_finite(x, what: str, ep: int, t: int) -> None:
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError(f"non-finite {what} at episode {ep} step {t} (env step {steps})")
+
+    t_start = time.perf_counter()
+    steps_at_start = steps
+    updates_done = sum(int(r["updates"]) for r in rows)  # gradient steps so far (restored with the rows)
+    last_print = -math.inf
+    scale = (high - low) / 2.0
+    for ep in range(start_episode, hp.episodes):
+        if stop_after_episodes is not None and ep >= stop_after_episodes:
+            return None
+        obs, _ = env.reset(
+            seed=seeding.training_reset_seed(
+                hp.base_seed, hp.observations, hp.replicant, ep, common_starts=hp.common_starts
+            )
+        )
+        check_finite(obs, "observation", ep, 0)
+        terms: dict[str, float] = {}
+        ret, t, terminated = 0.0, 0, False
+        n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
+        clock = time.perf_counter
+        spent = dict.fromkeys(("act", "env", "store", "update"), 0.0)  # seconds per part of a step (profile)
+        episode_start = clock()
+        while True:
+            # act: deterministic actor, then OU noise (reset at each episode start)
+            c0 = clock()
+            obs_t = torch.tensor(np.asarray(obs, dtype=np.float32).reshape(-1))  # a copy: envs may reuse buffers
+            with torch.no_grad():
+                mu = actor(obs_t)
+                saturated += int((mu.abs() > SATURATED).sum())
+                if t == 0:
+                    exploration.reset()
+                action = exploration(mu)
+            # step
+            env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
+            c1 = clock()
+            next_obs, reward, terminated, truncated, info = env.step(env_action)
+            c2 = clock()
+            t += 1
+            steps += 1
+            check_finite(next_obs, "observation", ep, t)
+            check_finite(reward, "reward", ep, t)
+            ret += float(reward)
+            for k, v in info.items():
+                if k.startswith("reward_"):
+                    terms[k] = terms.get(k, 0.0) + float(v)
+            # store
+            t_obs.copy_(obs_t)
+            t_action.copy_(action)
+            t_next_obs.copy_(torch.from_numpy(np.asarray(next_obs, dtype=np.float32).reshape(-1)))
+            t_reward.fill_(float(reward) * hp.reward_scale)  # rounded to float32 as torch.tensor([...]) did
+            t_term.fill_(bool(terminated))
+            t_done.fill_(bool(terminated or truncated))
+            rb.add(transition)
+            c3 = clock()
+            # update + soft-update
+            if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
+                for _ in range(hp.updates_per_step):
+                    lc, la = update(ep, t, train_actor=updates_done >= hp.critic_only_updates)
+                    updates_done += 1
+                    n_updates, sum_critic, sum_actor = n_updates + 1, sum_critic + lc, sum_actor + la
+            c4 = clock()
+            spent["act"] += c1 - c0
+            spent["env"] += c2 - c1
+            spent["store"] += c3 - c2
+            spent["update"] += c4 - c3
+            obs = next_obs
+            if terminated or truncated:
+                break
+        rets = [r["return"] for r in rows] + [ret]
+        wall = wall_before + (time.perf_counter() - t_start)
+        rows.append(
+            {
+                "episode": ep,
+                "return": ret,
+                **terms,
+                "steps": t,
+                "terminated": bool(terminated),
+                "running_average": float(np.mean(rets[-hp.window :])),
+                "wall_seconds": wall,
+                "env_steps": steps,
+                "updates": n_updates,
+                "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
+                "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
+                "actor_saturation": saturated / (t * act_dim),
+                **{f"seconds_{k}": v for k, v in spent.items()},
+                "seconds_other": (clock() - episode_start) - sum(spent.values()),
+                **dead_unit_shares(loss),
+            }
+        )
+        now = time.perf_counter()
+        if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
+            last_print = now
+            rate = (steps - steps_at_start) / max(now - t_start, 1e-9)
+            eta = (hp.episodes - ep - 1) * (steps / (ep + 1)) / rate if rate > 0 else math.inf
+            _progress(hp, ep + 1, steps, rate, eta, ret, rows[-1]["running_average"])
+        if (ep + 1) % hp.checkpoint_every == 0 and ep + 1 < hp.episodes:
+            save_checkpoint(ep + 1, wall)
+    env.close()
+
+    wall = wall_before + (time.perf_counter() - t_start)
+    episodes = pd.DataFrame(rows)
+    episodes["terminated"] = episodes["terminated"].astype(bool)
+    final = float(episodes["return"].iloc[-hp.window :].mean())
+    result = CellResult(
+        episodes,
+        final,
+        steps,
+        wall,
+        resumed_from,
+        info={"obs_dim": obs_dim, "act_dim": act_dim, "seed": seed, "normalisation": normalisation_version(env)},
+    )
+    write_outputs(out, hp, result, loss.actor)
+    ckpt.remove()
+    return result
+
+
+def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> None:
+    """episodes.parquet, agent.pt, then cell.json (the completion marker), each atomically."""
+    import torch
+
+    from hexpipe.atomic import write_json, write_parquet
+    from hexpipe.rl.agent import save_actor
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cell.json").unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
+    write_parquet(result.episodes, out / "episodes.parquet")
+    save_actor(
+        actor,
+        out / "agent.pt",
+        observations=hp.observations,
+        env_id=hp.env_id,
+        normalisation=result.info["normalisation"],
+        replicant=hp.replicant,
+        seed=result.info["seed"],
+        control_dt=hp.control_dt,
+        tilt_scale=hp.tilt_scale,
+        episode_seconds=hp.episode_seconds,
+        reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
+        behaviour=BEHAVIOUR_VERSION,
+    )
+    write_json(
+        {
+            "observations": hp.observations,
+            "replicant": hp.replicant,
+            "seed": result.info["seed"],
+            "base_seed": hp.base_seed,
+            "preset": hp.preset,
+            "env_id": hp.env_id,
+            "final_average_reward": result.final_average_reward,
+            "window": hp.window,
+            "episodes": len(result.episodes),
+            "steps": result.steps,
+            "wall_seconds": result.wall_seconds,
+            "resumed_from_episode": result.resumed_from,
+            "threads": hp.threads,
+            "torch_threads": torch.get_num_threads(),
+            "obs_dim": result.info["obs_dim"],
+            "act_dim": result.info["act_dim"],
+            "normalisation": result.info["normalisation"],
+            "behaviour": BEHAVIOUR_VERSION,
+            "hyperparameters": dataclasses.asdict(hp),
+            "versions": library_versions(),
+            "git_commit": git_commit(),
+            "host": platform.node(),
+        },
+        out / "cell.json",
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--observations",
+        required=True,
+        help="observation-set letters in order, e.g. ABCD; 'none' (or '') for the empty set",
+    )
+    parser.add_argument("--replicant", type=int, required=True, help="replicant number (>= 0)")
+    parser.add_argument("--preset", default=None, help="budget preset (default: the config's `preset`)")
+    parser.add_argument("--out", required=True, help="cell directory to write")
+    parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: config, else 1)")
+    parser.add_argument("--env", default=ENV_ID, help=f"gymnasium env id (default {ENV_ID})")
+    parser.add_argument("--force", action="store_true", help="retrain even if --out holds a complete cell")
+
+
+def check_out_path(out: Path, force: bool) -> None:
+    """Refuse output paths that are files, sit under files, or already hold a complete cell."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"--out {out}: {parent} is not a directory")
+            if not os.access(parent, os.W_OK):
+                raise ValueError(f"--out {out}: {parent} is not writable")
+            break
+    if (out / "cell.json").exists() and not force:
+        raise ValueError(f"--out {out} already holds a complete cell (cell.json); pass --force to retrain it")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hexpipe.config import load_config
+
+    cfg = load_config(args.config)
+    threads = args.threads if args.threads is not None else cfg.get("threads", 1)
+    hp = hyperparameters_from_config(
+        cfg,
+        observations=args.observations,
+        replicant=args.replicant,
+        preset_name=args.preset,
+        env_id=args.env,
+        threads=threads,
+    )
+    out = Path(args.out)
+    check_out_path(out, args.force)
+    try:
+        result = train_cell(hp, out)
+    except NonFiniteError as exc:
+        print(
+            f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in {checkpoint_dir(out)})",
+            file=sys.stderr,
+        )
+        return 3
+    except CheckpointError as exc:
+        print(f"hexpipe train: error: {exc}", file=sys.stderr)
+        return 4
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                "final_average_reward": result.final_average_reward,
+                "steps": result.steps,
+                "wall_seconds": round(result.wall_seconds, 1),
+            }
+        ),
+        flush=True,
+    )
+    return 0

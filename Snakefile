@@ -1,4 +1,4 @@
-# hexpipe: the designed experiment end to end.  snakemake -j2 report  [--config preset=smoke|hour|demo|thesis]
+# hexpipe: the designed experiment end to end.  snakemake -j2 report  [--config preset=smoke|demo|thesis]
 # Thin on purpose: every rule calls a `hexpipe ...` subcommand; the logic lives in the hexpipe package.
 
 configfile: "config/design.yaml"

@@ -4,15 +4,11 @@
 preset: demo              # smoke | demo | thesis (override: snakemake --config preset=thesis)
 base_seed: 1234           # every random stream is derived from this (docs/decisions.md, "Seeds")
 threads: 1                # torch threads per training cell (hexpipe train --threads overrides)
-common_starts: true       # (adopted) replicant r of every set trains on the same start offsets (decisions.md)
-tilt_scale: 1.0           # gain on the body-tilt quaternion's x, y, z (C), saturated at ±1; 1 = raw (SPEC)
-
-reward:                   # thesis eq. 12, SPEC §4: r = k (C1 vx - C2 tilt^2 - C3 |dy| - C4 |h - h_ref|) + C5 Ts/T_f
-  form: thesis            # thesis ([48]'s form, k = Ts / reference_dt) | ts_weighted (k = Ts: hexpipe before behaviour 2)
-  weights: [50, 5, 50, 50, 1000]   # C1..C5 (Table 7)
-  reference_dt: 0.025     # Ts (s) at which k = 1: the thesis's; an episode's total then does not depend on Ts
-  h_ref: null             # m, height of the body's underside; null = the nominal gait's mean (0.1113)
-  horizon: null           # T_f (s) of the constant term; null = the episode length
+# The training keys this file does not name -- tilt_scale, common_starts, reward: and ddpg: -- take their
+# defaults from hexpipe/rl/hyperparameters.py, their one source (the adopted values and why: docs/decisions.md;
+# every key with its default: docs/config.md). Name here only what you change, for example
+#   reward: {weights: [50, 5, 50, 50, 1000], h_ref: 0.11}
+#   ddpg: {tau: 0.001, weight_decay: coupled}       # two of [48]'s plain values instead of the adopted ones
 
 design:
   factors:                # letter -> observation group (SPEC §4)
@@ -39,21 +35,6 @@ analysis:
   top_k: 3                # validation sets
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
-
-ddpg:                     # SPEC §5; identical for every preset
-  rates: reference48      # reference48 (actor 1e-4, critic 1e-3) | thesis_text (swapped)
-  gamma: 0.99
-  tau: 0.005              # (adopted) SPEC's 1e-3 saturated the actor at small budgets (docs/demo-results.md)
-  buffer_size: 1000000
-  ou_theta: 1.0           # (adopted) 1/s: noise correlation time 1 s ([48]: 0.15, i.e. 6.7 s = a whole episode)
-  ou_sigma: 0.25          # (adopted) stationary std sigma/sqrt(2 theta) = 0.18, as [48]'s 0.1/sqrt(0.3)
-  ou_dt: null             # OU time step (s); null = the control sample time Ts (MATLAB's noise uses the agent's Ts)
-  grad_clip: 1.0          # per parameter tensor, L2 norm (MATLAB's GradientThresholdMethod "l2norm")
-  actor_preact_penalty: 1.0   # (adopted) w * mean(pre-tanh^2) on the actor loss; 0 = plain DDPG
-  reward_scale: 0.01      # (adopted) the critic learns Q in units of 0.01 reward (Q ~ 5, not 500); returns unscaled
-  critic_only_updates: 0  # gradient steps on the critic alone before the actor starts (measured: no help)
-  weight_decay: decoupled # (adopted) AdamW-style L2; coupled (MATLAB's) kills critic units under reward_scale (decisions.md)
-  precision: float32      # float32 | bfloat16 (CPU autocast of the update's matmuls; docs/benchmarks.md)
 
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]

@@ -13,6 +13,7 @@ import sys
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "config": ("hexpipe.config", "print the effective configuration, or (--markdown) its reference"),
     "sim": ("hexpipe.sim.gait", "run the nominal CPG gait and write a trace + path figure"),
     "train": ("hexpipe.rl.train", "train one DDPG cell (observation set x replicant)"),
     "evaluate": ("hexpipe.rl.evaluate", "run a trained cell's actor on the test paths"),

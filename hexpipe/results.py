@@ -71,13 +71,20 @@ def set_dirname(observations: str) -> str:
     return observations or "none"
 
 
-#: a training cell's directory relative to R: ``obs`` = :func:`set_dirname` of the set, ``rep`` = replicant
-CELL = CELLS + "/{obs}/rep{rep}"
+#: a training cell's directory relative to the cells root ``R/cells`` (and, as :data:`CELL`, to R):
+#: ``obs`` = :func:`set_dirname` of the set, ``rep`` = replicant
+CELL_IN_CELLS = "{obs}/rep{rep}"
+CELL = CELLS + "/" + CELL_IN_CELLS
 
 
 def cell_dir(observations: str, replicant: int) -> str:
     """A training cell's directory, relative to R."""
     return CELL.format(obs=set_dirname(observations), rep=int(replicant))
+
+
+def cell_in(cells_root: str | Path, observations: str, replicant: int) -> Path:
+    """A training cell's directory under a cells root (``R/cells``, or any directory of cells)."""
+    return Path(cells_root) / CELL_IN_CELLS.format(obs=set_dirname(observations), rep=int(replicant))
 
 
 def analysis_table(name: str) -> str:

@@ -9,14 +9,15 @@ import pytest
 import torch
 
 from hexpipe.cli import main
-from hexpipe.doe.collect import cell_path, collect, observation_sets
+from hexpipe.doe.collect import collect, observation_sets
+from hexpipe.results import cell_in
 from hexpipe.rl import follow
 from hexpipe.rl.agent import Actor, save_actor
 from hexpipe.sim.env import observation_size
 
 
 def _fake_cell(root, obs, rep, reward, successes=None):
-    d = cell_path(root, obs, rep)
+    d = cell_in(root, obs, rep)
     d.mkdir(parents=True)
     (d / "cell.json").write_text(
         json.dumps({"final_average_reward": reward, "seed": 10 + rep, "steps": 100, "episodes": 4, "wall_seconds": 1.5})

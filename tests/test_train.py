@@ -665,3 +665,18 @@ def test_full_disk_during_a_checkpoint_says_so_and_keeps_the_last_good_one(tmp_p
     assert str(checkpoint_dir(tmp_path / "c")) in str(info.value)
     monkeypatch.undo()
     assert train_cell(hp, tmp_path / "c", quiet=True).resumed_from == 2  # the last good state was kept
+
+
+def test_network_widths_are_a_hyperparameter(tmp_path):
+    """ddpg.hidden sizes actor and critic, is recorded in agent.pt and enters the fingerprint."""
+    from hexpipe.rl.agent import load_actor
+
+    hp = tiny_hp(hidden=[24, 12], episodes=2)
+    loss = build_loss(3, 1, hp, init_seed=0)
+    assert loss.actor.fc1.out_features == 24 and loss.critic.fc2.out_features == 12
+    assert hp.fingerprint() != tiny_hp(episodes=2).fingerprint()
+    train_cell(hp, tmp_path / "c", quiet=True)
+    actor, meta = load_actor(tmp_path / "c" / "agent.pt")
+    assert meta["hidden"] == [24, 12] and actor.fc2.out_features == 12
+    with pytest.raises(ValueError, match="hidden"):
+        train_cell(tiny_hp(hidden=[24]), tmp_path / "bad", quiet=True)

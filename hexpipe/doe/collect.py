@@ -22,12 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from hexpipe import atomic
-from hexpipe.results import set_dirname as cell_dirname  # noqa: F401  (the layout's one definition)
-
-
-def cell_path(root: str | Path, observations: str, replicant: int) -> Path:
-    """A cell's directory under a cells root (``R/cells``)."""
-    return Path(root) / cell_dirname(observations) / f"rep{replicant}"
+from hexpipe.results import cell_in, set_dirname
 
 
 def observation_sets(design: str | Path | None, sets: str | None) -> list[str]:
@@ -54,10 +49,10 @@ def collect(root: str | Path, sets: list[str], replicants: int) -> tuple[pd.Data
     rows, curves, paths = [], [], []
     for obs in sets:
         for rep in range(replicants):
-            d = cell_path(root, obs, rep)
+            d = cell_in(root, obs, rep)
             meta_file = d / "cell.json"
             if not meta_file.is_file():
-                raise FileNotFoundError(f"cell {cell_dirname(obs)}/rep{rep} is not complete: {meta_file} missing")
+                raise FileNotFoundError(f"cell {set_dirname(obs)}/rep{rep} is not complete: {meta_file} missing")
             meta = json.loads(meta_file.read_text())
             row = {
                 "observations": obs,

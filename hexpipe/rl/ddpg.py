@@ -27,7 +27,8 @@ def build_loss(obs_dim: int, act_dim: int, hp: Hyperparameters, init_seed: int):
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(init_seed)
-        actor, critic = Actor(obs_dim, act_dim), Critic(obs_dim, act_dim)
+        hidden = tuple(int(n) for n in hp.hidden)
+        actor, critic = Actor(obs_dim, act_dim, hidden), Critic(obs_dim, act_dim, hidden)
     loss = ThesisDDPGLoss(actor, critic, gamma=hp.gamma, preact_penalty=hp.actor_preact_penalty, precision=hp.precision)
     return loss
 

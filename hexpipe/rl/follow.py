@@ -134,7 +134,7 @@ def goal_table(scenario: str, goals: list[dict], switches: list[tuple[float, flo
 
 def best_cell(cells_table: Path, root: Path) -> Path:
     """Directory of the cell with the highest final average reward in a cells table."""
-    from hexpipe.doe.collect import cell_path
+    from hexpipe.results import cell_in
 
     cells = pd.read_parquet(cells_table)
     if cells.empty:
@@ -142,7 +142,7 @@ def best_cell(cells_table: Path, root: Path) -> Path:
     best = cells.sort_values(["final_average_reward", "observations", "replicant"], ascending=[False, True, True]).iloc[
         0
     ]
-    return cell_path(root, best["observations"], int(best["replicant"]))
+    return cell_in(root, best["observations"], int(best["replicant"]))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -23,7 +23,13 @@ RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
 
 @dataclass
 class Hyperparameters:
-    """Everything that determines a cell's training; presets fill the budget fields, ``ddpg:`` the rest."""
+    """Everything that determines a cell's training; presets fill the budget fields, ``ddpg:`` the rest.
+
+    The defaults here are the one source of the study's values: the config's ``ddpg:`` and ``reward:``
+    blocks, ``tilt_scale`` and ``common_starts`` name only what a user changes, and
+    :func:`config_defaults` fills in the rest (so the effective config, cell.json and the report show every
+    value). Values marked (adopted) depart from [48] by measurement (docs/decisions.md);
+    :data:`REFERENCE48` holds [48]'s own."""
 
     # --- identity of the cell
     env_id: str = ENV_ID
@@ -76,28 +82,31 @@ class Hyperparameters:
     """learning-rate/L2 set: reference48 (actor 1e-4/1e-5, critic 1e-3/2e-4) or thesis_text (swapped)"""
     gamma: float = 0.99
     """discount factor"""
-    tau: float = 1e-3
-    """target-network smoothing factor (Polyak)"""
+    tau: float = 0.005
+    """target-network smoothing factor (Polyak); (adopted: [48] 1e-3 saturated the actor at small budgets)"""
     buffer_size: int = 1_000_000
     """replay-buffer capacity in transitions"""
-    ou_theta: float = 0.15
-    """Ornstein-Uhlenbeck mean-attraction constant"""
-    ou_sigma: float = 0.1
-    """Ornstein-Uhlenbeck noise scale (standard deviation per sqrt(second))"""
+    ou_theta: float = 1.0
+    """Ornstein-Uhlenbeck mean-attraction constant in 1/s (adopted: correlation time 1 s; [48] 0.15 = 6.7 s)"""
+    ou_sigma: float = 0.25
+    """Ornstein-Uhlenbeck noise scale per sqrt(s) (adopted: stationary std 0.18 as [48]'s 0.1/sqrt(0.3))"""
     ou_dt: float | None = None
     """Ornstein-Uhlenbeck time step in seconds; None = the control sample time Ts (as MATLAB's noise uses)"""
     grad_clip: float = 1.0
     """gradient threshold: each parameter tensor's gradient is scaled to L2 norm <= this (MATLAB's l2norm)"""
-    actor_preact_penalty: float = 0.0
-    """weight of mean(pre-tanh actor output ** 2) added to the actor loss (0 = plain DDPG)"""
-    reward_scale: float = 1.0
+    actor_preact_penalty: float = 1.0
+    """weight of mean(pre-tanh actor output ** 2) added to the actor loss (adopted; 0 = plain DDPG)"""
+    reward_scale: float = 0.01
     """rewards are multiplied by this before they are stored (the critic learns Q in these units; returns
-    are reported unscaled; the optimal policy does not change)"""
+    are reported unscaled; the optimal policy does not change; adopted: Q ~ 5, not 500)"""
     critic_only_updates: int = 0
     """gradient steps that train the critic alone before the actor starts learning (0 = from the first)"""
-    weight_decay: str = "coupled"
+    weight_decay: str = "decoupled"
     """how the L2 factors act: coupled (L2 * w added to the gradient before Adam, as MATLAB's
-    L2RegularizationFactor) or decoupled (AdamW: w shrinks by lr * L2 * w per step, outside Adam)"""
+    L2RegularizationFactor) or decoupled (AdamW: w shrinks by lr * L2 * w per step, outside Adam; adopted:
+    coupled kills critic units under reward_scale 0.01)"""
+    hidden: list = field(default_factory=lambda: [400, 300])
+    """widths of the two hidden layers of actor and critic (the critic's action branch has the second)"""
     precision: str = "float32"
     """matmul precision of the update: float32, or bfloat16 (CPU autocast; weights and Adam stay float32)"""
     threads: int = 1
@@ -123,6 +132,7 @@ class Hyperparameters:
         if self.env_id.startswith("hexpipe/") and "C" not in self.observations:
             d.pop("tilt_scale")
         d["reward_weights"] = [float(c) for c in d["reward_weights"]]
+        d["hidden"] = [int(n) for n in d["hidden"]]
         d["behaviour"] = BEHAVIOUR_VERSION
         return d
 
@@ -189,6 +199,46 @@ def hyperparameters_from_config(
     return hp
 
 
+#: [48]'s own values of the settings hexpipe adopts otherwise (docs/decisions.md, "levers")
+REFERENCE48 = {
+    "tau": 1e-3,
+    "ou_theta": 0.15,
+    "ou_sigma": 0.1,
+    "actor_preact_penalty": 0.0,
+    "reward_scale": 1.0,
+    "weight_decay": "coupled",
+}
+#: the config's ``ddpg:`` keys (each a Hyperparameters field)
+DDPG_KEYS = (
+    "rates",
+    "gamma",
+    "tau",
+    "buffer_size",
+    "ou_theta",
+    "ou_sigma",
+    "ou_dt",
+    "grad_clip",
+    "actor_preact_penalty",
+    "reward_scale",
+    "critic_only_updates",
+    "weight_decay",
+    "precision",
+    "hidden",
+)
+#: the config's top-level keys that are Hyperparameters fields
+TOP_KEYS = ("common_starts", "tilt_scale")
+
+
+def config_defaults() -> dict[str, Any]:
+    """The config's ``ddpg:``, ``reward:`` and top-level training keys with their default values (the
+    dataclass's): what :func:`hexpipe.config.load_config` fills in where a config is silent."""
+    hp = Hyperparameters()
+    out: dict[str, Any] = {k: getattr(hp, k) for k in TOP_KEYS}
+    out["ddpg"] = {k: getattr(hp, k) for k in DDPG_KEYS}
+    out["reward"] = {k: getattr(hp, f) for k, f in REWARD_KEYS.items()}
+    return out
+
+
 #: config ``reward:`` key -> Hyperparameters field
 REWARD_KEYS = {
     "form": "reward_form",
@@ -230,6 +280,8 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.reward_scale must be > 0, got {hp.reward_scale}")
     if hp.critic_only_updates < 0:
         raise ValueError(f"ddpg.critic_only_updates must be >= 0, got {hp.critic_only_updates}")
+    if len(hp.hidden) != 2 or min(int(n) for n in hp.hidden) < 1:
+        raise ValueError(f"ddpg.hidden needs two layer widths >= 1, got {hp.hidden}")
     if hp.weight_decay not in ("coupled", "decoupled"):
         raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
     from hexpipe import REWARD_FORMS

@@ -6,14 +6,14 @@ import yaml
 from snakemake.utils import validate
 
 from hexpipe import results as L
-from hexpipe.doe.collect import cell_dirname
-from hexpipe.config import preset as preset_budget, validate_config
+from hexpipe.config import fill_defaults, preset as preset_budget, validate_config
 from hexpipe.doe.design import design_from_config
 from hexpipe.atomic import write_text
-from hexpipe.rl.train import training_params
+from hexpipe.rl.hyperparameters import training_params
 
 validate(config, "../schemas/design.schema.yaml")  # a typo fails here, with the key named
 validate_config(config, source="config (with --config overrides)")
+fill_defaults(config)  # the training keys the config is silent on, from hexpipe/rl/hyperparameters.py
 
 PRESET = config["preset"]
 BUDGET = preset_budget(config)
@@ -36,11 +36,11 @@ if not os.path.exists(CFG) or open(CFG).read() != _cfg_text:
     write_text(_cfg_text, CFG)
 
 DESIGN = design_from_config(config["design"]).table()
-DESIGN_SETS = [cell_dirname(o) for o in DESIGN["observations"]]
+DESIGN_SETS = [L.set_dirname(o) for o in DESIGN["observations"]]
 
 
 def train_params(wildcards):
-    """The cell's fingerprint (hexpipe.rl.train.Hyperparameters.fingerprint): every setting that changes what
+    """The cell's fingerprint (hexpipe.rl.hyperparameters.Hyperparameters.fingerprint): every setting that changes what
     the cell trains, the behaviour version included, and nothing else. Changing one retrains exactly the
     cells it changes; changing an analysis setting retrains nothing."""
     obs = "" if wildcards.obs == "none" else wildcards.obs

@@ -4,7 +4,7 @@
 
 def validation_sets(wildcards=None):
     model = json.loads(open(checkpoints.analyze.get().output.model).read())
-    return [cell_dirname(o) for o in model["top_k"]]
+    return [L.set_dirname(o) for o in model["top_k"]]
 
 
 rule collect_validation:

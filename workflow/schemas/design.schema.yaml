@@ -1,82 +1,92 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: hexpipe study configuration (config/design.yaml)
+description: >-
+  hexpipe study configuration (config/design.yaml). Every key has a description; docs/config.md is generated
+  from this file and from the defaults in hexpipe/rl/hyperparameters.py (`hexpipe config --markdown`).
 type: object
 additionalProperties: false
-required: [preset, base_seed, design, analysis, ddpg, test_paths, presets]
+required: [preset, base_seed, design, analysis, test_paths, presets]
 properties:
-  preset: {type: string}
-  base_seed: {type: integer, minimum: 0}
-  threads: {type: integer, minimum: 1}
-  common_starts: {type: boolean}
-  tilt_scale: {type: number, exclusiveMinimum: 0}
+  preset: {type: string, description: "the budget preset to run (a key of presets); override with --config preset=NAME"}
+  base_seed: {type: integer, minimum: 0, description: "every random stream of every cell is derived from this (docs/decisions.md, Seeds)"}
+  threads: {type: integer, minimum: 1, description: "torch intra-op threads per training cell (hexpipe train --threads overrides)"}
+  common_starts: {type: boolean, description: "(adopted) episode k of replicant r starts from the same offset in every observation set"}
+  tilt_scale: {type: number, exclusiveMinimum: 0, description: "gain on the x, y, z of the body-tilt quaternion (C), then saturated at ±1; 1 = raw"}
   reward:
-    description: the reward of thesis eq. 12 (SPEC §4); every key changes what a cell trains
+    description: "the reward of thesis eq. 12 (SPEC §4): r = k (C1 vx − C2 tilt² − C3 |Δy| − C4 |h − h_ref|) + C5 Ts/T_f; every key changes what a cell trains"
     type: object
     additionalProperties: false
     properties:
       form: {enum: [thesis, ts_weighted], description: "thesis: [48]'s form, k = Ts / reference_dt; ts_weighted: k = Ts (hexpipe before behaviour version 2)"}
-      weights: {type: array, items: {type: number, minimum: 0}, minItems: 5, maxItems: 5, description: "C1..C5 (Table 7)"}
-      reference_dt: {type: number, exclusiveMinimum: 0, description: "Ts (s) at which k = 1 in the thesis form"}
-      h_ref: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "reference underside height (m); null = the nominal gait's mean"}
+      weights: {type: array, items: {type: number, minimum: 0}, minItems: 5, maxItems: 5, description: "C1..C5 (Table 7): forward speed, tilt, offset, height, constant"}
+      reference_dt: {type: number, exclusiveMinimum: 0, description: "Ts (s) at which k = 1 in the thesis form (the thesis's Ts)"}
+      h_ref: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "reference height of the body's underside (m); null = the nominal gait's mean (0.1113)"}
       horizon: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "T_f of the constant term (s); null = the episode length"}
   design:
+    description: "the fractional factorial over the observation groups (SPEC §6)"
     type: object
     additionalProperties: false
     required: [factors, generators]
     properties:
       factors:
+        description: "factor letter -> observation group (SPEC §4)"
         type: object
         minProperties: 2
         propertyNames: {pattern: "^[A-Z]$"}
         additionalProperties: {type: string}
       generators:
+        description: "generated factor -> word of base factors ({} = full factorial), or minitab = Minitab's default generators for runs"
         oneOf:
           - type: object
             propertyNames: {pattern: "^[A-Z]$"}
             additionalProperties: {type: string, pattern: "^[A-Z]+$"}
           - const: minitab
-      runs: {type: integer, minimum: 2}
-      model_order: {type: integer, minimum: 1, maximum: 7}
+      runs: {type: integer, minimum: 2, description: "number of runs; required with generators: minitab, checked against explicit generators"}
+      model_order: {type: integer, minimum: 1, maximum: 7, description: "highest interaction order considered for model terms"}
   analysis:
+    description: "the Minitab-equivalent analysis (SPEC §7, docs/analysis.md)"
     type: object
     additionalProperties: false
     properties:
-      trim_worst: {type: integer, minimum: 0}
-      trim_min_keep: {type: integer, minimum: 1}
-      transform: {enum: [exp, none]}
-      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}]}
-      scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
-      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      top_k: {type: integer, minimum: 1}
-      bootstrap_reps: {type: integer, minimum: 10}
-      iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      trim_worst: {type: integer, minimum: 0, description: "replicants dropped per run before the best-k stage (thesis: 3 of 10)"}
+      trim_min_keep: {type: integer, minimum: 1, description: "never keep fewer replicants per run than this"}
+      transform: {enum: [exp, none], description: "response transformation: exp = exp(Y/s) (eq. 23), none = untransformed"}
+      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}], description: "s of exp(Y/s), or search = maximise the full model's R²"}
+      scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: "log-grid search range of s"}
+      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "significance level of backward elimination"}
+      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the prediction intervals"}
+      top_k: {type: integer, minimum: 1, description: "number of predicted sets validated"}
+      bootstrap_reps: {type: integer, minimum: 10, description: "stratified bootstrap replicates of the IQM intervals"}
+      iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the IQM bootstrap intervals (rliable's default 0.95)"}
   ddpg:
+    description: "DDPG (SPEC §5), identical for every preset; a key left out takes its default from hexpipe/rl/hyperparameters.py"
     type: object
     additionalProperties: false
     properties:
-      rates: {enum: [reference48, thesis_text]}
-      gamma: {type: number, minimum: 0, maximum: 1}
-      tau: {type: number, exclusiveMinimum: 0, maximum: 1}
-      buffer_size: {type: integer, minimum: 1}
-      ou_theta: {type: number, minimum: 0}
-      ou_sigma: {type: number, minimum: 0}
-      ou_dt: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}]}
-      grad_clip: {type: number, exclusiveMinimum: 0}
-      actor_preact_penalty: {type: number, minimum: 0}
-      reward_scale: {type: number, exclusiveMinimum: 0}
-      critic_only_updates: {type: integer, minimum: 0}
-      weight_decay: {enum: [coupled, decoupled]}
-      precision: {enum: [float32, bfloat16]}
+      rates: {enum: [reference48, thesis_text], description: "learning rates and L2 factors: reference48 (actor 1e-4/1e-5, critic 1e-3/2e-4) or thesis_text (swapped)"}
+      gamma: {type: number, minimum: 0, maximum: 1, description: "discount factor"}
+      tau: {type: number, exclusiveMinimum: 0, maximum: 1, description: "target-network smoothing factor (Polyak)"}
+      buffer_size: {type: integer, minimum: 1, description: "replay-buffer capacity in transitions"}
+      ou_theta: {type: number, minimum: 0, description: "Ornstein-Uhlenbeck mean attraction (1/s)"}
+      ou_sigma: {type: number, minimum: 0, description: "Ornstein-Uhlenbeck noise scale (per sqrt(s))"}
+      ou_dt: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "Ornstein-Uhlenbeck time step (s); null = the control sample time Ts"}
+      grad_clip: {type: number, exclusiveMinimum: 0, description: "per-parameter-tensor gradient L2-norm threshold (MATLAB's l2norm)"}
+      actor_preact_penalty: {type: number, minimum: 0, description: "weight of mean(pre-tanh output²) added to the actor loss; 0 = plain DDPG"}
+      reward_scale: {type: number, exclusiveMinimum: 0, description: "rewards are multiplied by this before they are stored (the critic's units); returns are reported unscaled"}
+      critic_only_updates: {type: integer, minimum: 0, description: "gradient steps on the critic alone before the actor starts"}
+      weight_decay: {enum: [coupled, decoupled], description: "L2 added to the gradient before Adam (coupled, MATLAB's) or AdamW-style (decoupled)"}
+      precision: {enum: [float32, bfloat16], description: "matmul precision of the update (bfloat16: CPU autocast; weights and Adam stay float32)"}
+      hidden: {type: array, items: {type: integer, minimum: 1}, minItems: 2, maxItems: 2, description: "widths of the two hidden layers of actor and critic (SPEC: 400, 300)"}
   test_paths:
+    description: "the test paths every trained cell is run on (SPEC §7 item 8)"
     type: object
     additionalProperties: false
     properties:
-      offsets: {type: array, items: {type: number}, minItems: 1}
-      seconds: {type: number, exclusiveMinimum: 0}
-      success_x: {type: number}
-      success_band: {type: number, exclusiveMinimum: 0}
+      offsets: {type: array, items: {type: number}, minItems: 1, description: "start offsets from the goal line (m)"}
+      seconds: {type: number, exclusiveMinimum: 0, description: "length of a test path (s)"}
+      success_x: {type: number, description: "a path succeeds when the body reaches this x (m) ..."}
+      success_band: {type: number, exclusiveMinimum: 0, description: "... within this distance of the goal line (m)"}
   presets:
+    description: "named budgets; the DDPG algorithm never changes between presets"
     type: object
     minProperties: 1
     additionalProperties:
@@ -84,14 +94,14 @@ properties:
       additionalProperties: false
       required: [replicants, episodes, episode_seconds, window, minibatch, warmup_steps, update_every, checkpoint_every]
       properties:
-        replicants: {type: integer, minimum: 1}
-        episodes: {type: integer, minimum: 1}
-        episode_seconds: {type: number, exclusiveMinimum: 0}
-        window: {type: integer, minimum: 1}
-        minibatch: {type: integer, minimum: 1}
-        warmup_steps: {type: integer, minimum: 0}
-        update_every: {type: integer, minimum: 1}
-        updates_per_step: {type: integer, minimum: 1}
-        checkpoint_every: {type: integer, minimum: 1}
-        test_seconds: {type: number, exclusiveMinimum: 0}
-        control_dt: {type: number, exclusiveMinimum: 0}
+        replicants: {type: integer, minimum: 1, description: "replicants (training cells) per run"}
+        episodes: {type: integer, minimum: 1, description: "training episodes per cell"}
+        episode_seconds: {type: number, exclusiveMinimum: 0, description: "episode length (simulated s)"}
+        window: {type: integer, minimum: 1, description: "running-average window (episodes); the final average reward is the mean of the last window"}
+        minibatch: {type: integer, minimum: 1, description: "transitions per gradient step"}
+        warmup_steps: {type: integer, minimum: 0, description: "env steps collected before the first gradient step"}
+        update_every: {type: integer, minimum: 1, description: "one update every this many env steps"}
+        updates_per_step: {type: integer, minimum: 1, description: "gradient steps per update"}
+        checkpoint_every: {type: integer, minimum: 1, description: "episodes between checkpoints"}
+        test_seconds: {type: number, exclusiveMinimum: 0, description: "test-path length for this preset (default test_paths.seconds)"}
+        control_dt: {type: number, exclusiveMinimum: 0, description: "control sample time Ts (s) for this preset (default 0.025, the thesis's)"}

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hexpipe.observations import label
+
 CONFIG = "config.yaml"
 DESIGN = "design/design.parquet"
 ALIASES = "design/aliases.parquet"
@@ -67,8 +69,8 @@ def root(preset: str) -> str:
 
 
 def set_dirname(observations: str) -> str:
-    """An observation set as a directory name: its letters, or ``none`` for the empty set."""
-    return observations or "none"
+    """An observation set as a directory name: its label (:func:`hexpipe.observations.label`)."""
+    return label(observations)
 
 
 #: a training cell's directory relative to the cells root ``R/cells`` (and, as :data:`CELL`, to R):

@@ -36,43 +36,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from hexpipe.observations import parse
+
 STREAMS = {"init": 0, "noise": 1, "replay": 2, "env": 3, "numpy": 4}
 _MASK63 = (1 << 63) - 1
 
 
 def canonical_observations(observations: str, letters: str = "ABCDEFG") -> str:
-    """Validate an observation set and return it as letters ("" for the empty set).
-
-    Accepts "" or "none" (any case) for the empty set; otherwise distinct letters of ``letters`` in
-    letter order, e.g. "ABD". Raises ValueError with the rule on anything else.
-    """
-    s = (observations or "").strip()
-    if s.lower() == "none" or s == "":
-        return ""
-    bad = [c for c in s if c not in letters]
-    if bad:
-        raise ValueError(
-            f"observation set {observations!r}: unknown letter(s) {''.join(bad)!r}; use letters of "
-            f"{letters} in order (e.g. ABD), or 'none' for the empty set"
-        )
-    if len(set(s)) != len(s) or "".join(sorted(s, key=letters.index)) != s:
-        raise ValueError(
-            f"observation set {observations!r}: letters must be distinct and in order "
-            f"({''.join(sorted(set(s), key=letters.index))!r}), or 'none' for the empty set"
-        )
-    return s
+    """An observation set in its canonical spelling only ("ABD", "" or "none"): the seed of a cell and its
+    directory must not depend on how the set was typed (:func:`hexpipe.observations.parse`)."""
+    return parse(observations, letters, canonical_only=True)
 
 
 def observation_mask(observations: str) -> int:
     """Bit mask of a canonical observation set: A = 1, B = 2, C = 4, ... (empty set = 0)."""
     return sum(1 << (ord(c) - ord("A")) for c in observations)
-
-
-def dir_name(observations: str) -> str:
-    """The observation set as used in directory names and on the command line ("none" if empty)."""
-    from hexpipe.results import set_dirname
-
-    return set_dirname(observations)
 
 
 def _seed_from(ss: np.random.SeedSequence) -> int:

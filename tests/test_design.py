@@ -163,7 +163,7 @@ def test_canonical_observations():
     assert canonical_observations("A,C+B", FACTORS) == "ABC"
     assert canonical_observations(None, FACTORS) == ""
     assert canonical_observations("none", FACTORS) == ""
-    with pytest.raises(DesignError, match="unknown factor"):
+    with pytest.raises(DesignError, match="unknown letter"):
         canonical_observations("AZ", FACTORS)
     with pytest.raises(DesignError, match="repeated"):
         canonical_observations("AA", FACTORS)

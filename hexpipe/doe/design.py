@@ -31,6 +31,8 @@ from typing import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from hexpipe.observations import parse
+
 #: Name of the constant term in model-term lists and coefficient tables (thesis Table 18 labels it "1").
 CONSTANT = "1"
 #: Name of the identity word in alias chains (Minitab prints "I").
@@ -327,19 +329,10 @@ def observation_string(levels: Iterable[int], factors: Iterable[str]) -> str:
 
 def canonical_observations(value, factors: Iterable[str]) -> str:
     """Normalise an observation set (``"gf"``, ``"F,G"``, ``None``, ``"none"``) to ``"FG"`` / ``""``."""
-    factors = list(factors)
-    if value is None or (isinstance(value, float) and np.isnan(value)):
-        return ""
-    text = str(value).strip()
-    if text.lower() in ("", "none", "-", "(none)"):
-        return ""
-    letters = [c for c in text.upper() if c not in " ,+*_-"]
-    unknown = sorted({c for c in letters if c not in factors})
-    if unknown:
-        raise DesignError(f"observation set {value!r}: unknown factor(s) {''.join(unknown)}")
-    if len(set(letters)) != len(letters):
-        raise DesignError(f"observation set {value!r}: a factor is repeated")
-    return "".join(f for f in factors if f in letters)
+    try:
+        return parse(value, "".join(factors))
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
 
 
 def levels_from_observations(observations: Iterable[str], factors: Iterable[str]) -> pd.DataFrame:

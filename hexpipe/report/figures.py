@@ -40,6 +40,7 @@ import pandas as pd  # noqa: E402
 
 from hexpipe import atomic  # noqa: E402
 from hexpipe import results as L  # noqa: E402
+from hexpipe.observations import label  # noqa: E402
 
 #: Report sections, in the order the report shows them.
 SECTIONS = {
@@ -157,7 +158,7 @@ class Results:
         return None if self.model.get("transform") == "none" or s is None else float(s)
 
     def label(self, obs: str) -> str:
-        return obs or "none"
+        return label(obs)
 
     def run_label(self, obs: str) -> str:
         run = self.run_of.get(obs)

@@ -31,6 +31,7 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.observations import label
 from hexpipe.provenance import git_commit
 
 CSS = """
@@ -138,7 +139,7 @@ def table(
 
 
 def obs_label(o: Any) -> str:
-    return esc(o) if isinstance(o, str) and o else "none"
+    return esc(label(o)) if isinstance(o, str) else "none"
 
 
 def pm(v: Any) -> str:
@@ -313,7 +314,7 @@ class Report:
         d = r.design.copy()
         for f in r.factors:
             d[f] = d[f].map(pm)
-        d["observations"] = [o or "none" for o in d["observations"]]
+        d["observations"] = [label(o) for o in d["observations"]]
         names = ", ".join(f"{f} = {esc(n)}" for f, n in r.factor_names.items())
         text = (
             f"<p>{esc(r.design_obj.describe())}. Factors: {names}. Runs are in Minitab's standard order; '+' "
@@ -348,7 +349,7 @@ class Report:
         full = "".join(r.factors)
         ref = s.loc[s["observations"] == full, "mean"]
         bold = (s["mean"] > ref.iloc[0]).tolist() if len(ref) else [False] * len(s)
-        s["observations"] = [o or "none" for o in s["observations"]]
+        s["observations"] = [label(o) for o in s["observations"]]
         su = r.successes()
         cols = {
             "run": "run",
@@ -582,7 +583,7 @@ class Report:
             tk = tk.copy()
             for f in r.factors:
                 tk[f] = tk[f].map(pm)
-            tk["observations"] = [o or "none" for o in tk["observations"]]
+            tk["observations"] = [label(o) for o in tk["observations"]]
             cols = {
                 "solution": "solution",
                 **{f: f for f in r.factors},
@@ -629,7 +630,7 @@ class Report:
             from hexpipe.doe.validation import summary_lines
 
             v = v.copy()
-            v["observations"] = [o or "none" for o in v["observations"]]
+            v["observations"] = [label(o) for o in v["observations"]]
             cols = {
                 "rank": "rank",
                 "label": "label",
@@ -673,7 +674,7 @@ class Report:
                 f"of {len(tp.get('offsets', []))} start offsets; a path succeeds when it reaches x > "
                 f"{tp.get('success_x', 4):g} m within |y| ≤ {tp.get('success_band', 0.25):g} m (thesis Table 24).</p>"
             )
-            su["observations"] = [o or "none" for o in su["observations"]]
+            su["observations"] = [label(o) for o in su["observations"]]
             body.append(
                 table(
                     su,
@@ -700,7 +701,7 @@ class Report:
             return
         iqm = iqm.copy()
         conf = float(iqm["confidence"].iloc[0]) if "confidence" in iqm else 0.95
-        iqm["observations"] = [o or "none" for o in iqm["observations"]]
+        iqm["observations"] = [label(o) for o in iqm["observations"]]
         body = [
             "<p>Beyond the thesis: with few replicants per run, Agarwal et al. (2021) recommend the interquartile "
             "mean (IQM) with stratified-bootstrap confidence intervals over the mean or a one-sided trim. The IQM "
@@ -828,7 +829,7 @@ class Report:
         body.append(self.wall_times())
         if "seed" in r.cells:
             c = r.cells[["observations", "replicant", "seed"]].copy()
-            c["observations"] = [o or "none" for o in c["observations"]]
+            c["observations"] = [label(o) for o in c["observations"]]
             c["seed"] = c["seed"].astype(str)
             body.append(
                 "<details><summary>Cell seeds</summary>" + table(c, text_cols=["observations", "seed"]) + "</details>"

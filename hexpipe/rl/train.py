@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from hexpipe import ENV_ID, seeding
+from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
 from hexpipe.rl.checkpoint import CHECKPOINT_FORMAT, Checkpointer, CheckpointError, checkpoint_dir
 from hexpipe.rl.ddpg import (
@@ -134,7 +135,7 @@ class CellResult:
 def _progress(
     hp: Hyperparameters, ep: int, steps: int, rate: float, eta: float, ret: float, avg: float, stream=None
 ) -> None:
-    tag = f"[{seeding.dir_name(hp.observations)} r{hp.replicant}]"
+    tag = f"[{label(hp.observations)} r{hp.replicant}]"
     eta_s = "--" if not math.isfinite(eta) else f"{int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}"
     print(
         f"{tag} episode {ep}/{hp.episodes}  steps {steps}  {rate:.0f} steps/s  ETA {eta_s}  "

@@ -98,6 +98,7 @@ import numpy as np
 
 from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
 from hexpipe import REWARD_FORMS as REWARD_FORMS
+from hexpipe.observations import parse
 from hexpipe.sim import cpg
 from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
 
@@ -141,18 +142,8 @@ REWARD_REFERENCE_DT = 0.025
 
 
 def parse_observations(observations: str | None) -> str:
-    """Validate an observation-set string ("", "none" or letters A–G) and return it in letter order."""
-    if observations is None or observations.lower() == "none":
-        return ""
-    if not isinstance(observations, str):
-        raise ValueError(f"observations must be a string of letters A-G, got {observations!r}")
-    unknown = sorted({c for c in observations if c not in FACTOR_GROUPS})
-    if unknown:
-        raise ValueError(f"unknown observation letter(s) {''.join(unknown)!r} in {observations!r}; use A-G")
-    repeated = sorted({c for c in observations if observations.count(c) > 1})
-    if repeated:
-        raise ValueError(f"repeated observation letter(s) {''.join(repeated)!r} in {observations!r}")
-    return "".join(sorted(observations))
+    """An observation-set string ("", "none" or letters A–G in any order) in letter order."""
+    return parse(observations, "".join(FACTOR_GROUPS))
 
 
 def observation_size(observations: str) -> int:

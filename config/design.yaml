@@ -24,6 +24,17 @@ design:
   # runs: 32              # optional; required with generators: minitab, checked against explicit ones
   model_order: 3          # highest interaction order considered for model terms
 
+costs:                    # (adopted) what each observation group's sensors cost (issue 18; docs/decisions.md)
+  unit: USD               # order-of-magnitude part prices for a Fire Ant-size hexapod (18 hobby servos, ~2 kg)
+  groups:
+    A: 900                # 18 joint torque sensors, miniature strain-gauge class, ~$50 each
+    B: 40                 # body linear velocity: an optical-flow + range module (IMU integration drifts)
+    C: 25                 # body tilt: a 9-axis IMU with on-chip attitude fusion
+    D: 10                 # body angular velocity: a 3-axis MEMS gyro
+    E: 15                 # body height: a time-of-flight range sensor
+    F: 12                 # ground contact: 6 micro switches, ~$2 each
+    G: 900                # ground contact forces: 6 three-axis force sensors, ~$150 each
+
 analysis:
   trim_worst: 3           # replicants dropped per run ("best 7" of 10)
   trim_min_keep: 2        # ...but never fewer than this many kept (small presets keep replication)

@@ -60,6 +60,8 @@ _ANALYSIS_TABLES = (
     "iqm_factors",
     "iqm_predictions",
     "residuals",
+    "costs",
+    "iqm_costs",
 )
 
 

@@ -191,3 +191,32 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
     for rel, s in (("analyze.tsv", 3.5), ("train/ABCD_rep0.tsv", 61.0), ("train/none_rep0.tsv", 59.0)):
         atomic.write_text(header + f"{s}\t0:01:01\t300\t900\t250\t260\t0\t1\t95\t{s}\n", root / "benchmarks" / rel)
     return root
+
+
+# -- the thesis's study design and models, shared by the analysis and cost tests ------------------------
+from hexpipe.doe.analysis import term_column  # noqa: E402
+from hexpipe.doe.design import Design as _Design  # noqa: E402
+
+STUDY_TABLE = _Design.create(list("ABCDEFG"), {"F": "ABCD", "G": "ABDE"}).table()
+# Thesis eq. 26 (= eq. 25): the reduced model on Y' = exp(Y/7500), spelled as the thesis prints it.
+EQ26 = {
+    "Constant": 0.82132, "A": 0.01430, "B": 0.08893, "C": 0.18580, "D": 0.00557, "E": 0.01102,
+    "F": -0.02781, "G": -0.00955, "A*C": -0.00642, "A*E": 0.03372, "B*C": -0.04969, "C*E": -0.00715,
+    "A*C*E": -0.03979,
+}  # fmt: skip
+
+
+def cells_from(y: np.ndarray) -> pd.DataFrame:
+    """A cell table from a (32 runs x replicants) array of rewards, runs in standard order."""
+    n_rep = y.shape[1]
+    return pd.DataFrame(
+        {
+            "observations": np.repeat(STUDY_TABLE["observations"].to_numpy(), n_rep),
+            "replicant": np.tile(np.arange(1, n_rep + 1), len(STUDY_TABLE)),
+            "final_average_reward": y.ravel(),
+        }
+    )
+
+
+def run_means(model: dict[str, float]) -> np.ndarray:
+    return sum(c * term_column(STUDY_TABLE, t) for t, c in model.items())

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import statsmodels.api as sm
+from synthetic import EQ26, cells_from, run_means  # noqa: E402, I001
 
 from hexpipe.cli import main
 from hexpipe.config import load_config
@@ -33,28 +34,6 @@ TABLE_17 = [
     -4704, -5369, -2226, -1265, -2002, -1692, -7664, -5956, -6855, -1957,
 ]  # fmt: skip
 RUN_32 = -1776.19
-# Thesis eq. 26 (= eq. 25): the reduced model on Y' = exp(Y/7500), spelled as the thesis prints it.
-EQ26 = {
-    "Constant": 0.82132, "A": 0.01430, "B": 0.08893, "C": 0.18580, "D": 0.00557, "E": 0.01102,
-    "F": -0.02781, "G": -0.00955, "A*C": -0.00642, "A*E": 0.03372, "B*C": -0.04969, "C*E": -0.00715,
-    "A*C*E": -0.03979,
-}  # fmt: skip
-
-
-def cells_from(y: np.ndarray) -> pd.DataFrame:
-    """A cell table from a (32 runs x replicants) array of rewards, runs in standard order."""
-    n_rep = y.shape[1]
-    return pd.DataFrame(
-        {
-            "observations": np.repeat(TABLE["observations"].to_numpy(), n_rep),
-            "replicant": np.tile(np.arange(1, n_rep + 1), len(TABLE)),
-            "final_average_reward": y.ravel(),
-        }
-    )
-
-
-def run_means(model: dict[str, float]) -> np.ndarray:
-    return sum(c * an.term_column(TABLE, t) for t, c in model.items())
 
 
 @pytest.fixture(scope="module")

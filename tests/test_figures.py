@@ -64,6 +64,7 @@ EXPECTED = {
     "fig47_success_area",
     "fig48_reward_vs_success",
     "iqm_vs_trimmed_mean",
+    "costs_pareto",
     "fig49_follow_alternating",
     "fig50_follow_sweep",
 }

@@ -145,6 +145,13 @@ def test_report_content_comes_from_the_data(report):
     assert f"{c_on:,.1f}".replace("-", "−") in text
     assert "Largest main effect: <b>C</b>" in text
     assert re.search(r"Run 32 with all 7 groups \(ABCDEFG\) averages", text)
+    # the cost section (issue 18) states model.json's answer and the front
+    cost = text[text.index('id="cost"') :]
+    cost = cost[: cost.index("</section>")]
+    m = model["costs"]["model"]
+    assert f"the cheapest set not significantly below it is <b>{m['cheapest_as_good'] or 'none'}</b>" in cost
+    front = pd.read_parquet(root / "analysis/costs.parquet").query("pareto")
+    assert all(f">{o or 'none'}<" in cost for o in front["observations"])
 
 
 def test_report_provenance(report):

@@ -54,6 +54,8 @@ import statsmodels.api as sm
 from scipy import optimize, stats
 
 from hexpipe.doe import robust
+from hexpipe.doe.costs import cost_table, costs_from_config
+from hexpipe.doe.costs import summary as cost_summary
 from hexpipe.doe.design import CONSTANT, Design, canonical_observations, design_from_config
 
 RESPONSE = "final_average_reward"
@@ -688,6 +690,9 @@ class AnalysisResult:
     iqm: pd.DataFrame
     iqm_factors: pd.DataFrame
     iqm_predictions: pd.DataFrame
+    costs: pd.DataFrame = field(default_factory=pd.DataFrame)
+    iqm_costs: pd.DataFrame = field(default_factory=pd.DataFrame)
+    cost_unit: str = ""
     stages: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
@@ -722,6 +727,8 @@ class AnalysisResult:
             "iqm_factors": self.iqm_factors,
             "iqm_predictions": self.iqm_predictions,
             "residuals": self.residuals,
+            "costs": self.costs,
+            "iqm_costs": self.iqm_costs,
         }
         out.update({f"terms_{stage}": t for stage, t in self.term_tables().items()})
         return out
@@ -753,6 +760,10 @@ class AnalysisResult:
             "stages": self.stages.to_dict(orient="records"),
             "top_k": self.top_k["observations"].tolist(),
             "top_k_reward": self.top_k["reward"].tolist(),
+            "costs": {
+                "model": cost_summary(self.costs, self.cost_unit),
+                "iqm": cost_summary(self.iqm_costs, self.cost_unit),
+            },
             "iqm": {
                 "terms": iqm_fit.terms,
                 "coefficients": iqm_fit.coefficients,
@@ -854,7 +865,18 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
         iqm_predictions=prediction_table(fits["iqm_reduced"], design, None, settings.confidence),
     )
     result.stages = stage_table(fits, scale, "/".join(str(n) for n in kept_n))
+    costs, result.cost_unit = costs_from_config(cfg, list(design.factors))
+    result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, a)
+    result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, a)
     return result
+
+
+def fit_cost_table(fit: Fit, predictions: pd.DataFrame, costs: Mapping[str, float], alpha: float) -> pd.DataFrame:
+    """Every set's prediction from ``fit`` against its cost, the Pareto front and the test against the
+    best set (:func:`hexpipe.doe.costs.cost_table`)."""
+    return cost_table(
+        predictions, lambda lv: model_matrix(lv, fit.terms).to_numpy(), fit.cov, fit.test_df, costs, alpha
+    )
 
 
 def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
@@ -953,7 +975,12 @@ def predict_from_coefficients(
         frame = intervals(X0, beta, cov, residual_std**2, q)
     else:
         frame = pd.DataFrame({"fit": X0 @ beta})
-    return rank_predictions(combos, frame, scale)
+    ranking = rank_predictions(combos, frame, scale)
+    # what a comparison of two predictions needs (hexpipe.doe.costs): the terms, Cov(b) and the t df
+    ranking.attrs.update(
+        factors=list(factors), terms=terms, cov=cov, test_df=None if df_resid is None else float(df_resid)
+    )
+    return ranking
 
 
 def _cov_matrix(cov_params: Mapping[str, Mapping[str, float]], terms: list[str], factors) -> np.ndarray:
@@ -1038,6 +1065,13 @@ def add_predict_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--factors", default=None, help="factor letters (default: from the JSON or its terms)")
     parser.add_argument("--confidence", type=float, default=None, help="interval level (default: JSON or 0.90)")
     parser.add_argument("--out", default=None, help="write the full ranking (.parquet, .csv or .json)")
+    parser.add_argument(
+        "--costs",
+        default=None,
+        help="YAML/JSON with a costs: block (unit, groups), e.g. config/design.yaml: add each set's cost, "
+        "the Pareto front and the cheapest set not significantly below the best",
+    )
+    parser.add_argument("--alpha", type=float, default=0.05, help="level of the test against the best (0.05)")
 
 
 def run_predict(args: argparse.Namespace) -> int:
@@ -1064,14 +1098,55 @@ def run_predict(args: argparse.Namespace) -> int:
     shown = ranking.head(args.top)
     cols = ["rank", "observations", "fit", "reward"] + [c for c in ("reward_ci_lower", "reward_ci_upper") if c in shown]
     print(shown[cols].assign(observations=shown.observations.replace("", "(none)")).to_string(index=False))
+    if args.costs:
+        ranking = _predict_costs(ranking, Path(args.costs), factors or ranking.attrs["factors"], args.alpha)
     if args.out:
         _write_table(ranking, Path(args.out))
     return 0
 
 
+def _predict_costs(ranking: pd.DataFrame, path: Path, factors: list[str], alpha: float) -> pd.DataFrame:
+    """``hexpipe predict --costs``: print the Pareto front and the cheapest set as good as the best."""
+    import yaml
+
+    if not path.is_file():
+        raise FileNotFoundError(f"costs file not found: {path}")
+    if not 0 < alpha < 1:
+        raise ValueError(f"--alpha must be in (0, 1), got {alpha}")
+    doc = yaml.safe_load(path.read_text()) or {}
+    block = doc.get("costs", doc) if isinstance(doc, dict) else None
+    if not isinstance(block, dict) or "groups" not in block:
+        raise ValueError(f"{path}: needs a costs: block with groups: {{letter: cost}} (and optionally unit:)")
+    costs, unit = costs_from_config({"costs": block}, list(factors))
+    cov = ranking.attrs.get("cov")
+    if cov is None:
+        raise ValueError("--costs needs the model's uncertainty: cov_params, or residual_std, df_resid and n_obs")
+    terms = ranking.attrs["terms"]
+    table = cost_table(
+        ranking, lambda lv: model_matrix(lv, terms).to_numpy(), cov, ranking.attrs["test_df"], costs, alpha
+    )
+    summ = cost_summary(table, unit)
+    front = table[table["pareto"]].sort_values("cost")
+    print(f"\nPareto front (cost in {unit or 'the given unit'}; no cheaper set predicts more):")
+    print(
+        front[["observations", "cost", "reward", "p_vs_best"]]
+        .assign(observations=front.observations.replace("", "(none)"))
+        .to_string(index=False)
+    )
+    print(
+        f"\nbest: {summ['best'] or '(none)'} (cost {summ['best_cost']:g}, reward {summ['best_reward']:.0f}); "
+        f"cheapest not significantly below it (one-sided, alpha {alpha:g}): {summ['cheapest_as_good'] or '(none)'} "
+        f"(cost {summ['cheapest_cost']:g}, reward {summ['cheapest_reward']:.0f}, p = {summ['cheapest_p']:.3f}); "
+        f"{summ['n_as_good']} of {len(table)} sets are not significantly below the best"
+    )
+    return table
+
+
 def _write_table(table: pd.DataFrame, path: Path) -> None:
     from hexpipe.atomic import write_json, write_parquet, write_text
 
+    table = table.copy()
+    table.attrs = {}  # predict_from_coefficients' model arrays are for this process, not the file
     suffix = path.suffix.lower()
     if suffix == ".parquet":
         write_parquet(table, path)

@@ -49,6 +49,7 @@ SECTIONS = {
     "analysis": "Regression analysis",
     "validation": "Predictions and validation",
     "robust": "Robust statistics (beyond the thesis)",
+    "cost": "Sensor cost (beyond the thesis)",
     "deployment": "Path following",
     "cpg": "Central pattern generator and environment",
 }
@@ -1430,6 +1431,76 @@ def fig_iqm(res: Results) -> Drawn:
         "stratified by run) next to the plain difference of means."
     )
     return Drawn(fig, "Interquartile mean vs trimmed mean per run, with bootstrap intervals", caption)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Sensor cost (issue 18)
+# ----------------------------------------------------------------------------------------------------
+
+
+def _cost_panel(ax, t: pd.DataFrame, title: str, unit: str) -> None:
+    from hexpipe.doe.costs import cheapest_as_good
+
+    has_ci = "reward_ci_lower" in t
+    good, bad = t[t["as_good"]], t[~t["as_good"]]
+    for d, colour, name in ((bad, GREY, "significantly below the best"), (good, BLUE, "not significantly below")):
+        yerr = [d["reward"] - d["reward_ci_lower"], d["reward_ci_upper"] - d["reward"]] if has_ci else None
+        ax.errorbar(d["cost"], d["reward"], yerr=yerr, fmt="o", ms=3, color=colour, alpha=0.6, lw=0.6, label=name)
+    front = t[t["pareto"]].sort_values("cost")
+    ax.step(front["cost"], front["reward"], where="post", color=RED, lw=1.2, label="Pareto front")
+    ax.plot(front["cost"], front["reward"], "s", color=RED, ms=4, mfc="none")
+    best, cheap = t.loc[t["fit"].idxmax()], cheapest_as_good(t)
+    for row, what in ((best, "best"), (cheap, "cheapest as good")):
+        ax.annotate(
+            f"{label(row['observations'])} ({what})",
+            (row["cost"], row["reward"]),
+            xytext=(6, -14 if what == "best" else 8),
+            textcoords="offset points",
+            fontsize=8,
+            arrowprops={"arrowstyle": "-", "lw": 0.6},
+        )
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_xlabel(f"sensor cost ({unit})")
+    ax.set_ylabel("predicted final average reward")
+    ax.set_title(title, fontsize=10)
+
+
+@figure("costs_pareto", "cost", "beyond the thesis", needs=(L.analysis_table("costs"), L.analysis_table("iqm_costs")))
+def fig_costs(res: Results) -> Drawn:
+    """Every set's predicted reward (with its interval) against its sensor cost; the Pareto front."""
+    t, ti = res.analysis("costs"), res.analysis("iqm_costs")
+    doc = res.model.get("costs", {})
+    unit = doc.get("model", {}).get("unit", "")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=False)
+    _cost_panel(axes[0], t, "final model (thesis pipeline)", unit)
+    _cost_panel(axes[1], ti, "IQM model (beyond the thesis)", unit)
+    axes[0].legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
+    m, q = doc.get("model", {}), doc.get("iqm", {})
+    alpha, conf = float(res.model.get("alpha", 0.05)), float(res.model.get("confidence", 0.9))
+    caption = (
+        f"All {len(t)} observation sets: predicted final average reward against the cost of their sensors "
+        f"(sum of the groups' costs in config costs:), with the model's {100 * conf:.0f} % "
+        "confidence interval. Red: the Pareto front (no set costs less and predicts more). Blue: sets the "
+        f"one-sided test at α = {alpha:g} does not show below the best set (contrast of the two predictions "
+        "with the model's covariance). "
+        + (
+            f"Final model: best {label(m['best'])} ({m['best_cost']:g} {unit}, {m['best_reward']:.0f}); cheapest "
+            f"as good {label(m['cheapest_as_good'])} ({m['cheapest_cost']:g} {unit}, {m['cheapest_reward']:.0f}, "
+            f"p = {m['cheapest_p']:.3f}). "
+            if m
+            else ""
+        )
+        + (
+            f"IQM model: best {label(q['best'])}, cheapest as good {label(q['cheapest_as_good'])} "
+            f"({q['cheapest_cost']:g} {unit})."
+            if q
+            else ""
+        )
+    )
+    return Drawn(
+        fig, "Predicted reward against sensor cost: the Pareto front and the cheapest set as good as the best", caption
+    )
 
 
 # ----------------------------------------------------------------------------------------------------

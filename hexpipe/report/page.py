@@ -193,6 +193,7 @@ class Report:
         self.sec_analysis()
         self.sec_validation()
         self.sec_robust()
+        self.sec_cost()
         self.sec_deployment()
         self.sec_cpg()
         leftover = [m["id"] for m in self.manifest if m["id"] not in self.used]
@@ -731,6 +732,51 @@ class Report:
         )
         body.append(self.rest_of("robust"))
         self.add("robust", "Robust statistics (beyond the thesis)", "\n".join(body))
+
+    def sec_cost(self) -> None:
+        r = self.res
+        t = r.analysis("costs")
+        doc = r.model.get("costs")
+        if t is None or not doc:
+            return
+        m, q = doc["model"], doc["iqm"]
+        unit = m.get("unit", "")
+        body = [
+            "<p>Beyond the thesis (issue 18): the thesis's motivation is to avoid paying for sensors the robot does "
+            "not need. Each observation group has a cost (config <code>costs:</code>, in "
+            f"<b>{esc(unit)}</b>); a set costs the sum of its groups'. The question a designer asks is which "
+            "cheaper set is statistically as good as the best. The test: for each set, H0 “its mean response "
+            "is at least the best set's” against “it is below”, one-sided at "
+            f"α = {float(r.model.get('alpha', 0.05)):g}, on the contrast of the two predictions with the "
+            "model's covariance. Not rejecting H0 means the experiment cannot tell the set from the best; it is "
+            "not proof that they are equal.</p>",
+            f"<p>Final model: the best set is <b>{obs_label(m['best'])}</b> ({m['best_cost']:g} {esc(unit)}, "
+            f"predicted {m['best_reward']:.0f}); the cheapest set not significantly below it is "
+            f"<b>{obs_label(m['cheapest_as_good'])}</b> ({m['cheapest_cost']:g} {esc(unit)}, predicted "
+            f"{m['cheapest_reward']:.0f}, p = {m['cheapest_p']:.3f}); {m['n_as_good']} of {len(t)} sets are not "
+            f"significantly below the best. IQM model: best <b>{obs_label(q['best'])}</b>, cheapest as good "
+            f"<b>{obs_label(q['cheapest_as_good'])}</b> ({q['cheapest_cost']:g} {esc(unit)}).</p>",
+            self.figure("costs_pareto"),
+        ]
+        front = t[t["pareto"]].sort_values("cost").copy()
+        front["observations"] = [label(o) for o in front["observations"]]
+        body.append(
+            table(
+                front,
+                {
+                    "observations": "observations",
+                    "cost": f"cost ({unit})",
+                    "reward": "predicted reward",
+                    "p_vs_best": "p (below the best)",
+                    "as_good": "as good",
+                },
+                formats={"p_vs_best": lambda v: f"{v:.3g}", "cost": lambda v: f"{v:g}"},
+                text_cols=["observations", "as_good"],
+                caption="The Pareto front of the final model, cheapest first",
+            )
+        )
+        body.append(self.rest_of("cost"))
+        self.add("cost", "Sensor cost (beyond the thesis)", "\n".join(body))
 
     def sec_deployment(self) -> None:
         r = self.res

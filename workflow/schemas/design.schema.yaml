@@ -42,6 +42,18 @@ properties:
           - const: minitab
       runs: {type: integer, minimum: 2, description: "number of runs; required with generators: minitab, checked against explicit generators"}
       model_order: {type: integer, minimum: 1, maximum: 7, description: "highest interaction order considered for model terms"}
+  costs:
+    description: "what each observation group's sensors cost; the analysis ranks every set against its cost (issue 18)"
+    type: object
+    additionalProperties: false
+    required: [groups]
+    properties:
+      unit: {type: string, description: "the unit of the costs: money, mass or channel count"}
+      groups:
+        description: "factor letter -> cost of that observation group (a set costs the sum of its groups')"
+        type: object
+        propertyNames: {pattern: "^[A-Z]$"}
+        additionalProperties: {type: number, minimum: 0}
   analysis:
     description: "the Minitab-equivalent analysis (SPEC §7, docs/analysis.md)"
     type: object

@@ -514,6 +514,10 @@ def test_validation_ranks_solutions_among_runs(pipeline, tmp_path, capsys):
     row = table.set_index("observations").loc[top[0]]
     assert row["predicted"] == pytest.approx(result.top_k.loc[0, "reward"])
     assert row["within_ci"] == (row["predicted_lower"] <= row["best_mean"] <= row["predicted_upper"])
+    # issue 18: the run-mean PI contains the CI and decides within_pi
+    assert row["predicted_pi_lower"] < row["predicted_lower"] and row["predicted_upper"] < row["predicted_pi_upper"]
+    assert row["within_pi"] == (row["predicted_pi_lower"] <= row["best_mean"] <= row["predicted_pi_upper"])
+    assert any(line.endswith("below the run-mean PI") for line in va.summary_lines(table))
     assert va.summary_lines(table)[-1].startswith("model validated")
     # the workflow reuses a design run's cells for a top-k set that is a run: shown once, as the run
     run_set = TABLE["observations"][30]
@@ -565,3 +569,18 @@ def test_other_fractions_analyse(cfg, runs, n_terms):
     bc_chain = next(t for t in r.terms if "BC" in design.alias_chain(t))  # AE in the 16-run design
     assert bc_chain in r.final.terms and r.final.coefficients["C"] > 0
     assert r.predictions["design_run"].notna().sum() == runs
+
+
+def test_run_mean_prediction_interval(pipeline):
+    """Issue 18: PI of a new run's mean of m kept replicants = ŷ ± t·√(S²/m + SE_fit²), between the CI
+    of the mean and the PI of one new cell."""
+    from scipy import stats
+
+    _, result = pipeline
+    f, pred = result.final, result.predictions
+    m = min(result.kept.groupby("run").size())
+    q = stats.t.ppf(0.95, f.df_resid)
+    half = q * np.sqrt(f.sigma2 / m + pred["se_fit"] ** 2)
+    assert np.allclose(pred["pi_mean_upper"] - pred["fit"], half)
+    assert (pred["pi_mean_upper"] > pred["ci_upper"]).all() and (pred["pi_mean_upper"] < pred["pi_upper"]).all()
+    assert (pred["reward_pi_mean_lower"] < pred["reward_ci_lower"]).all()

@@ -366,10 +366,11 @@ class Fit:
             }
         )
 
-    def interval_frame(self, levels: pd.DataFrame, confidence: float) -> pd.DataFrame:
-        """Fit, SE of fit, confidence interval for the mean and prediction interval at ``levels``."""
+    def interval_frame(self, levels: pd.DataFrame, confidence: float, run_size: int | None = None) -> pd.DataFrame:
+        """Fit, SE of fit, confidence interval for the mean and prediction interval at ``levels``; with
+        ``run_size`` m also the prediction interval for the mean of a new run of m observations."""
         X0 = model_matrix(levels, self.terms).to_numpy()
-        return intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence))
+        return intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
 
 
 def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:
@@ -434,25 +435,32 @@ def fit_known_variance(
     return fit
 
 
-def intervals(X0: np.ndarray, beta: np.ndarray, cov: np.ndarray, sigma2: float, q: float) -> pd.DataFrame:
-    """ŷ₀ = x₀'b; SE_fit = √(x₀' Cov(b) x₀); CI = ŷ₀ ± q·SE_fit; PI = ŷ₀ ± q·√(σ² + SE_fit²).
+def intervals(
+    X0: np.ndarray, beta: np.ndarray, cov: np.ndarray, sigma2: float, q: float, run_size: int | None = None
+) -> pd.DataFrame:
+    """ŷ₀ = x₀'b; SE_fit = √(x₀' Cov(b) x₀); CI = ŷ₀ ± q·SE_fit; PI = ŷ₀ ± q·√(σ² + SE_fit²); with a
+    run size m, the prediction interval for the mean of m new observations, ŷ₀ ± q·√(σ²/m + SE_fit²).
 
     ``q`` is the (1 + confidence)/2 quantile of Student's t with the residual degrees of freedom (or
-    of the normal); σ² the variance of one new observation (S² for OLS).
+    of the normal); σ² the variance of one new observation (S² for OLS). The CI is for the model's mean
+    response at x₀ (Minitab's "CI", the thesis's Table 25 interval); a validation run's mean of m new
+    replicants also carries their own noise, which only the run-mean PI covers.
     """
     fit = X0 @ beta
     se = np.sqrt(np.einsum("ij,jk,ik->i", X0, cov, X0))
     half_pi = q * np.sqrt(sigma2 + se**2)
-    return pd.DataFrame(
-        {
-            "fit": fit,
-            "se_fit": se,
-            "ci_lower": fit - q * se,
-            "ci_upper": fit + q * se,
-            "pi_lower": fit - half_pi,
-            "pi_upper": fit + half_pi,
-        }
-    )
+    out = {
+        "fit": fit,
+        "se_fit": se,
+        "ci_lower": fit - q * se,
+        "ci_upper": fit + q * se,
+        "pi_lower": fit - half_pi,
+        "pi_upper": fit + half_pi,
+    }
+    if run_size is not None:
+        half = q * np.sqrt(sigma2 / int(run_size) + se**2)
+        out.update(pi_mean_lower=fit - half, pi_mean_upper=fit + half)
+    return pd.DataFrame(out)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -590,7 +598,7 @@ def all_combinations(design: Design) -> pd.DataFrame:
 def rank_predictions(levels: pd.DataFrame, frame: pd.DataFrame, scale: float | None) -> pd.DataFrame:
     """Attach back-transformed reward columns, sort by predicted reward (stable), number the ranks."""
     out = pd.concat([levels.reset_index(drop=True), frame.reset_index(drop=True)], axis=1)
-    for col in ("fit", "ci_lower", "ci_upper", "pi_lower", "pi_upper"):
+    for col in ("fit", "ci_lower", "ci_upper", "pi_lower", "pi_upper", "pi_mean_lower", "pi_mean_upper"):
         if col in out:
             name = "reward" if col == "fit" else f"reward_{col}"
             out[name] = back_transform(out[col], scale)
@@ -599,10 +607,13 @@ def rank_predictions(levels: pd.DataFrame, frame: pd.DataFrame, scale: float | N
     return out
 
 
-def prediction_table(fit: Fit, design: Design, scale: float | None, confidence: float) -> pd.DataFrame:
-    """Every combination's predicted response with CI and PI, back-transformed and ranked (Table 25)."""
+def prediction_table(
+    fit: Fit, design: Design, scale: float | None, confidence: float, run_size: int | None = None
+) -> pd.DataFrame:
+    """Every combination's predicted response with CI and PI (and, with ``run_size``, the PI of a new run's
+    mean of that many kept replicants), back-transformed and ranked (Table 25)."""
     combos = all_combinations(design)
-    frame = fit.interval_frame(combos, confidence)
+    frame = fit.interval_frame(combos, confidence, run_size)
     return rank_predictions(combos, frame, scale)
 
 
@@ -845,8 +856,10 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     fits["iqm_full"] = fit_iqm(terms, "iqm_full")
     fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")
 
-    predictions = prediction_table(fits["reduced"], design, scale, settings.confidence)
     kept_n = sorted(set(kept.groupby("run").size()))
+    # a validation run is scored as the mean of its kept replicants: the run-mean PI uses that many (the
+    # fewest kept in any run, so the interval errs wide)
+    predictions = prediction_table(fits["reduced"], design, scale, settings.confidence, run_size=kept_n[0])
     result = AnalysisResult(
         design=design,
         settings=settings,

@@ -16,7 +16,11 @@ writes one Parquet table, best first, with columns:
 - ``n``, ``n_best``, ``mean_all``, ``best_mean``, ``best_se`` (SE = SD/√n of the kept replicants);
 - ``predicted``, ``predicted_lower``, ``predicted_upper``: the final model's back-transformed
   prediction and confidence interval for that set (from ``predictions.parquet``);
-- ``within_ci``: whether ``best_mean`` lies in that interval.
+- ``within_ci``: whether ``best_mean`` lies in that interval;
+- ``predicted_pi_lower``, ``predicted_pi_upper``, ``within_pi``: the prediction interval for the mean of a
+  new run of kept replicants (issue 18), the interval a validation run's ``best_mean`` should fall in. The
+  CI above is Minitab's "CI" of the thesis's Table 25: it bounds the model's mean response only, so a
+  new run's mean falls outside it more often than its nominal level says.
 
 The printed summary states the thesis's success criterion: a predicted set scores at least as high as
 every design run (its ``rank`` is 1 among all rows).
@@ -113,10 +117,18 @@ def validation_table(
     table["within_ci"] = (table["best_mean"] >= table["predicted_lower"]) & (
         table["best_mean"] <= table["predicted_upper"]
     )
+    # the interval a new run's mean should fall in (issue 18): the CI is for the model's mean only
+    has_pi = "reward_pi_mean_lower" in pred
+    table["predicted_pi_lower"] = table["observations"].map(pred["reward_pi_mean_lower"]) if has_pi else np.nan
+    table["predicted_pi_upper"] = table["observations"].map(pred["reward_pi_mean_upper"]) if has_pi else np.nan
+    table["within_pi"] = (table["best_mean"] >= table["predicted_pi_lower"]) & (
+        table["best_mean"] <= table["predicted_pi_upper"]
+    )
     table = table.sort_values("best_mean", ascending=False, kind="stable").reset_index(drop=True)
     table.insert(0, "rank", np.arange(1, len(table) + 1))
     cols = ["rank", "label", "source", "run", "observations", "solution", "n", "n_best", "mean_all"]
     cols += ["best_mean", "best_se", "predicted", "predicted_lower", "predicted_upper", "within_ci"]
+    cols += ["predicted_pi_lower", "predicted_pi_upper", "within_pi"]
     return table[cols]
 
 
@@ -148,7 +160,18 @@ def summary_lines(table: pd.DataFrame) -> list[str]:
         lines.append(
             f"solution {row.solution} ({row.observations or '(none)'}, {row.source}): best-k mean "
             f"{row.best_mean:.1f}, rank {row.rank} of {len(table)}, predicted {row.predicted:.1f} "
-            f"[{row.predicted_lower:.1f}, {row.predicted_upper:.1f}]"
+            f"CI [{row.predicted_lower:.1f}, {row.predicted_upper:.1f}]"
+            + (
+                f", run-mean PI [{row.predicted_pi_lower:.1f}, {row.predicted_pi_upper:.1f}]"
+                if pd.notna(row.predicted_pi_lower)
+                else ""
+            )
+        )
+    if len(sol) and "within_pi" in sol:
+        below_ci = int((sol["best_mean"] < sol["predicted_lower"]).sum())
+        below_pi = int((sol["best_mean"] < sol["predicted_pi_lower"]).sum())
+        lines.append(
+            f"{below_ci} of {len(sol)} predicted sets below their CI of the mean, {below_pi} below the run-mean PI"
         )
     success = bool(len(sol)) and int(sol["rank"].min()) == 1
     lines.append(

@@ -647,6 +647,13 @@ class Report:
                 "predicted_upper": "CI high",
                 "within_ci": "within CI",
             }
+            if "within_pi" in v:
+                cols.update(predicted_pi_lower="run-mean PI low", predicted_pi_upper="PI high", within_pi="within PI")
+            body.append(
+                "<p>The model's CI (Minitab's \u201c90 % CI\u201d of the thesis's Table 25) bounds the mean "
+                "response the model predicts; a validation run's mean of new replicants carries their own noise "
+                "as well, which only the run-mean prediction interval (PI) covers.</p>"
+            )
             body.append(
                 "<p>Every design run and validation set ranked by the mean of its best replicants (thesis Table 26). "
                 "The thesis counts the model validated when a predicted set scores at least as high as every "

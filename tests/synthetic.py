@@ -132,10 +132,12 @@ def _kinematic_follow(goals: list[dict], scenario: str, seconds: float = 40.0, d
     return pd.DataFrame(rows), goal_table(scenario, goals, switches)
 
 
-def build_results(root: Path, transform: str = "exp", seed: int = 7) -> Path:
-    """Write a synthetic ``results/smoke``-like directory at ``root``; return it."""
+def build_results(root: Path, transform: str = "exp", seed: int = 7, fold: str | None = None) -> Path:
+    """Write a synthetic ``results/smoke``-like directory at ``root`` (``fold``: design.fold); return it."""
     root = Path(root)
     cfg = load_config()
+    if fold:
+        cfg["design"]["fold"] = fold
     cfg["preset"] = "smoke"
     cfg["analysis"] = dict(cfg["analysis"], trim_worst=1, trim_min_keep=2, bootstrap_reps=200, transform=transform)
     cfg["presets"]["smoke"].pop("test_seconds", None)  # full-length (30 s) synthetic test paths

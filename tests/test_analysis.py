@@ -584,3 +584,35 @@ def test_run_mean_prediction_interval(pipeline):
     assert np.allclose(pred["pi_mean_upper"] - pred["fit"], half)
     assert (pred["pi_mean_upper"] > pred["ci_upper"]).all() and (pred["pi_mean_upper"] < pred["pi_upper"]).all()
     assert (pred["reward_pi_mean_lower"] < pred["reward_ci_lower"]).all()
+
+
+def test_a_fold_on_c_attributes_a_planted_ce_to_ce_not_fg(cfg):
+    """Issue 18: in the 2^(7-2) half, CE = FG. Truth: 3 C + 2 CE + a block shift, FG zero. The half cannot
+    tell CE from FG; folded on C (I = ABDEG) the combined fit keeps CE, leaves FG out, and estimates the
+    block."""
+    c = copy.deepcopy(cfg)
+    c["analysis"].update(trim_worst=0, transform="none")
+    c["design"]["fold"] = "C"
+    design = an.design_from_config(c["design"])
+    t = design.table()
+    truth = 3 * t["C"] + 2 * t["C"] * t["E"] + 1.0 * (t["block"] == 2)
+    y = truth.to_numpy()[:, None] + np.random.default_rng(0).normal(0, 1, (64, 5))
+    cells = pd.DataFrame(
+        {
+            "observations": np.repeat(t["observations"].to_numpy(), 5),
+            "replicant": np.tile(np.arange(5), 64),
+            "final_average_reward": y.ravel(),
+        }
+    )
+    r = an.analyze(cells, c)
+    final = r.final
+    assert "Block" in final.terms and final.coefficients["Block"] == pytest.approx(0.5, abs=0.15)
+    assert "CE" in final.terms and final.coefficients["CE"] == pytest.approx(2.0, abs=0.15)
+    assert "FG" not in final.terms and "FG" in r.terms  # estimable after the fold, and eliminated
+    fold = r.fold
+    assert fold["relation"] == "I + ABDEG" and fold["half_relation"] == "I + CEFG + ABCDF + ABDEG"
+    assert {"chain": "CE = FG", "resolved": True} in fold["chains"]
+    assert "FG" not in design.half.model_terms(3)  # in the half FG is CE's alias, not a term of its own
+    # predictions average the blocks: all 128 sets, the best has C on
+    assert len(r.predictions) == 128 and "C" in r.predictions.loc[0, "observations"]
+    assert set(r.tables()) >= {"costs", "iqm_costs"} and r.model_document()["fold"]["fold"] == "C"

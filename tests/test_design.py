@@ -211,3 +211,63 @@ def test_cli_bad_generator_exits_2(tmp_path, capsys):
 def test_default_config_is_valid():
     cfg = load_config()
     assert cfg["analysis"]["scale_bounds"] == [100.0, 1.0e6]
+
+
+# -- fold-over (issue 18) ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("letter, kept", [("C", "ABDEG"), ("F", "ABDEG"), ("E", "ABCDF"), ("G", "ABCDF")])
+def test_folding_on_c_e_f_or_g_removes_cefg_and_leaves_resolution_v(letter, kept):
+    """Each of C, E, F, G is in CEFG and in one of the two 5-letter words: the fold removes CEFG and that
+    word (issue 18 says ABDEG stays for all four; it does for C and F, E and G keep ABCDF)."""
+    d = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"}, fold=letter)
+    assert d.defining_relation() == [kept] and d.resolution_label() == "V" and d.runs == 64
+    assert set(d.block_words()) == {"CEFG", "ABCDF", "ABDEG"} - {kept}
+
+
+@pytest.mark.parametrize("fold, relation", [("all", ["CEFG"]), ("A", ["CEFG"]), ("D", ["CEFG"])])
+def test_folding_on_all_or_a_factor_outside_cefg_keeps_cefg(fold, relation):
+    d = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"}, fold=fold)
+    assert d.defining_relation() == relation and d.resolution_label() == "IV"
+
+
+@pytest.mark.parametrize("fold", ["C", "all"])
+def test_folded_table_and_alias_table_match_the_defining_relation(fold):
+    half = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"})
+    d = half.folded(fold)
+    t = d.table()
+    assert len(t) == 64 and t["observations"].is_unique and t["run"].tolist() == list(range(1, 65))
+    first, second = t[t.block == 1], t[t.block == 2]
+    pd.testing.assert_frame_equal(
+        first.drop(columns="block").reset_index(drop=True), half.table()[t.columns.drop("block")]
+    )
+    flipped = list(FACTORS) if fold == "all" else [fold]
+    assert (second[flipped].to_numpy() == -first[flipped].to_numpy()).all()
+    # every word of the combined relation is constant (+1) over all 64 runs; every block word is +1 in
+    # the first half and -1 in the fold
+    for w in d.defining_relation():
+        assert (np.prod([t[c] for c in w], axis=0) == 1).all(), w
+    for w in d.block_words():
+        col = np.prod([t[c] for c in w], axis=0)
+        assert (col[t.block == 1] == 1).all() and (col[t.block == 2] == -1).all(), w
+    # the alias table: 64 chains, each a term times the relation, the block's chains flagged
+    a = d.alias_table(3)
+    assert len(a) == 64
+    for row in a.itertuples():
+        members = set(row.chain.split(" + "))
+        rep = "" if row.term == "1" else row.term
+        assert members == {w or "I" for w in d.alias_chain(rep)}
+        assert row.block == bool(members & set(d.block_words()))
+    assert a["block"].sum() == 1 and not a.loc[a["block"], "in_model"].any()
+
+
+def test_fold_is_validated():
+    base = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"})
+    with pytest.raises(DesignError, match="one of the factors ABCDEFG, got 'H'"):
+        base.folded("H")
+    with pytest.raises(DesignError, match="full factorial"):
+        Design.create(FACTORS, {}).folded("C")
+    with pytest.raises(DesignError, match="folded again"):
+        base.folded("C").folded("E")
+    with pytest.raises(DesignError, match="one of the factors"):
+        design_from_config({"factors": {f: f for f in FACTORS}, "generators": {"F": "ABCD", "G": "ABDE"}, "fold": "x"})

@@ -282,3 +282,22 @@ def test_report_renders_in_headless_chromium(chromium, report, tmp_path):
     m = re.search(r'<pre id="probe">images=(\d+) broken=(\d+)</pre>', dom)
     assert m, "the probe did not run"
     assert int(m.group(1)) == len(manifest) and int(m.group(2)) == 0
+
+
+def test_a_folded_study_reports_what_the_fold_resolved(tmp_path):
+    """Issue 18: a study with design.fold = C (64 runs, a block) goes through analysis, figures and the
+    report; the design section states the two defining relations, the separated chains and both models."""
+    from synthetic import build_results
+
+    root = build_results(tmp_path / "fold", fold="C")
+    model = json.loads((root / "analysis/model.json").read_text())
+    assert model["fold"]["relation"] == "I + ABDEG" and "Block" in model["terms"]
+    assert main(["figures", "--results", str(root), "--no-cpg"]) == 0
+    out = root / "report.html"
+    assert main(["report", "--results", str(root), "--out", str(out)]) == 0
+    text = out.read_text()
+    design = text[text.index('id="design"') :]
+    design = design[: design.index("</section>")]
+    assert "Fold-over on factor C" in design and "becomes I + ABDEG (resolution V)" in design
+    assert "CE = FG" in design and "The half's final model alone" in design
+    assert "Y′ = " in text and " Block" in text  # the block term is in the model equation, not as B·l·o·c·k

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -233,3 +234,31 @@ def test_changing_a_training_setting_retrains_exactly_the_cells_it_changes(tmp_p
     ]
     for overlay, expected in cases:
         assert _dry_run_trains(tmp_path, overlay) == expected, overlay
+
+
+def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):
+    """Issue 18: design.fold adds the folded half; cells are keyed by observation set, so the runs of
+    the first half keep their trained cells and only the new runs' cells are scheduled."""
+    from hexpipe.config import load_config
+    from hexpipe.doe.design import design_from_config
+    from hexpipe.observations import label
+
+    work, _ = smoke
+    copy = tmp_path / "work"
+    shutil.copytree(work, copy, symlinks=True)  # metadata and mtimes too: the dry run must see the trained cells
+    fold = tmp_path / "fold.yaml"
+    fold.write_text("design:\n  fold: C\n")
+    r = snakemake(copy, "-n", "--config", "preset=smoke", "--", "report", configfiles=[*CONFIG, str(fold)])
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    scheduled = set(re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout))
+    cfg = load_config(SMALL_DESIGN.parent.parent.parent / "config" / "design.yaml")
+    cfg["design"].update(generators="minitab", runs=8, fold="C")
+    t = design_from_config(cfg["design"]).table()
+    reps = load_config()["presets"]["smoke"]["replicants"]
+    new = {f"{label(o)}/rep{k}" for o in t.loc[t["block"] == 2, "observations"] for k in range(reps)}
+    assert len(t) == 16 and scheduled >= new
+    assert not scheduled & {f"{label(o)}/rep{k}" for o in t.loc[t["block"] == 1, "observations"] for k in range(reps)}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("design:\n  fold: Q\n")
+    r = snakemake(copy, "-n", "--config", "preset=smoke", "--", "report", configfiles=[*CONFIG, str(bad)])
+    assert r.returncode != 0 and "fold" in (r.stdout + r.stderr)

@@ -56,7 +56,7 @@ from scipy import optimize, stats
 from hexpipe.doe import robust
 from hexpipe.doe.costs import cost_table, costs_from_config
 from hexpipe.doe.costs import summary as cost_summary
-from hexpipe.doe.design import CONSTANT, Design, canonical_observations, design_from_config
+from hexpipe.doe.design import BLOCK, CONSTANT, Design, canonical_observations, design_from_config
 
 RESPONSE = "final_average_reward"
 STAGE_LABELS = {
@@ -142,7 +142,7 @@ def prepare_cells(cells: pd.DataFrame, design: Design) -> pd.DataFrame:
     if absent:
         names = ", ".join(f"{r} ({table.observations[r - 1]!r})" for r in absent[:8])
         raise ValueError(f"{len(absent)} design run(s) have no cells: {names}")
-    levels = table.set_index("run")[list(design.factors)]
+    levels = table.set_index("run")[list(design.factors) + (["block"] if "block" in table else [])]
     out = out.join(levels, on="run")
     return out.sort_values(["run", "replicant"], kind="stable").reset_index(drop=True)
 
@@ -183,19 +183,32 @@ def run_summary(cells: pd.DataFrame, design: Design, trim: int, min_keep: int = 
 # ----------------------------------------------------------------------------------------------------
 
 
+def block_column(levels: pd.DataFrame) -> np.ndarray:
+    """The coded block of a folded design: -1 for the first half, +1 for the fold; 0 (the average of
+    the blocks, as a prediction for a new set takes it) where ``levels`` has no ``block``."""
+    if "block" not in levels:
+        return np.zeros(len(levels))
+    return np.where(levels["block"].to_numpy() == 1, -1.0, 1.0)
+
+
 def term_column(levels: pd.DataFrame, term: str) -> np.ndarray:
     """The coded column of a term: the product of its factors' ±1 levels (ones for the constant)."""
     if term == CONSTANT:
         return np.ones(len(levels))
+    if term == BLOCK:
+        return block_column(levels)
     return np.prod([levels[c].to_numpy(dtype=float) for c in term], axis=0)
 
 
 def model_matrix(levels: pd.DataFrame, terms: list[str]) -> pd.DataFrame:
     """Columns of ``terms`` (named by term) for the factor levels in ``levels``."""
-    factors = sorted({c for t in terms if t != CONSTANT for c in t})
+    factors = sorted({c for t in terms if t not in (CONSTANT, BLOCK) for c in t})
     x = {f: levels[f].to_numpy(dtype=float) for f in factors}
     ones = np.ones(len(levels))
-    cols = {t: ones if t == CONSTANT else np.prod([x[c] for c in t], axis=0) for t in terms}
+    cols = {
+        t: ones if t == CONSTANT else block_column(levels) if t == BLOCK else np.prod([x[c] for c in t], axis=0)
+        for t in terms
+    }
     return pd.DataFrame(cols, index=levels.index)
 
 
@@ -323,8 +336,10 @@ class Fit:
             {
                 "stage": self.stage,
                 "term": self.terms,
-                "order": [0 if t == CONSTANT else len(t) for t in self.terms],
-                "effect": [math.nan if t == CONSTANT else 2 * b for t, b in zip(self.terms, self.params, strict=True)],
+                "order": [0 if t in (CONSTANT, BLOCK) else len(t) for t in self.terms],
+                "effect": [
+                    math.nan if t in (CONSTANT, BLOCK) else 2 * b for t, b in zip(self.terms, self.params, strict=True)
+                ],
                 "coef": self.params,
                 "se_coef": self.se,
                 "t": self.tvalues,
@@ -536,8 +551,9 @@ def removable_terms(terms: list[str]) -> list[str]:
     The constant and main effects are never removable; hierarchy keeps every term whose letters are a
     proper subset of a term still in the model (ACE keeps AC, AE and CE).
     """
-    letters = [frozenset(t) for t in terms if t != CONSTANT]
-    return [t for t in terms if len(t) >= 2 and t != CONSTANT and not any(frozenset(t) < u for u in letters)]
+    fixed = (CONSTANT, BLOCK)  # a folded design's block stays in the model, as Minitab keeps it
+    letters = [frozenset(t) for t in terms if t not in fixed]
+    return [t for t in terms if len(t) >= 2 and t not in fixed and not any(frozenset(t) < u for u in letters)]
 
 
 def backward_eliminate(
@@ -704,6 +720,7 @@ class AnalysisResult:
     costs: pd.DataFrame = field(default_factory=pd.DataFrame)
     iqm_costs: pd.DataFrame = field(default_factory=pd.DataFrame)
     cost_unit: str = ""
+    fold: dict = field(default_factory=dict)
     stages: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
@@ -771,6 +788,7 @@ class AnalysisResult:
             "stages": self.stages.to_dict(orient="records"),
             "top_k": self.top_k["observations"].tolist(),
             "top_k_reward": self.top_k["reward"].tolist(),
+            "fold": self.fold,
             "costs": {
                 "model": cost_summary(self.costs, self.cost_unit),
                 "iqm": cost_summary(self.iqm_costs, self.cost_unit),
@@ -834,7 +852,9 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     settings = Settings.from_config(cfg)
     order = int(cfg["design"].get("model_order", 3))
     terms = design.model_terms(order)
-    cells = prepare_cells(cells, design)
+    if design.fold:  # Minitab fits a folded design with its block term
+        terms = [terms[0], BLOCK, *terms[1:]]
+    raw, cells = cells, prepare_cells(cells, design)
     kept = trim_worst(cells, settings.trim_worst, settings.trim_min_keep)
     a = settings.alpha
 
@@ -878,10 +898,41 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
         iqm_predictions=prediction_table(fits["iqm_reduced"], design, None, settings.confidence),
     )
     result.stages = stage_table(fits, scale, "/".join(str(n) for n in kept_n))
+    if design.fold:
+        result.fold = fold_document(design, raw, cfg, order, result.final.terms)
     costs, result.cost_unit = costs_from_config(cfg, list(design.factors))
     result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, a)
     result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, a)
     return result
+
+
+def fold_document(design: Design, cells: pd.DataFrame, cfg: Mapping[str, Any], order: int, terms: list[str]) -> dict:
+    """What a fold-over changed (issue 18): the two defining relations, the block's words, each alias
+    chain of the half in which model terms were aliased with each other and whether the fold separated
+    them, and the final model of the half alone beside the combined one."""
+    half = design.half
+    in_half = set(half.table()["observations"])
+    half_result = analyze(cells[cells["observations"].isin(in_half)], cfg, design=half)
+    chains = []
+    for row in half.alias_table(order).itertuples():
+        members = [w for w in row.chain.split(" + ") if w != "I" and len(w) <= order]
+        if len(members) < 2:
+            continue
+        together = [m for m in members[1:] if design.word(m) in design.alias_chain(members[0])]
+        chains.append({"chain": " = ".join(members), "resolved": not together})
+    return {
+        "fold": design.fold,
+        "half_relation": " + ".join(["I", *half.defining_relation()]),
+        "half_resolution": half.resolution_label(),
+        "relation": " + ".join(["I", *design.defining_relation()]),
+        "resolution": design.resolution_label(),
+        "block_words": design.block_words(),
+        "chains": chains,
+        "half_terms": half_result.final.terms,
+        "terms": list(terms),
+        "added_terms": [t for t in terms if t not in half_result.final.terms and t != BLOCK],
+        "dropped_terms": [t for t in half_result.final.terms if t not in terms],
+    }
 
 
 def fit_cost_table(fit: Fit, predictions: pd.DataFrame, costs: Mapping[str, float], alpha: float) -> pd.DataFrame:
@@ -968,7 +1019,8 @@ def predict_from_coefficients(
     S, from ``residual_std``, ``df_resid`` and ``n_obs`` assuming an orthogonal, balanced ±1 design
     (Cov(b) = S²/N · I). Both use Student's t with ``df_resid`` degrees of freedom.
     """
-    names = list(coefficients)
+    # a folded design's block averages out of a prediction for a new set (block = 0)
+    names = [n for n in coefficients if str(n).strip().lower() != BLOCK.lower()]
     if factors is None:
         letters = sorted({c for n in names for c in canonical_term(n)} - {CONSTANT})
         factors = letters
@@ -998,9 +1050,14 @@ def predict_from_coefficients(
 
 def _cov_matrix(cov_params: Mapping[str, Mapping[str, float]], terms: list[str], factors) -> np.ndarray:
     """The covariance matrix in the order of ``terms`` from a ``{term: {term: value}}`` mapping."""
+
+    def keep(name: str) -> bool:
+        return str(name).strip().lower() != BLOCK.lower()
+
     table = {
-        canonical_term(a, factors): {canonical_term(b, factors): float(v) for b, v in row.items()}
+        canonical_term(a, factors): {canonical_term(b, factors): float(v) for b, v in row.items() if keep(b)}
         for a, row in cov_params.items()
+        if keep(a)
     }
     try:
         return np.array([[table[a][b] for b in terms] for a in terms])

@@ -37,6 +37,9 @@ from hexpipe.observations import parse
 CONSTANT = "1"
 #: Name of the identity word in alias chains (Minitab prints "I").
 IDENTITY = "I"
+#: Name of the block term of a folded design's model (coded -1 for the first half, +1 for the fold; a
+#: prediction averages the blocks, block = 0)
+BLOCK = "Block"
 
 #: Minitab's default generators (its "Summary of two-level designs"), keyed by (factors, runs).
 MINITAB_GENERATORS: dict[tuple[int, int], dict[str, str]] = {
@@ -138,6 +141,34 @@ def multiply(*words: str, order: Iterable[str] | None = None) -> str:
     return "".join(sorted(letters, key=(lambda c: rank[c]) if rank else None))
 
 
+def _flips(word: str, fold: str) -> bool:
+    """Whether a defining word changes sign under the fold ("all": odd length; a letter: contains it)."""
+    return len(word) % 2 == 1 if fold == "all" else fold in word
+
+
+def _generators_of(words: list[str], factors: tuple[str, ...]) -> dict[str, str]:
+    """Generators ``{letter: word}`` whose defining relation is the group spanned by ``words``.
+
+    Gaussian elimination over GF(2): each basis word gets as pivot its last letter (in factor order) that
+    no other basis word contains, so the pivots are the generated factors and the words use base factors.
+    """
+    rank = {c: i for i, c in enumerate(factors)}
+    basis: list[set[str]] = []
+    for w in sorted(words, key=lambda w: (len(w), w)):
+        v = set(w)
+        for b in basis:  # reduce by the pivots found so far
+            if b["pivot"] in v:
+                v ^= b["word"]
+        if v:
+            pivot = max(v, key=rank.get)
+            for b in basis:  # keep the pivot out of every other basis word
+                if pivot in b["word"]:
+                    b["word"] ^= v
+            basis.append({"word": v, "pivot": pivot})
+    gens = {b["pivot"]: "".join(sorted(b["word"] - {b["pivot"]}, key=rank.get)) for b in basis}
+    return dict(sorted(gens.items(), key=lambda kv: rank[kv[0]]))
+
+
 def minitab_generators(n_factors: int, runs: int) -> dict[str, str]:
     """Minitab's default generators for ``n_factors`` factors in ``runs`` runs ({} for the full factorial)."""
     if runs == 2**n_factors:
@@ -163,14 +194,49 @@ class Design:
 
     factors: tuple[str, ...]
     generators: dict[str, str] = field(default_factory=dict)
+    #: fold-over (Minitab's "Fold Design"): "" none, "all" every factor's signs reversed, or one letter
+    fold: str = ""
+    #: the generators of the half the fold was made from ({} unless folded); ``generators`` are then the
+    #: combined design's, whose defining relation is the half's words that the fold leaves unchanged
+    half_generators: dict[str, str] = field(default_factory=dict)
 
     @classmethod
-    def create(cls, factors, generators=None) -> "Design":
+    def create(cls, factors, generators=None, fold: str | None = None) -> "Design":
         letters = normalise_factors(factors)
         gens = parse_generators(letters, generators)
         design = cls(tuple(letters), gens)
         design.check_main_effects_clear()
+        if fold:
+            design = design.folded(fold)
         return design
+
+    def folded(self, fold: str) -> "Design":
+        """This design with its fold-over half added (Minitab's Fold Design), as one design of twice the runs.
+
+        ``fold = "all"`` reverses every factor's signs in the new half: the words of odd length change
+        sign and leave the defining relation. A letter reverses that factor only: the words containing it
+        leave. The words that leave are confounded with the block (the half a run is in).
+        """
+        if self.fold:
+            raise DesignError("a folded design cannot be folded again")
+        if not self.generators:
+            raise DesignError("design.fold needs a fractional design (a full factorial has nothing to fold)")
+        f = str(fold).strip()
+        if f != "all" and f not in self.factors:
+            raise DesignError(f"design.fold must be 'all' or one of the factors {''.join(self.factors)}, got {fold!r}")
+        kept = [w for w in self.defining_relation() if not _flips(w, f)]
+        return Design(self.factors, _generators_of(kept, self.factors), f, dict(self.generators))
+
+    @property
+    def half(self) -> "Design":
+        """The design a fold was made from (the design itself when not folded)."""
+        return Design(self.factors, dict(self.half_generators)) if self.fold else self
+
+    def block_words(self) -> list[str]:
+        """The half's defining words the fold removed: the effects confounded with the block."""
+        if not self.fold:
+            return []
+        return [w for w in self.half.defining_relation() if _flips(w, self.fold)]
 
     # -- structure ------------------------------------------------------------------------------------
     @property
@@ -234,10 +300,17 @@ class Design:
         """One line, e.g. ``2^(7-2) resolution IV, 32 runs; F = ABCD, G = ABDE; I = CEFG + ...``."""
         words = self.defining_relation()
         rel = " + ".join([IDENTITY] + words) if words else "no aliasing"
-        return (
+        text = (
             f"2^({self.k}-{self.p}) resolution {self.resolution_label()}, {self.runs} runs; "
             f"{self.generators_text()}; {rel}"
         )
+        if self.fold:
+            what = "all factors" if self.fold == "all" else f"factor {self.fold}"
+            text += (
+                f"; folded on {what} from {self.half.generators_text()} ({self.half.runs} runs each half), "
+                f"block = {' = '.join(self.block_words())}"
+            )
+        return text
 
     # -- aliasing -------------------------------------------------------------------------------------
     def alias_chain(self, term: str) -> list[str]:
@@ -259,6 +332,7 @@ class Design:
         most ``runs`` long (constant included).
         """
         used = {frozenset(self.alias_chain(CONSTANT))}
+        used |= {frozenset(self.alias_chain(w)) for w in self.block_words()}  # confounded with the block
         terms = []
         for t in self.all_terms(max_order):
             chain = frozenset(self.alias_chain(t))
@@ -287,6 +361,7 @@ class Design:
                     "term": term,
                     "order": len(chain[0]),
                     "in_model": term in model,
+                    "block": bool(set(chain) & set(self.block_words())),
                     "aliases": " + ".join(others),
                     "chain": " + ".join(w or IDENTITY for w in chain),
                 }
@@ -301,7 +376,20 @@ class Design:
 
     # -- the run table --------------------------------------------------------------------------------
     def table(self) -> pd.DataFrame:
-        """Runs in standard order: ``run`` (1..N), one ±1 column per factor, ``observations``."""
+        """Runs in standard order: ``run`` (1..N), one ±1 column per factor, ``observations``. A folded
+        design lists the half's runs (block 1) and then, in the same order, their folds (block 2), with a
+        ``block`` column, as Minitab's Fold Design does."""
+        if self.fold:
+            first = self.half.table()
+            second = first.copy()
+            flip = list(self.factors) if self.fold == "all" else [self.fold]
+            second[flip] = -second[flip]
+            second["run"] = second["run"] + len(first)
+            both = pd.concat([first.assign(block=1), second.assign(block=2)], ignore_index=True)
+            levels = both[list(self.factors)].to_numpy()
+            both["observations"] = [observation_string(row, self.factors) for row in levels]
+            both["block"] = both["block"].astype("int64")
+            return both[["run", *self.factors, "block", "observations"]]
         idx = np.arange(self.runs)
         cols: dict[str, np.ndarray] = {}
         for j, f in enumerate(self.base):
@@ -381,7 +469,8 @@ def design_from_config(design_cfg: Mapping, runs: int | None = None) -> Design:
     design = Design.create(factors, generators)
     if wanted is not None and design.runs != int(wanted):
         raise DesignError(f"generators {design.generators_text()} give {design.runs} runs, not design.runs = {wanted}")
-    return design
+    fold = design_cfg.get("fold")
+    return design.folded(fold) if fold else design
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -1252,7 +1252,7 @@ def fig_interactions(res: Results) -> Drawn:
     fig.supxlabel("level of the first factor (column)", fontsize=9)
     fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.95, wspace=0.08, hspace=0.1)
     inter = sorted((t for t in final_terms if len(t) == 2), key=lambda t: (f.index(t[0]), f.index(t[1])))
-    higher = sorted(t for t in final_terms if len(t) > 2)
+    higher = sorted(t for t in final_terms if len(t) > 2 and t.isupper())  # not a folded design's Block
     caption = (
         f"Interaction plots of every pair of observation groups: in the panel at column X and row Z, the mean "
         f"response of the final model ({resp}, best replicants) with X off and on, in blue with Z off and in red "

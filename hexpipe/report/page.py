@@ -31,6 +31,7 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.doe.design import BLOCK
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit
 
@@ -284,7 +285,7 @@ class Report:
                 if not x.stage.startswith("iqm")
             )
             out.append(f"Model fit, R² / adjusted / predicted: {chain}.")
-        terms = [t for t in m.get("terms", []) if t != "1"]
+        terms = [t for t in m.get("terms", []) if t not in ("1", BLOCK)]
         inter = [t for t in terms if len(t) > 1]
         out.append(
             f"Final model: the {len([t for t in terms if len(t) == 1])} main effects plus "
@@ -316,6 +317,7 @@ class Report:
         for f in r.factors:
             d[f] = d[f].map(pm)
         d["observations"] = [label(o) for o in d["observations"]]
+        block_col = {"block": "block"} if "block" in d else {}
         names = ", ".join(f"{f} = {esc(n)}" for f, n in r.factor_names.items())
         text = (
             f"<p>{esc(r.design_obj.describe())}. Factors: {names}. Runs are in Minitab's standard order; '+' "
@@ -325,7 +327,7 @@ class Report:
         tables = [
             table(
                 d,
-                {"run": "run", **{f: f for f in r.factors}, "observations": "observations"},
+                {"run": "run", **{f: f for f in r.factors}, **block_col, "observations": "observations"},
                 text_cols=["observations"],
                 caption="Design runs",
             )
@@ -341,7 +343,39 @@ class Report:
             al["term"] = al["term"].replace({"1": "constant"})
             cols = {"term": "term", "in_model": "in model", "chain": "alias chain"}
             tables.append(table(al, cols, text_cols=["term", "chain"], caption="Alias structure (thesis Appendix A)"))
+        text += self.fold_text()
         self.add("design", "Design and alias structure", text + '<div class="cols">' + "".join(tables) + "</div>")
+
+    def fold_text(self) -> str:
+        """A folded design (issue 18): what the fold resolved, and how the final model changed."""
+        f = self.res.model.get("fold") or {}
+        if not f:
+            return ""
+        what = "every factor" if f["fold"] == "all" else f"factor {f['fold']}"
+        two = [c for c in f["chains"] if all(len(m) <= 2 for m in c["chain"].split(" = "))]
+        resolved = [c["chain"] for c in two if c["resolved"]]
+        still = [c["chain"] for c in two if not c["resolved"]]
+        n = int(self.res.design["run"].max())
+        parts = [
+            f"<p><b>Fold-over on {esc(what)}</b> (Minitab's Fold Design): runs {n // 2 + 1}–{n} reverse the signs "
+            f"of {esc(what)} in runs 1–{n // 2}. "
+            f"The half's defining relation {esc(f['half_relation'])} (resolution {esc(f['half_resolution'])}) "
+            f"becomes {esc(f['relation'])} (resolution {esc(f['resolution'])}); the words the fold removed, "
+            f"{esc(' = '.join(f['block_words']))}, are confounded with the block, which the model fits as a term. "
+            + (
+                f"Chains of two-factor terms it separated: {esc('; '.join(resolved))}. "
+                if resolved
+                else "It separated no chain of two-factor terms. "
+            )
+            + (f"Still aliased: {esc('; '.join(still))}. " if still else "")
+            + "</p>",
+            f"<p>The half's final model alone: {esc(', '.join(t for t in f['half_terms'] if t != '1'))}. The combined "
+            f"design's: {esc(', '.join(t for t in f['terms'] if t != '1'))}"
+            + (f"; added {esc(', '.join(f['added_terms']))}" if f["added_terms"] else "")
+            + (f"; dropped {esc(', '.join(f['dropped_terms']))}" if f["dropped_terms"] else "")
+            + ".</p>",
+        ]
+        return "".join(parts)
 
     # 3 --------------------------------------------------------------------------------------------------
     def sec_experiment(self) -> None:
@@ -557,7 +591,7 @@ class Report:
         pieces = []
         for i, t in enumerate(terms):
             c = float(coef[t])
-            name = "" if t == "1" else " " + "·".join(t)
+            name = "" if t == "1" else " " + (t if t == BLOCK else "·".join(t))
             if i == 0:
                 pieces.append(f"{c:.{nd}f}{name}".replace("-", "−"))
             else:

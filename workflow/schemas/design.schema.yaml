@@ -42,6 +42,9 @@ properties:
           - const: minitab
       runs: {type: integer, minimum: 2, description: "number of runs; required with generators: minitab, checked against explicit generators"}
       model_order: {type: integer, minimum: 1, maximum: 7, description: "highest interaction order considered for model terms"}
+      fold:
+        description: "fold-over (Minitab's Fold Design): all = every factor's signs reversed in the added half, a letter = that factor's only; null = no fold"
+        oneOf: [{const: all}, {type: string, pattern: "^[A-Z]$"}, {type: 'null'}]
   costs:
     description: "what each observation group's sensors cost; the analysis ranks every set against its cost (issue 18)"
     type: object

@@ -359,3 +359,124 @@ def test_import_hexpipe_registers_the_env():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "(77,)"
+
+
+# -- scenario options (issue 17) -----------------------------------------------------------------------
+
+
+def _rollout(env, steps: int, seed: int = 0, action=None):
+    obs, info = env.reset(seed=seed, options={"start_offset": 0.3})
+    out = []
+    for _ in range(steps):
+        a = np.zeros(30) if action is None else action
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs, r, info))
+        if term or trunc:
+            break
+    return out
+
+
+def test_sensor_noise_has_its_std_and_leaves_the_reward_alone():
+    sigma = 0.01  # m on the body height
+    clean = henv.HexapodTrajectoryEnv(observations="E", episode_seconds=10.0)
+    noisy = henv.HexapodTrajectoryEnv(observations="E", episode_seconds=10.0, sensor_noise={"body_height": sigma})
+    a, b = _rollout(clean, 400), _rollout(noisy, 400)
+    e = noisy.observation_structure["body_height"].start
+    err = np.array([o[e] * henv.HEIGHT_SCALE - i["height"] for o, _, i in b])
+    assert abs(err.mean()) < 3 * sigma / math.sqrt(len(err)) + 1e-6
+    assert err.std() == pytest.approx(sigma, rel=0.1)
+    assert [r for _, r, _ in a] == [r for _, r, _ in b]  # the reward uses the true state
+    assert [i["height"] for _, _, i in a] == [i["height"] for _, _, i in b]
+    clean_err = np.array([o[e] * henv.HEIGHT_SCALE - i["height"] for o, _, i in a])
+    assert np.abs(clean_err).max() < 1e-6  # float32 rounding only
+    with pytest.raises(ValueError, match="unknown group"):
+        henv.HexapodTrajectoryEnv(sensor_noise={"lidar": 0.1})
+    with pytest.raises(ValueError, match="probability"):
+        henv.HexapodTrajectoryEnv(sensor_noise={"contact_false_positive": 2.0})
+
+
+def test_contact_flips_and_bias_drift_follow_their_rates():
+    env = henv.HexapodTrajectoryEnv(
+        observations="F",
+        sensor_noise={"contact_false_positive": 1.0, "contact_false_negative": 1.0},
+        bias_drift={"body_angular_velocity": 0.02},
+    )
+    clean = henv.HexapodTrajectoryEnv(observations="F")
+    f = env.observation_structure["ground_contact"]
+    for (o, _, _), (c, _, _) in zip(_rollout(env, 40), _rollout(clean, 40), strict=True):
+        assert (o[f] == 1 - c[f]).all()  # certain flips invert every switch
+    # the bias is a random walk: after n steps its std is sigma * sqrt(n * Ts)
+    samples = []
+    for seed in range(200):
+        env.reset(seed=seed)
+        for _ in range(100):
+            env._drift()
+        samples.append(env._bias["body_angular_velocity"])
+    assert np.std(samples) == pytest.approx(0.02 * math.sqrt(100 * env.control_dt), rel=0.1)
+
+
+def test_start_heading_is_uniform_in_its_range():
+    r = 0.5
+    env = henv.HexapodTrajectoryEnv(start_heading_range=r)
+    h = np.array([env.reset(seed=s)[1]["heading"] for s in range(2000)])
+    assert h.min() >= -r - 1e-3 and h.max() <= r + 1e-3
+    assert abs(h.mean()) < 0.03 and h.std() == pytest.approx(r / math.sqrt(3), rel=0.06)
+    # off (the default): every start heads along the line, and the start offsets are the default's
+    plain = henv.HexapodTrajectoryEnv()
+    assert all(abs(plain.reset(seed=s)[1]["heading"]) < 1e-6 for s in range(20))
+    offsets = [henv.HexapodTrajectoryEnv(start_heading_range=0.0).reset(seed=s)[1]["offset"] for s in range(5)]
+    assert offsets == [plain.reset(seed=s)[1]["offset"] for s in range(5)]
+
+
+def test_a_frozen_leg_does_not_move_and_a_limp_leg_is_soft():
+    env = henv.HexapodTrajectoryEnv(damaged_leg="LM", damage="frozen")
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    j = slice(env._qpos.start + 3, env._qpos.start + 6)  # LM = leg 2: joints 3..5
+    q0 = env.data.qpos[j].copy()
+    for _ in range(60):
+        env.step(rng.uniform(-1, 1, 30))
+        assert np.array_equal(env.data.qpos[j], q0)
+    limp = henv.HexapodTrajectoryEnv(damaged_leg="RF", damage="limp", limp_factor=0.1)
+    a = limp.model.actuator("RF_knee").id
+    base = henv.HexapodTrajectoryEnv().model
+    assert limp.model.actuator_gainprm[a, 0] == pytest.approx(0.1 * base.actuator_gainprm[a, 0])
+    assert base.actuator_gainprm[a, 0] == pytest.approx(15.0)  # the shared model is untouched
+    with pytest.raises(ValueError, match="damaged_leg"):
+        henv.HexapodTrajectoryEnv(damaged_leg="XX")
+
+
+def test_a_payload_shifts_the_centre_of_mass_as_computed():
+    mp, p = 0.3, (0.05, 0.0, 0.02)
+    base = henv.HexapodTrajectoryEnv()
+    env = henv.HexapodTrajectoryEnv(payload_mass=mp, payload_offset=p)
+    for e in (base, env):
+        e.reset(seed=0, options={"start_offset": 0.0})
+    mass0 = float(base.model.body_subtreemass[0])
+    assert float(env.model.body_subtreemass[0]) == pytest.approx(mass0 + mp)
+    torso = base.model.body("torso").id
+    world_p = base.data.xpos[torso] + base.data.xmat[torso].reshape(3, 3) @ np.array(p)
+    expected = (mass0 * base.data.subtree_com[0] + mp * world_p) / (mass0 + mp)
+    assert np.allclose(env.data.subtree_com[0], expected, atol=1e-9)
+
+
+def test_rough_ground_has_its_rms_and_the_nominal_gait_still_walks():
+    rough = henv.HexapodTrajectoryEnv(terrain_rms=0.005, terrain_correlation=0.2, terrain_seed=3, episode_seconds=10.0)
+    z = rough.terrain_heights
+    assert z.std() == pytest.approx(0.005, rel=1e-6) and abs(z.mean()) < 1e-12
+    # the correlation length: neighbours one length apart are correlated about 1/e
+    lag = int(round(0.2 / henv.TERRAIN_CELL))
+    rho = np.corrcoef(z[:, :-lag].ravel(), z[:, lag:].ravel())[0, 1]
+    assert 0.25 < rho < 0.5
+    assert not np.array_equal(z, henv.HexapodTrajectoryEnv(terrain_rms=0.005, terrain_seed=4).terrain_heights)
+    flat = henv.HexapodTrajectoryEnv(episode_seconds=10.0)
+    dist = {}
+    for name, env in (("flat", flat), ("rough", rough)):
+        steps = _rollout(env, 400)
+        assert len(steps) == 400 and not steps[-1][2].get("terminated", False)
+        dist[name] = steps[-1][2]["x"]
+        assert abs(steps[-1][2]["height"] - henv.NOMINAL_UNDERSIDE_HEIGHT) < 0.03  # height above the ground
+    assert dist["rough"] > 0.8 * dist["flat"] > 1.0
+    slope = henv.HexapodTrajectoryEnv(terrain_slope=0.05)
+    assert slope.ground_height(2.0, 0.0) == pytest.approx(2.0 * math.tan(0.05), rel=1e-6)
+    assert flat.terrain_heights is None and flat.ground_height(1.0, 2.0) == 0.0

@@ -85,10 +85,33 @@ the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG g
 | filter_tau | 0.05 | time constant of each of the two servo input filters (s) |
 | robot, hopf | defaults | :class:`~hexpipe.sim.robot.RobotParams`, :class:`~hexpipe.sim.cpg.HopfParams` |
 | render_mode | None | "rgb_array" renders the tracking camera offscreen |
+| sensor_noise | None | {group: std} white noise in physical units (:data:`NOISE_UNITS`), and contact flip rates |
+| bias_drift | None | {B/C/D group: std per sqrt(s)} random-walk bias of the IMU groups, zero at each reset |
+| start_heading_range | 0.0 | start heading ~ U[−r, r] rad about the goal line (thesis §6.2) |
+| payload_mass, payload_offset | 0.0, (0, 0, 0) | a point mass (kg) on the torso at an offset (m, body frame) |
+| damaged_leg, damage, limp_factor | None, "frozen", 0.1 | one leg (LF…RF) frozen, or limp (kp, kv × factor) |
+| terrain_rms, _correlation, _slope, _seed | 0, 0.2, 0, 0 | rough ground: RMS (m), correlation (m), slope (rad) |
+
+## Scenarios (issue 17; every option is off by default, and then the env is bit-identical to before)
+- **Sensor noise** acts on the observation only, before normalisation and saturation: the physical value
+  plus N(0, std²) (the tilt quaternion is rotated by a random rotation of std rad about each axis; the
+  offset is noised before its tanh; a contact switch reads wrong with the false-positive/-negative
+  rate). The IMU groups B, C, D add a bias that random-walks from zero each episode. The reward, the
+  terminations and ``info`` always use the true state. The noise draws from its own stream, seeded from
+  the episode's seed, so the start offsets are those of the noiseless env.
+- **Start heading**: drawn after the offset, only when the range is above zero.
+- **Rough ground**: a heightfield over x ∈ [−3, 9] m, y ∈ [−4, 4] m at 5 cm spacing. The tips and the
+  body's box collide with it; a body that touches the ground is not terminated (it slides, loses speed
+  and pays the height term). The start is raised to clear the highest ground under the footprint; h
+  (the reward's height and observation E) is then the underside's height above the ground below it.
+- **Damaged leg**: frozen = its three joints held at the nominal pose after every physics step (a locked
+  gearbox; the servo commands to it are ignored); limp = its servos' stiffness and damping scaled down.
+- **Payload**: the torso's mass, centre of mass and (diagonal) inertia include the point mass.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -100,7 +123,7 @@ from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium b
 from hexpipe import REWARD_FORMS as REWARD_FORMS
 from hexpipe.observations import parse
 from hexpipe.sim import cpg
-from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model
+from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model, build_terrain_model
 
 #: Observation groups switched by the designed experiment: letter -> (name, size).
 FACTOR_GROUPS: dict[str, tuple[str, int]] = {
@@ -139,6 +162,26 @@ NOMINAL_UNDERSIDE_HEIGHT = 0.1113
 OBSERVATION_VERSION = 2
 #: The Ts at which the thesis reward form's k = 1 (the forms, REWARD_FORMS, are in hexpipe/__init__.py).
 REWARD_REFERENCE_DT = 0.025
+#: Groups that take white sensor noise (``sensor_noise``), with the unit of its standard deviation.
+NOISE_UNITS: dict[str, str] = {
+    "joint_angle": "rad",
+    "joint_velocity": "rad/s",
+    "offset": "m",
+    "joint_torque": "N·m",
+    "body_linear_velocity": "m/s",
+    "body_tilt": "rad (a random rotation about each body axis)",
+    "body_angular_velocity": "rad/s",
+    "body_height": "m",
+    "contact_force": "N",
+    "contact_false_positive": "probability per tip and step",
+    "contact_false_negative": "probability per tip and step",
+}
+#: The IMU groups that also take a bias random walk (``bias_drift``, unit of the group per sqrt(s)).
+DRIFT_GROUPS = ("body_linear_velocity", "body_tilt", "body_angular_velocity")
+DAMAGE_KINDS = ("frozen", "limp")
+#: The heightfield (rough ground): centre x, half-extents x and y (m) and grid spacing (m). The robot starts
+#: within ±1.5 m of the line y = 0 and walks +x; 30-s test paths reach x ≈ 6 m.
+TERRAIN_X0, TERRAIN_RX, TERRAIN_RY, TERRAIN_CELL = 3.0, 6.0, 4.0, 0.05
 
 
 def parse_observations(observations: str | None) -> str:
@@ -148,6 +191,18 @@ def parse_observations(observations: str | None) -> str:
 
 def observation_size(observations: str) -> int:
     return BASE_SIZE + sum(FACTOR_GROUPS[c][1] for c in parse_observations(observations))
+
+
+def _check_noise(spec: dict[str, float] | None, units: dict[str, str], name: str) -> dict[str, float]:
+    """A noise specification {group: std} with known groups and non-negative values (copied)."""
+    spec = {str(k): float(v) for k, v in (spec or {}).items()}
+    unknown = sorted(set(spec) - set(units))
+    if unknown:
+        raise ValueError(f"{name}: unknown group(s) {unknown}; known: {sorted(units)}")
+    negative = [k for k, v in spec.items() if not v >= 0]
+    if negative:
+        raise ValueError(f"{name}: standard deviations must be >= 0, got {negative}")
+    return {k: v for k, v in spec.items() if v > 0}
 
 
 def euler_zyx(quat: np.ndarray) -> tuple[float, float, float]:
@@ -222,6 +277,18 @@ class HexapodTrajectoryEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
+        sensor_noise: dict[str, float] | None = None,
+        bias_drift: dict[str, float] | None = None,
+        start_heading_range: float = 0.0,
+        payload_mass: float = 0.0,
+        payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        damaged_leg: str | None = None,
+        damage: str = "frozen",
+        limp_factor: float = 0.1,
+        terrain_rms: float = 0.0,
+        terrain_correlation: float = 0.2,
+        terrain_slope: float = 0.0,
+        terrain_seed: int = 0,
     ):
         self.observations = parse_observations(observations)
         if episode_seconds <= 0:
@@ -245,6 +312,26 @@ class HexapodTrajectoryEnv(gym.Env):
             raise ValueError(f"start_offset_range must be >= 0, got {start_offset_range}")
         if not tilt_scale > 0:
             raise ValueError(f"tilt_scale must be > 0, got {tilt_scale}")
+        self.sensor_noise = _check_noise(sensor_noise, NOISE_UNITS, "sensor_noise")
+        self.bias_drift = _check_noise(bias_drift, {g: NOISE_UNITS[g] + "/sqrt(s)" for g in DRIFT_GROUPS}, "bias_drift")
+        for rate in ("contact_false_positive", "contact_false_negative"):
+            if self.sensor_noise.get(rate, 0.0) > 1:
+                raise ValueError(f"sensor_noise.{rate} is a probability, got {self.sensor_noise[rate]}")
+        if not 0 <= start_heading_range <= math.pi:
+            raise ValueError(f"start_heading_range must be in [0, pi] rad, got {start_heading_range}")
+        if payload_mass < 0:
+            raise ValueError(f"payload_mass must be >= 0 kg, got {payload_mass}")
+        if damaged_leg is not None and damaged_leg not in LEG_NAMES:
+            raise ValueError(f"damaged_leg must be one of {LEG_NAMES} (or None), got {damaged_leg!r}")
+        if damage not in DAMAGE_KINDS:
+            raise ValueError(f"damage must be one of {DAMAGE_KINDS}, got {damage!r}")
+        if not 0 < limp_factor <= 1:
+            raise ValueError(f"limp_factor must be in (0, 1], got {limp_factor}")
+        if terrain_rms < 0 or not terrain_correlation > 0 or abs(terrain_slope) >= math.pi / 4:
+            raise ValueError(
+                f"terrain: rms must be >= 0 m, correlation > 0 m and |slope| < pi/4 rad; got {terrain_rms}, "
+                f"{terrain_correlation}, {terrain_slope}"
+            )
 
         self.robot = robot
         self.control_dt = float(control_dt)
@@ -262,7 +349,19 @@ class HexapodTrajectoryEnv(gym.Env):
         self.render_mode = render_mode
         self._width, self._height = width, height
 
-        self.model = build_model(robot)
+        self.terrain_rms, self.terrain_correlation = float(terrain_rms), float(terrain_correlation)
+        self.terrain_slope, self.terrain_seed = float(terrain_slope), int(terrain_seed)
+        self._terrain = None
+        if self.terrain_rms > 0 or self.terrain_slope != 0:
+            self.model = self._terrain_model(robot)
+        else:
+            self.model = build_model(robot)
+        self.start_heading_range = float(start_heading_range)
+        self.payload_mass, self.payload_offset = float(payload_mass), tuple(float(v) for v in payload_offset)
+        self.damaged_leg, self.damage, self.limp_factor = damaged_leg, damage, float(limp_factor)
+        if self.payload_mass > 0 or self.damaged_leg is not None:
+            self.model = copy.deepcopy(self.model)  # build_model's model is shared between envs
+            self._apply_payload_and_damage()
         self.data = mujoco.MjData(self.model)
         self._torso = self.model.body("torso").id
         self._half_thickness = robot.body_thickness / 2
@@ -296,11 +395,122 @@ class HexapodTrajectoryEnv(gym.Env):
             start += n
         self.obs_size = start
         self._obs = np.zeros(self.obs_size)
+        self._noisy = bool(any(self.sensor_noise.values()) or any(self.bias_drift.values()))
+        self._noise_scales = {
+            "joint_angle": self._joint_range,
+            "joint_velocity": JOINT_VELOCITY_SCALE,
+            "joint_torque": TORQUE_SCALE,
+            "body_linear_velocity": LINEAR_VELOCITY_SCALE,
+            "body_angular_velocity": ANGULAR_VELOCITY_SCALE,
+            "body_height": HEIGHT_SCALE,
+            "contact_force": FORCE_SCALE,
+        }
+        self._noise_rng, self._bias = None, {}
         self._coef = np.zeros((3, 6, 3))
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (30,), np.float32)
         self._renderer = None
         self._set_goal((0.0, 0.0), 0.0)
+
+    # ------------------------------------------------------------------ scenario options (issue 17)
+    def _apply_payload_and_damage(self) -> None:
+        """A payload: a point mass on the torso at ``payload_offset`` (body frame, m from the torso's
+        centre); the torso's mass, centre of mass and inertia (parallel axes) change accordingly. A limp
+        leg: its servos' stiffness and damping times ``limp_factor``. (A frozen leg is held at reset.)"""
+        m = self.model
+        if self.payload_mass > 0:
+            b = m.body("torso").id
+            m0, c0, mp = float(m.body_mass[b]), np.array(m.body_ipos[b]), self.payload_mass
+            p = np.array(self.payload_offset)
+            com = (m0 * c0 + mp * p) / (m0 + mp)
+            # inertia about the new centre: the torso's principal inertia (its box is axis-aligned, so the
+            # body frame is principal) shifted, plus the point mass; kept diagonal (off-diagonals dropped,
+            # they are zero for a payload on an axis)
+            d0, dp = c0 - com, p - com
+            inertia = np.array(m.body_inertia[b]) + m0 * (d0 @ d0 - d0 * d0) + mp * (dp @ dp - dp * dp)
+            m.body_mass[b], m.body_ipos[b], m.body_inertia[b] = m0 + mp, com, inertia
+        if self.damaged_leg is not None and self.damage == "limp":
+            for kind in ("hip", "knee", "ankle"):
+                a = m.actuator(f"{self.damaged_leg}_{kind}").id
+                m.actuator_gainprm[a, 0] *= self.limp_factor
+                m.actuator_biasprm[a, 1:3] *= self.limp_factor
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+
+    def _terrain_model(self, robot: RobotParams):
+        """The model on a seeded heightfield: a Gaussian random field of RMS ``terrain_rms`` whose
+        autocorrelation falls to 1/e at ``terrain_correlation`` (white noise smoothed by a Gaussian of
+        standard deviation correlation/2, scaled to the exact RMS), plus a ramp rising ``terrain_slope``
+        rad along +x, 0 at x = 0."""
+        from scipy.ndimage import gaussian_filter
+
+        ncol = int(round(2 * TERRAIN_RX / TERRAIN_CELL)) + 1
+        nrow = int(round(2 * TERRAIN_RY / TERRAIN_CELL)) + 1
+        xs = TERRAIN_X0 + np.linspace(-TERRAIN_RX, TERRAIN_RX, ncol)
+        z = np.zeros((nrow, ncol))
+        if self.terrain_rms > 0:
+            rng = np.random.default_rng(self.terrain_seed)
+            z = gaussian_filter(rng.normal(size=(nrow, ncol)), self.terrain_correlation / 2 / TERRAIN_CELL, mode="wrap")
+            z = (z - z.mean()) * (self.terrain_rms / z.std())
+        z = z + math.tan(self.terrain_slope) * xs[None, :]
+        lo, span = float(z.min()), max(float(z.max() - z.min()), 1e-6)
+        model = build_terrain_model(robot, (TERRAIN_X0, TERRAIN_RX, TERRAIN_RY, nrow, ncol, span))
+        model.hfield_data[:] = ((z - lo) / span).ravel()
+        model.geom_pos[model.geom("floor").id, 2] = lo
+        self._terrain = {"z": z, "x": xs, "y": np.linspace(-TERRAIN_RY, TERRAIN_RY, nrow)}
+        return model
+
+    @property
+    def terrain_heights(self) -> np.ndarray | None:
+        """The heightfield (rows along y, columns along x) in m, or None on flat ground."""
+        return None if self._terrain is None else self._terrain["z"]
+
+    def ground_height(self, x: float, y: float) -> float:
+        """Height of the ground under (x, y) in m (bilinear in the heightfield; 0 on flat ground)."""
+        t = self._terrain
+        if t is None:
+            return 0.0
+        fx = (min(max(x, t["x"][0]), t["x"][-1]) - t["x"][0]) / TERRAIN_CELL
+        fy = (min(max(y, t["y"][0]), t["y"][-1]) - t["y"][0]) / TERRAIN_CELL
+        i, j = min(int(fy), len(t["y"]) - 2), min(int(fx), len(t["x"]) - 2)
+        u, v = fy - i, fx - j
+        z = t["z"]
+        return float(
+            (1 - u) * ((1 - v) * z[i, j] + v * z[i, j + 1]) + u * ((1 - v) * z[i + 1, j] + v * z[i + 1, j + 1])
+        )
+
+    @property
+    def _frozen_joints(self) -> slice | None:
+        if self.damaged_leg is None or self.damage != "frozen":
+            return None
+        i = LEG_NAMES.index(self.damaged_leg)
+        return slice(3 * i, 3 * i + 3)
+
+    def _add_noise(self, obs: np.ndarray) -> None:
+        """White noise and IMU bias drift on the observation, in physical units before normalisation
+        (so here divided by each group's scale), then the caller saturates. The reward never sees it."""
+        rng, sl, noise = self._noise_rng, self.observation_structure, self.sensor_noise
+        scales = self._noise_scales
+        for group, sigma in noise.items():
+            if group in sl and group not in ("body_tilt", "offset") and sigma > 0:
+                n = sl[group].stop - sl[group].start
+                obs[sl[group]] += rng.normal(0.0, sigma, n) / scales[group]
+        for group in ("body_linear_velocity", "body_angular_velocity"):
+            if group in sl and group in self._bias:
+                obs[sl[group]] += self._bias[group] / scales[group]
+        if "ground_contact" in sl:
+            fp, fn = noise.get("contact_false_positive", 0.0), noise.get("contact_false_negative", 0.0)
+            if fp or fn:
+                c = obs[sl["ground_contact"]]
+                u = rng.random(6)
+                obs[sl["ground_contact"]] = np.where(c > 0.5, u >= fn, u < fp).astype(float)
+
+    def _drift(self) -> None:
+        """One control step of the IMU biases' random walks."""
+        for group, sigma in self.bias_drift.items():
+            n = 3
+            self._bias[group] = self._bias.get(group, np.zeros(n)) + self._noise_rng.normal(
+                0.0, sigma * math.sqrt(self.control_dt), n
+            )
 
     # ------------------------------------------------------------------ goal line frame
     def _set_goal(self, point, direction: float) -> None:
@@ -340,6 +550,8 @@ class HexapodTrajectoryEnv(gym.Env):
         roll, pitch, heading = euler_zyx((w, x, y, z))
         # centre of the underside: the torso centre minus half the thickness along the body's z axis
         h = float(pz) - self._half_thickness * float(d.xmat[t, 8])
+        if self._terrain is not None:  # on rough ground h (and E) is the height above the ground below
+            h -= self.ground_height(float(px), float(py))
         self._pose = {
             "x": float(px),
             "y": float(py),
@@ -393,19 +605,35 @@ class HexapodTrajectoryEnv(gym.Env):
             offset = float(options["start_offset"])
         else:
             offset = float(self.np_random.uniform(-self.start_offset_range, self.start_offset_range))
-        heading = float(options.get("heading", 0.0))
+        if "heading" in options:
+            heading = float(options["heading"])
+        elif self.start_heading_range > 0:  # drawn only when asked for: the default's stream is unchanged
+            heading = float(self.np_random.uniform(-self.start_heading_range, self.start_heading_range))
+        else:
+            heading = 0.0
+        if self._noisy:  # the noise's own stream, drawn from the episode's seed only when noise is on
+            self._noise_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        self._bias = {}
 
         d = self.data
         mujoco.mj_resetData(self.model, d)
         start = self.goal_point + self._goal_rot[:2, :2] @ np.array([0.0, offset])
         yaw = self.goal_direction + heading
-        d.qpos[0:3] = start[0], start[1], self.robot.stand_height() + self.drop_height
+        ground = 0.0
+        if self._terrain is not None:  # clear the highest ground under the robot's footprint
+            ground = max(
+                self.ground_height(start[0] + dx, start[1] + dy)
+                for dx in np.linspace(-0.4, 0.4, 9)
+                for dy in np.linspace(-0.4, 0.4, 9)
+            )
+        d.qpos[0:3] = start[0], start[1], self.robot.stand_height() + self.drop_height + ground
         d.qpos[3:7] = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
         x0, y0 = self._table[0]
         u0 = np.clip(
             cpg.joint_commands(x0, y0, cpg.actions_to_params(np.zeros(30))), -self._joint_range, self._joint_range
         )
         d.qpos[self._qpos] = u0
+        self._frozen_pose = u0[self._frozen_joints].copy() if self._frozen_joints is not None else None
         self._filter_state = np.stack([u0, u0])  # (first stage, second stage) outputs
         d.ctrl[:] = u0
         mujoco.mj_forward(self.model, d)
@@ -446,6 +674,8 @@ class HexapodTrajectoryEnv(gym.Env):
         reward, terms = self._reward(vx)
         terminated = bool(abs(roll) > math.pi / 2 or abs(pitch) > math.pi / 2 or abs(self._yaw_unwrapped) > 2 * math.pi)
         truncated = (not terminated) and self._steps >= self._max_steps
+        if self.bias_drift:
+            self._drift()
         obs = self._observation()
         if not np.isfinite(obs).all():
             raise FloatingPointError(f"non-finite observation at step {self._steps}: the simulation diverged")
@@ -494,6 +724,15 @@ class HexapodTrajectoryEnv(gym.Env):
         touch, sensors, ctrl, sl = self._touch_max, d.sensordata, d.ctrl, self._touch
         touch[:] = 0.0
         step = mujoco.mj_step
+        frozen = self._frozen_joints
+        if frozen is not None:  # a frozen leg: its joints pinned at the nominal pose, velocity zero
+            qs, vs, pose = self._qpos.start + frozen.start, self._qvel.start + frozen.start, self._frozen_pose
+            for target in targets:
+                ctrl[:] = target
+                step(m, d)
+                d.qpos[qs : qs + 3], d.qvel[vs : vs + 3] = pose, 0.0
+                np.maximum(touch, sensors[sl], out=touch)
+            return
         for target in targets:
             ctrl[:] = target
             step(m, d)
@@ -528,7 +767,10 @@ class HexapodTrajectoryEnv(gym.Env):
         np.multiply(d.qvel[self._qvel], 1.0 / JOINT_VELOCITY_SCALE, out=obs[sl["joint_velocity"]])
         np.multiply(self._table[self._k, 0], 1.0 / self.hopf_x_scale, out=obs[sl["hopf_x"]])
         obs[sl["previous_action"]] = self._prev_action
-        obs[sl["offset"]] = math.tanh(pose["offset"] / OFFSET_SCALE)
+        offset = pose["offset"]
+        if self._noisy and self.sensor_noise.get("offset", 0.0) > 0:
+            offset += self._noise_rng.normal(0.0, self.sensor_noise["offset"])
+        obs[sl["offset"]] = math.tanh(offset / OFFSET_SCALE)
         letters = self.observations
         if letters:
             if "B" in letters or "D" in letters:
@@ -538,7 +780,7 @@ class HexapodTrajectoryEnv(gym.Env):
             if "B" in letters:
                 obs[sl["body_linear_velocity"]] = rot @ d.sensordata[self._linvel] / LINEAR_VELOCITY_SCALE
             if "C" in letters:
-                w, x, y, z = pose["quat"]
+                w, x, y, z = self._noisy_quat(pose["quat"]) if self._noisy else pose["quat"]
                 k = self.tilt_scale  # the vector part x, y, z is ~half the angle in rad: scaled, then saturated
                 obs[sl["body_tilt"]] = (w, k * x, k * y, k * z)
             if "D" in letters:
@@ -549,9 +791,32 @@ class HexapodTrajectoryEnv(gym.Env):
                 obs[sl["ground_contact"]] = self._touch_max > 0
             if "G" in letters:
                 obs[sl["contact_force"]] = self.tip_contacts()[1].reshape(12) / FORCE_SCALE
+        if self._noisy:
+            self._add_noise(obs)
         out = obs.astype(np.float32)
         np.minimum(out, 1.0, out=out)
         return np.maximum(out, -1.0, out=out)
+
+    def _noisy_quat(self, q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        """The tilt quaternion rotated by the IMU's error: white noise plus bias, rad about each axis."""
+        r = np.zeros(3)
+        sigma = self.sensor_noise.get("body_tilt", 0.0)
+        if sigma > 0:
+            r += self._noise_rng.normal(0.0, sigma, 3)
+        if "body_tilt" in self._bias:
+            r += self._bias["body_tilt"]
+        angle = float(np.linalg.norm(r))
+        if angle == 0.0:
+            return q
+        axis = r / angle
+        c, sn = math.cos(angle / 2), math.sin(angle / 2)
+        w2, x2, y2, z2 = c, sn * axis[0], sn * axis[1], sn * axis[2]
+        w1, x1, y1, z1 = q
+        w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+        x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+        y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+        z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+        return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
 
     def _info(self, vx: float, terms: dict[str, float]) -> dict[str, Any]:
         pose = self._pose

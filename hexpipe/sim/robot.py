@@ -123,8 +123,9 @@ def _f(v: float) -> str:
     return f"{v:.6g}"
 
 
-def build_mjcf(p: RobotParams = RobotParams()) -> str:
-    """MJCF text of the hexapod on a flat floor."""
+def build_mjcf(p: RobotParams = RobotParams(), terrain: tuple | None = None) -> str:
+    """MJCF text of the hexapod on a flat floor, or (``terrain`` = (x0, rx, ry, nrow, ncol, elevation),
+    m and grid points) on a heightfield centred at (x0, 0) whose heights the env fills in."""
     legs = []
     m_coxa, m_femur, m_tibia = p.link_masses
     r_hip, r_knee, r_ankle = p.joint_range
@@ -154,6 +155,17 @@ def build_mjcf(p: RobotParams = RobotParams()) -> str:
         )
     z0 = p.stand_height() + 0.02
     sr = f"{_f(p.contact_solref[0])} {_f(p.contact_solref[1])}"
+    contact = f'contype="0" conaffinity="1" friction="{_f(p.friction)} 0.005 0.0001" solref="{sr}"'
+    floor = f'<geom name="floor" type="plane" size="0 0 0.05" material="grid" {contact}/>'
+    hfield = ""
+    if terrain is not None:
+        x0, rx, ry, nrow, ncol, elevation = terrain
+        hfield = (
+            f'\n    <hfield name="terrain" nrow="{int(nrow)}" ncol="{int(ncol)}" '
+            f'size="{_f(rx)} {_f(ry)} {_f(elevation)} 0.05"/>'
+        )
+        floor = f'<geom name="floor" type="hfield" hfield="terrain" pos="{_f(x0)} 0 0" material="grid" {contact}/>'
+
     return f"""<mujoco model="fire_ant_hexapod">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{_f(p.timestep)}" integrator="implicitfast" cone="pyramidal"/>
@@ -172,12 +184,11 @@ def build_mjcf(p: RobotParams = RobotParams()) -> str:
   </default>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.85 0.85 0.85" rgb2="0.7 0.7 0.7" width="512" height="512"/>
-    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>{hfield}
   </asset>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="1"
-          friction="{_f(p.friction)} 0.005 0.0001" solref="{sr}"/>
+    {floor}
     <body name="torso" pos="0 0 {_f(z0)}">
       <freejoint name="root"/>
       <camera name="track" mode="trackcom" pos="0 -1.2 0.8" xyaxes="1 0 0 0 0.55 0.83"/>
@@ -204,3 +215,11 @@ def build_model(p: RobotParams = RobotParams()):
     import mujoco
 
     return mujoco.MjModel.from_xml_string(build_mjcf(p))
+
+
+def build_terrain_model(p: RobotParams, terrain: tuple):
+    """A compiled model on a heightfield (:func:`build_mjcf`'s ``terrain``); a new model each call, since
+    the env writes its own heights into it."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(build_mjcf(p, terrain))

@@ -12,6 +12,7 @@ include: "workflow/rules/analyze.smk"
 include: "workflow/rules/validate.smk"
 include: "workflow/rules/figures.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/compare.smk"
 
 
 rule all:

@@ -10,6 +10,28 @@ threads: 1                # torch threads per training cell (hexpipe train --thr
 #   reward: {weights: [50, 5, 50, 50, 1000], h_ref: 0.11}
 #   ddpg: {tau: 0.001, weight_decay: coupled}       # two of [48]'s plain values instead of the adopted ones
 
+scenario: flat            # the thesis's world; --config scenario=rough runs the study in another (issue 17)
+scenarios:                # (adopted) conditions of the thesis's future work, §6.2; docs/decisions.md, "Scenarios"
+  noisy:                  # datasheet-class sensors of a Fire Ant-size robot (std; IMU bias per sqrt(s))
+    sensor_noise:
+      joint_angle: 0.0087         # rad: hobby-servo potentiometer, ~0.5 deg
+      joint_velocity: 0.05        # rad/s: differentiated position at 40 Hz
+      offset: 0.02                # m: localisation of the goal line
+      joint_torque: 0.075         # N·m: current-sense estimate, 5 % of the 1.5 N·m limit
+      body_linear_velocity: 0.02  # m/s: optical flow
+      body_tilt: 0.0175           # rad: MEMS attitude fusion, ~1 deg
+      body_angular_velocity: 0.01 # rad/s: MEMS gyro at 40 Hz
+      body_height: 0.005          # m: time-of-flight ranger
+      contact_force: 0.2          # N: 3-axis foot force sensor
+      contact_false_positive: 0.01
+      contact_false_negative: 0.02
+    bias_drift: {body_linear_velocity: 0.005, body_tilt: 0.002, body_angular_velocity: 0.001}
+  heading: {start_heading_range: 0.5}                      # rad: starts up to ~29 deg off the line
+  rough: {terrain_rms: 0.01, terrain_correlation: 0.2}     # m: 1 cm bumps, 20 cm apart
+  slope: {terrain_slope: 0.05}                              # rad: a 5 % ramp along the line
+  damaged: {damaged_leg: LM, damage: frozen}                # the left middle leg locked at its nominal pose
+  payload: {payload_mass: 0.3, payload_offset: [0.05, 0.0, 0.02]}   # kg, m: 20 % of the robot's mass
+
 design:
   factors:                # letter -> observation group (SPEC §4)
     A: joint torques

@@ -46,6 +46,8 @@ def fill_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
     source; return ``cfg``. Keys the config gives are kept."""
     from hexpipe.rl.hyperparameters import config_defaults
 
+    cfg.setdefault("scenario", "flat")
+    cfg.setdefault("scenarios", {})
     for key, value in config_defaults().items():
         if isinstance(value, dict):
             cfg[key] = {**value, **(cfg.get(key) or {})}
@@ -66,6 +68,9 @@ def validate_config(cfg: dict[str, Any], source: str = "config") -> None:
         raise ConfigError(f"{source}: {where}: {e.message}")
     if cfg["preset"] not in cfg["presets"]:
         raise ConfigError(f"{source}: preset {cfg['preset']!r} is not one of {sorted(cfg['presets'])}")
+    scenario = cfg.get("scenario") or "flat"
+    if scenario != "flat" and scenario not in (cfg.get("scenarios") or {}):
+        raise ConfigError(f"{source}: scenario {scenario!r} is not one of {sorted(cfg.get('scenarios') or {})}")
 
 
 def preset(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:

@@ -65,9 +65,15 @@ _ANALYSIS_TABLES = (
 )
 
 
-def root(preset: str) -> str:
-    """The results directory of a preset, relative to the working directory."""
-    return f"results/{preset}"
+def root(preset: str, scenario: str = "flat") -> str:
+    """The results directory of a preset (and scenario: ``results/<preset>-<scenario>`` for any but the
+    thesis's flat one, so scenarios never share cells), relative to the working directory."""
+    return f"results/{preset}" if scenario == "flat" else f"results/{preset}-{scenario}"
+
+
+def compare_root(preset: str) -> str:
+    """Where the comparison of a preset's scenarios goes (``hexpipe compare``, issue 17)."""
+    return f"results/{preset}-compare"
 
 
 def set_dirname(observations: str) -> str:

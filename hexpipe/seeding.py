@@ -20,6 +20,7 @@ env       environment resets: episode ``k`` is reset with ``stream_seed(seed, "e
           :func:`start_seed` ``(base_seed, replicant, k)``: replicant ``r`` of every observation set
           trains on the same sequence of start offsets (common random numbers, below)
 numpy     numpy's ``Generator`` for anything else numpy-side in the trainer
+terrain   the heightfield of a rough-ground scenario (``terrain_seed``; one terrain per cell)
 ========  ===================================================================================
 
 **Common random numbers.** The only randomness of the hexapod env is the start offset, and it alone
@@ -38,7 +39,8 @@ import numpy as np
 
 from hexpipe.observations import parse
 
-STREAMS = {"init": 0, "noise": 1, "replay": 2, "env": 3, "numpy": 4}
+STREAMS = {"init": 0, "noise": 1, "replay": 2, "env": 3, "numpy": 4, "terrain": 5}
+FLAT = "flat"  # the thesis's scenario: its cells keep the seeds they had before scenarios existed
 _MASK63 = (1 << 63) - 1
 
 
@@ -58,12 +60,24 @@ def _seed_from(ss: np.random.SeedSequence) -> int:
     return int((int(hi) << 32 | int(lo)) & _MASK63)
 
 
-def cell_seed(base_seed: int, observations: str, replicant: int) -> int:
-    """The seed of one training cell, a non-negative integer below 2**63 (see the module docstring)."""
+def scenario_key(scenario: str) -> int:
+    """A stable 32-bit number for a scenario name (the first 4 bytes of its SHA-256)."""
+    import hashlib
+
+    return int.from_bytes(hashlib.sha256(scenario.encode()).digest()[:4], "little")
+
+
+def cell_seed(base_seed: int, observations: str, replicant: int, scenario: str = FLAT) -> int:
+    """The seed of one training cell, a non-negative integer below 2**63 (see the module docstring). A
+    scenario other than ``flat`` (issue 17) adds its :func:`scenario_key` to the spawn key, so its cells
+    draw independent networks, noise and minibatches; the start offsets (common starts) stay shared."""
     obs = canonical_observations(observations)
     if int(replicant) < 0 or int(base_seed) < 0:
         raise ValueError("base seed and replicant must be non-negative")
-    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=(observation_mask(obs), int(replicant)))
+    key = (observation_mask(obs), int(replicant))
+    if scenario != FLAT:
+        key += (scenario_key(scenario),)
+    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=key)
     return _seed_from(ss)
 
 

@@ -131,6 +131,7 @@ def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
         if name in meta:
             kw[name] = float(meta[name])
     kw.update(meta.get("reward") or {})
+    kw.update(meta.get("scenario_env") or {})  # the scenario the agent trained in (issue 17)
     return kw
 
 

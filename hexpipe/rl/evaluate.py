@@ -68,8 +68,11 @@ def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[s
     }
 
 
-def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | None = None):
-    """All test paths of one cell as a DataFrame (columns :data:`COLUMNS`)."""
+def evaluate_cell(
+    cell: str | Path, test_paths: dict[str, Any], env_id: str | None = None, scenario_env: dict | None = None
+):
+    """All test paths of one cell as a DataFrame (columns :data:`COLUMNS`), in the scenario the cell
+    trained in, or in ``scenario_env`` (another scenario's env arguments: robustness, issue 17)."""
     import pandas as pd
     import torch
 
@@ -79,6 +82,8 @@ def evaluate_cell(cell: str | Path, test_paths: dict[str, Any], env_id: str | No
     flush_denormals()  # as in training
     cell = Path(cell)
     actor, meta = load_actor(cell / "agent.pt")
+    if scenario_env is not None:
+        meta = dict(meta, scenario_env=scenario_env)
     env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"
     seconds = float(test_paths["seconds"])
     env = make_env(meta, episode_seconds=seconds, env_id=env_id)
@@ -124,6 +129,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="length of each test path (default: the config's test_paths.seconds)",
     )
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        help="run the test paths in this scenario of the config (default: the one the cell trained in)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -142,7 +152,14 @@ def run(args: argparse.Namespace) -> int:
         if not args.seconds > 0:
             raise ValueError(f"--seconds must be > 0, got {args.seconds}")
         test_paths["seconds"] = args.seconds
-    df = evaluate_cell(cell, test_paths, env_id=args.env)
+    scenario_env = None
+    if args.scenario is not None:
+        from hexpipe.rl.hyperparameters import scenario_of
+
+        _, scenario_env = scenario_of({**cfg, "scenario": args.scenario})
+        if scenario_env.get("terrain_rms", 0) or scenario_env.get("terrain_slope", 0):
+            scenario_env.setdefault("terrain_seed", 0)  # one fixed terrain for every evaluated cell
+    df = evaluate_cell(cell, test_paths, env_id=args.env, scenario_env=scenario_env)
     write_parquet(df, out)
     per_path = df.groupby("offset", sort=False)["success"].first()
     print(f"{cell}: {int(per_path.sum())}/{len(per_path)} test paths succeed -> {out}", flush=True)

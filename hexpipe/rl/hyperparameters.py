@@ -42,6 +42,10 @@ class Hyperparameters:
     """study-wide base seed; the cell seed is ``seeding.cell_seed(base_seed, observations, replicant)``"""
     preset: str = "custom"
     """name of the budget preset (recorded only)"""
+    scenario: str = "flat"
+    """name of the scenario (config ``scenarios:``, issue 17): enters the cell seed unless ``flat``"""
+    scenario_env: dict = field(default_factory=dict)
+    """the scenario's env arguments (sensor noise, heading range, terrain, damage, payload; {} = flat)"""
     common_starts: bool = True
     """episode k of replicant r starts from the same offset in every observation set (seeding.start_seed)"""
     # --- budget (presets)
@@ -129,6 +133,9 @@ class Hyperparameters:
         """
         d = dataclasses.asdict(self)
         d.pop("threads")
+        if self.scenario == "flat" and not self.scenario_env:  # cells trained before scenarios existed
+            d.pop("scenario")
+            d.pop("scenario_env")
         if self.env_id.startswith("hexpipe/") and "C" not in self.observations:
             d.pop("tilt_scale")
         d["reward_weights"] = [float(c) for c in d["reward_weights"]]
@@ -181,7 +188,10 @@ def hyperparameters_from_config(
     if unknown:
         raise ValueError(f"config reward: unknown key(s) {sorted(unknown)}; known: {sorted(REWARD_KEYS)}")
     reward_fields = {REWARD_KEYS[k]: (list(map(float, v)) if k == "weights" else v) for k, v in reward.items()}
+    scenario, scenario_env = scenario_of(cfg)
     hp = Hyperparameters(
+        scenario=scenario,
+        scenario_env=scenario_env,
         env_id=env_id,
         observations=obs,
         replicant=int(replicant),
@@ -197,6 +207,15 @@ def hyperparameters_from_config(
         hp.threads = int(threads)
     check_hyperparameters(hp)
     return hp
+
+
+def scenario_of(cfg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """(name, env arguments) of the config's ``scenario`` (default ``flat``) from its ``scenarios:``."""
+    name = str(cfg.get("scenario") or "flat")
+    scenarios = cfg.get("scenarios") or {}
+    if name != "flat" and name not in scenarios:
+        raise ValueError(f"scenario {name!r} is not one of the config's scenarios {sorted(scenarios)}")
+    return name, dict(scenarios.get(name) or {})
 
 
 #: [48]'s own values of the settings hexpipe adopts otherwise (docs/decisions.md, "levers")

@@ -89,6 +89,7 @@ def make_env(hp: Hyperparameters, **kwargs):
             control_dt=hp.control_dt,
             tilt_scale=hp.tilt_scale,
             **hp.env_reward_kwargs(),
+            **scenario_env_kwargs(hp),
             **kwargs,
         )
     else:
@@ -100,6 +101,15 @@ def make_env(hp: Hyperparameters, **kwargs):
     if not isinstance(env.action_space, gym.spaces.Box):
         raise ValueError(f"{hp.env_id}: DDPG needs a Box action space, got {env.action_space}")
     return env
+
+
+def scenario_env_kwargs(hp: Hyperparameters) -> dict[str, Any]:
+    """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
+    kw = dict(hp.scenario_env)
+    if kw.get("terrain_rms", 0) or kw.get("terrain_slope", 0):
+        cell = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario)
+        kw.setdefault("terrain_seed", seeding.stream_seed(cell, "terrain"))
+    return kw
 
 
 def normalisation_version(env) -> Any:
@@ -168,7 +178,7 @@ def train_cell(
     from hexpipe.rl.agent import flush_denormals
 
     flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
-    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant)
+    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario)
 
     env = make_env(hp)
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -449,6 +459,8 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
         episode_seconds=hp.episode_seconds,
         reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
         behaviour=BEHAVIOUR_VERSION,
+        scenario=hp.scenario,
+        scenario_env=scenario_env_kwargs(hp),
     )
     write_json(
         {
@@ -457,6 +469,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
             "seed": result.info["seed"],
             "base_seed": hp.base_seed,
             "preset": hp.preset,
+            "scenario": hp.scenario,
             "env_id": hp.env_id,
             "final_average_reward": result.final_average_reward,
             "window": hp.window,

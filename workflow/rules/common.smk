@@ -16,9 +16,10 @@ validate_config(config, source="config (with --config overrides)")
 fill_defaults(config)  # the training keys the config is silent on, from hexpipe/rl/hyperparameters.py
 
 PRESET = config["preset"]
+SCENARIO = config.get("scenario") or "flat"
 BUDGET = preset_budget(config)
 REPLICANTS = BUDGET["replicants"]
-R = L.root(PRESET)  # every path below comes from hexpipe/results.py, the one owner of the layout
+R = L.root(PRESET, SCENARIO)  # every path below comes from hexpipe/results.py, the one owner of the layout
 
 
 def P(rel):

@@ -11,6 +11,32 @@ properties:
   threads: {type: integer, minimum: 1, description: "torch intra-op threads per training cell (hexpipe train --threads overrides)"}
   common_starts: {type: boolean, description: "(adopted) episode k of replicant r starts from the same offset in every observation set"}
   tilt_scale: {type: number, exclusiveMinimum: 0, description: "gain on the x, y, z of the body-tilt quaternion (C), then saturated at ±1; 1 = raw"}
+  scenario: {type: string, description: "the scenario the study runs in (a key of scenarios, or flat: the thesis's world); override with --config scenario=NAME"}
+  scenarios:
+    description: "named conditions of the simulation (issue 17): each maps to the env's scenario arguments; results/<preset>-<name>/ keeps each apart"
+    type: object
+    propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}
+    additionalProperties:
+      type: object
+      additionalProperties: false
+      properties:
+        sensor_noise:
+          description: "white noise std per observation group in physical units (rad, rad/s, N·m, m/s, m, N) and contact_false_positive/negative rates"
+          type: object
+          additionalProperties: {type: number, minimum: 0}
+        bias_drift:
+          description: "random-walk bias std per sqrt(s) of body_linear_velocity, body_tilt, body_angular_velocity"
+          type: object
+          additionalProperties: {type: number, minimum: 0}
+        start_heading_range: {type: number, minimum: 0, maximum: 3.1416, description: "start heading ~ U[-r, r] rad about the goal line"}
+        terrain_rms: {type: number, minimum: 0, description: "rough ground: RMS height of the seeded heightfield (m)"}
+        terrain_correlation: {type: number, exclusiveMinimum: 0, description: "rough ground: correlation length (m)"}
+        terrain_slope: {type: number, description: "ground rising along +x (rad)"}
+        damaged_leg: {enum: [LF, LM, LR, RR, RM, RF], description: "the damaged leg"}
+        damage: {enum: [frozen, limp], description: "frozen at the nominal pose, or limp servos"}
+        limp_factor: {type: number, exclusiveMinimum: 0, maximum: 1, description: "a limp leg's servo stiffness and damping factor"}
+        payload_mass: {type: number, minimum: 0, description: "a point mass on the body (kg)"}
+        payload_offset: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "where the payload sits, body frame (m)"}
   reward:
     description: "the reward of thesis eq. 12 (SPEC §4): r = k (C1 vx − C2 tilt² − C3 |Δy| − C4 |h − h_ref|) + C5 Ts/T_f; every key changes what a cell trains"
     type: object

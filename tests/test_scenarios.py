@@ -1,0 +1,136 @@
+"""Scenarios in the study (issue 17): seeds, fingerprints, the env a cell trains and is tested in, and
+the comparison of scenarios."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from synthetic import build_results
+
+from hexpipe import atomic, seeding
+from hexpipe.cli import main
+from hexpipe.config import ConfigError, load_config
+from hexpipe.report.compare import compare, main_effects
+from hexpipe.results import root
+from hexpipe.rl.hyperparameters import hyperparameters_from_config
+from hexpipe.rl.train import make_env, scenario_env_kwargs
+
+
+def test_flat_keeps_its_seeds_and_fingerprints_and_other_scenarios_differ():
+    assert seeding.cell_seed(1234, "C", 0) == seeding.cell_seed(1234, "C", 0, "flat")
+    assert seeding.cell_seed(1234, "C", 0, "rough") not in (
+        seeding.cell_seed(1234, "C", 0),
+        seeding.cell_seed(1234, "C", 0, "noisy"),
+    )
+    cfg = load_config()
+    flat = hyperparameters_from_config(cfg, observations="C", replicant=0, preset_name="demo")
+    assert "scenario" not in flat.fingerprint() and "scenario_env" not in flat.fingerprint()
+    rough = hyperparameters_from_config({**cfg, "scenario": "rough"}, observations="C", replicant=0, preset_name="demo")
+    fp = rough.fingerprint()
+    assert fp["scenario"] == "rough" and fp["scenario_env"] == cfg["scenarios"]["rough"]
+    assert root("demo") == "results/demo" and root("demo", "rough") == "results/demo-rough"
+
+
+def test_a_scenario_cell_trains_in_its_env_with_a_cell_seeded_terrain():
+    cfg = load_config()
+    hp = hyperparameters_from_config({**cfg, "scenario": "rough"}, observations="E", replicant=1, preset_name="smoke")
+    kw = scenario_env_kwargs(hp)
+    assert kw["terrain_rms"] == cfg["scenarios"]["rough"]["terrain_rms"]
+    cell = seeding.cell_seed(hp.base_seed, "E", 1, "rough")
+    assert kw["terrain_seed"] == seeding.stream_seed(cell, "terrain")
+    env = make_env(hp).unwrapped
+    assert env.terrain_heights.std() == pytest.approx(kw["terrain_rms"], rel=1e-6)
+    other = hyperparameters_from_config(
+        {**cfg, "scenario": "rough"}, observations="E", replicant=2, preset_name="smoke"
+    )
+    assert scenario_env_kwargs(other)["terrain_seed"] != kw["terrain_seed"]
+    noisy = make_env(
+        hyperparameters_from_config({**cfg, "scenario": "noisy"}, observations="BCD", replicant=0)
+    ).unwrapped
+    assert noisy.sensor_noise["body_tilt"] == cfg["scenarios"]["noisy"]["sensor_noise"]["body_tilt"]
+    with pytest.raises(ValueError, match="not one of"):
+        hyperparameters_from_config({**cfg, "scenario": "moon"}, observations="E", replicant=0)
+
+
+def test_an_unknown_scenario_is_a_config_error(tmp_path):
+    raw = yaml.safe_load(Path("config/design.yaml").read_text())
+    raw["scenario"] = "moon"
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="scenario 'moon'"):
+        load_config(p)
+    raw["scenario"], raw["scenarios"] = "wet", {"wet": {"friction": 0.1}}
+    p.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="friction"):
+        load_config(p)
+
+
+def test_a_trained_cell_is_tested_in_its_own_scenario_or_another(tmp_path):
+    from hexpipe.rl.agent import load_actor
+    from hexpipe.rl.evaluate import evaluate_cell
+    from hexpipe.rl.train import train_cell
+
+    cfg = load_config()
+    hp = hyperparameters_from_config({**cfg, "scenario": "heading"}, observations="", replicant=0, preset_name="smoke")
+    hp.episodes = 2
+    train_cell(hp, tmp_path / "c", quiet=True)
+    _, meta = load_actor(tmp_path / "c" / "agent.pt")
+    assert meta["scenario"] == "heading" and meta["scenario_env"] == {"start_heading_range": 0.5}
+    tp = dict(cfg["test_paths"], seconds=1.0, offsets=[0.0])
+    own = evaluate_cell(tmp_path / "c", tp)
+    flat = evaluate_cell(tmp_path / "c", tp, scenario_env={})
+    # a test path fixes its start (offset, heading 0), so the heading range alone does not change it
+    assert np.allclose(own["x"], flat["x"])
+    heavy = evaluate_cell(tmp_path / "c", tp, scenario_env={"payload_mass": 0.5, "payload_offset": [0.1, 0.0, 0.0]})
+    assert not np.allclose(heavy[["x", "y", "yaw"]], flat[["x", "y", "yaw"]])
+    out = tmp_path / "p.parquet"
+    args = ["evaluate", "--cell", str(tmp_path / "c"), "--scenario", "damaged", "--seconds", "1", "--out", str(out)]
+    assert main(args) == 0 and len(pd.read_parquet(out)) > 0
+    assert main([*args[:-2], "--scenario", "moon"]) == 2
+
+
+def test_compare_two_scenarios(tmp_path, capsys):
+    flat = build_results(tmp_path / "flat", seed=7)
+    other = build_results(tmp_path / "rough", seed=8)
+    cfg = yaml.safe_load((other / "config.yaml").read_text())
+    cfg["scenario"] = "rough"
+    atomic.write_text(yaml.safe_dump(cfg), other / "config.yaml")
+    tables = compare([flat, other])
+    eff = tables["main_effects"]
+    assert set(eff["scenario"]) == {"flat", "rough"} and len(eff) == 14
+    cells = pd.read_parquet(flat / "tables/cells.parquet")
+    direct = main_effects(cells, list("ABCDEFG")).set_index("factor")
+    got = eff[eff.scenario == "flat"].set_index("factor")
+    assert np.allclose(got["effect"], direct["effect"]) and np.allclose(got["se"], direct["se"])
+    c_on = cells[cells.observations.str.contains("C")]["final_average_reward"]
+    c_off = cells[~cells.observations.str.contains("C")]["final_average_reward"]
+    assert got.loc["C", "effect"] == pytest.approx(c_on.mean() - c_off.mean())
+    assert set(tables["top_k"]["scenario"]) == {"flat", "rough"}
+    out = tmp_path / "cmp"
+    assert main(["compare", "--results", str(flat), str(other), "--out", str(out)]) == 0
+    html = (out / "compare.html").read_text()
+    assert "Main effects per scenario" in html and "data:image/png;base64," in html
+    assert main(["compare", "--results", str(flat), str(flat), "--out", str(out)]) == 2  # one scenario twice
+    assert main(["compare", "--results", str(flat), str(tmp_path / "none"), "--out", str(out)]) == 2
+
+
+def test_the_workflow_keeps_scenarios_apart(tmp_path):
+    import subprocess
+    import sys
+
+    bin_ = Path(sys.executable).parent
+    r = subprocess.run(
+        [str(bin_ / "snakemake"), "-s", str(Path("Snakefile").resolve()), "-d", str(tmp_path),
+         "--configfile", str(Path("config/design.yaml").resolve()), "-n", "--config",
+         "preset=smoke", "scenario=rough", "--", "report"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "results/smoke-rough/cells/" in r.stdout and "results/smoke/cells/" not in r.stdout
+    cfg = copy.deepcopy(load_config())
+    assert sorted(cfg["scenarios"]) == ["damaged", "heading", "noisy", "payload", "rough", "slope"]

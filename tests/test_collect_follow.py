@@ -58,7 +58,7 @@ def test_collect_names_a_missing_cell(tmp_path):
 def test_observation_sets_from_design_and_list(tmp_path):
     pd.DataFrame({"observations": ["FG", "", "FG"]}).to_parquet(tmp_path / "d.parquet")
     assert observation_sets(tmp_path / "d.parquet", "DCBA,none,FG") == ["FG", "", "ABCD"]
-    with pytest.raises(ValueError, match="unknown observation letter"):
+    with pytest.raises(ValueError, match="unknown letter"):
         observation_sets(None, "AZ")
 
 

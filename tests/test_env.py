@@ -272,8 +272,8 @@ def test_start_offset_is_uniform_in_range():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"observations": "AX"}, "unknown observation letter"),
-        ({"observations": "AAB"}, "repeated observation letter"),
+        ({"observations": "AX"}, "unknown letter"),
+        ({"observations": "AAB"}, "repeated letter"),
         ({"control_dt": 0.026}, "multiple of the physics step"),
         ({"episode_seconds": 0}, "episode_seconds"),
         ({"render_mode": "human"}, "render_mode"),

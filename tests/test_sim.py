@@ -41,7 +41,7 @@ def test_sim_bad_input_exits_nonzero_without_writing(tmp_path):
         capture_output=True,
         text=True,
     )
-    assert r.returncode == 2 and "unknown observation letter" in r.stderr
+    assert r.returncode == 2 and "unknown letter" in r.stderr
 
 
 def test_atomic_writes_replace_whole_files_with_normal_permissions(tmp_path):

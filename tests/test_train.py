@@ -26,7 +26,7 @@ from hexpipe.config import DEFAULT_CONFIG, load_config
 from hexpipe.rl.agent import load_actor
 from hexpipe.rl.checkpoint import checkpoint_dir
 from hexpipe.rl.ddpg import build_loss
-from hexpipe.rl.hyperparameters import Hyperparameters, hyperparameters_from_config
+from hexpipe.rl.hyperparameters import REFERENCE48, Hyperparameters, hyperparameters_from_config
 from hexpipe.rl.train import NonFiniteError, train_cell
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,7 +44,9 @@ TINY = dict(
 
 
 def tiny_hp(**kw) -> Hyperparameters:
-    base = dict(env_id="Pendulum-v1", observations="", preset="tiny", threads=1, **TINY)
+    """A tiny Pendulum cell with [48]'s plain DDPG (REFERENCE48): these tests check the algorithm as [48]
+    specifies it; the adopted deviations are tested by name where they matter."""
+    base = dict(env_id="Pendulum-v1", observations="", preset="tiny", threads=1, **TINY, **REFERENCE48)
     base.pop("replicants")
     base.update(kw)
     return Hyperparameters(**base)

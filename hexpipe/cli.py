@@ -18,7 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("hexpipe.rl.train", "train one DDPG cell (observation set x replicant)"),
     "evaluate": ("hexpipe.rl.evaluate", "run a trained cell's actor on the test paths"),
     "design": ("hexpipe.doe.design", "write the fractional-factorial design and alias table"),
-    "cells": ("hexpipe.doe.collect", "collect finished cells into one table"),
+    "collect": ("hexpipe.doe.collect", "collect finished cells into one table"),
     "analyze": ("hexpipe.doe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
     "predict": ("hexpipe.doe.analysis", "rank all factor combinations from a published coefficient table"),
     "validate": ("hexpipe.doe.validation", "rank the validation sets among the design runs"),

@@ -1,4 +1,4 @@
-"""`hexpipe cells` (collecting finished cells) and `hexpipe follow` (path following)."""
+"""`hexpipe collect` (collecting finished cells) and `hexpipe follow` (path following)."""
 
 import json
 import math
@@ -64,7 +64,7 @@ def test_observation_sets_from_design_and_list(tmp_path):
 
 def test_cells_cli_refuses_bad_input_without_writing(tmp_path):
     out = tmp_path / "cells.parquet"
-    assert main(["cells", "--root", str(tmp_path), "--sets", "C", "--replicants", "1", "--out", str(out)]) == 2
+    assert main(["collect", "--root", str(tmp_path), "--sets", "C", "--replicants", "1", "--out", str(out)]) == 2
     assert not out.exists()
 
 

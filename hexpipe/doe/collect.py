@@ -1,4 +1,4 @@
-"""``hexpipe cells``: gather finished training cells into the tables the analysis and figures read.
+"""``hexpipe collect``: gather finished training cells into the tables the analysis and figures read.
 
 A cell lives at ``ROOT/<observations>/rep<k>/`` (``none`` for the empty observation set) and holds
 ``cell.json``, ``episodes.parquet`` and, once evaluated, ``paths.parquet``. This stage writes
@@ -105,5 +105,5 @@ def run(args: argparse.Namespace) -> int:
         atomic.write_parquet(curves, args.curves)
     if args.paths:
         atomic.write_parquet(paths, args.paths)
-    print(f"hexpipe cells: {len(cells)} cells of {len(sets)} observation sets -> {args.out}")
+    print(f"hexpipe collect: {len(cells)} cells of {len(sets)} observation sets -> {args.out}")
     return 0

@@ -39,5 +39,5 @@ rule collect_cells:
         replicants=REPLICANTS,
     threads: 1
     shell:
-        "hexpipe cells --root {CELLS} --design {input.design} --replicants {params.replicants}"
+        "hexpipe collect --root {CELLS} --design {input.design} --replicants {params.replicants}"
         " --out {output.cells} --curves {output.curves} --paths {output.paths} > {log} 2>&1"

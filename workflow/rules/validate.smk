@@ -23,7 +23,7 @@ rule collect_validation:
         replicants=REPLICANTS,
     threads: 1
     shell:
-        "hexpipe cells --root {CELLS} --sets {params.sets} --replicants {params.replicants}"
+        "hexpipe collect --root {CELLS} --sets {params.sets} --replicants {params.replicants}"
         " --out {output} > {log} 2>&1"
 
 

@@ -35,32 +35,22 @@ from hexpipe.doe.design import BLOCK
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit
 
-CSS = """
-body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;max-width:1180px;
-margin:0 auto;padding:1em 2em 4em;color:#1d1d1f;line-height:1.45}
-h1{border-bottom:3px solid #1f77b4;padding-bottom:.3em}
-h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2.2em}
-h3{margin-top:1.6em}
-nav ol{columns:2;font-size:.95em}
-table.tbl{border-collapse:collapse;margin:.8em 0 1.2em;font-size:.86em}
-table.tbl th,table.tbl td{border:1px solid #d0d0d0;padding:.22em .55em;text-align:right}
-table.tbl th{background:#eef3f8;position:sticky;top:0}
-table.tbl td.txt,table.tbl th.txt{text-align:left}
-table.tbl tr.bold td{font-weight:700}
-table.tbl tr.hl td{background:#fff4d6}
-table.tbl caption{caption-side:top;text-align:left;font-weight:600;padding-bottom:.3em}
-figure{margin:1.4em 0;padding:.6em;border:1px solid #e3e3e3;border-radius:6px;background:#fff}
-figure img{max-width:100%;height:auto;display:block;margin:0 auto}
-figcaption{font-size:.9em;color:#333;margin-top:.5em}
-.eq{font-family:"STIX Two Math","Cambria Math",serif;font-size:1.05em;background:#f6f8fa;padding:.7em 1em;
-border-left:4px solid #1f77b4;overflow-x:auto}
-.note{background:#f6f8fa;border-left:4px solid #2ca02c;padding:.5em 1em}
-.warn{background:#fff4f4;border-left:4px solid #d62728;padding:.5em 1em}
-pre{background:#f6f8fa;padding:.8em;overflow-x:auto;font-size:.82em}
-details{margin:.6em 0}
-.small{font-size:.85em;color:#555}
-.cols{display:flex;gap:2.5em;align-items:flex-start;flex-wrap:wrap}
-"""
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+#: the page's style sheet (templates/report.css), inlined so the page stays self-contained
+CSS = (TEMPLATES / "report.css").read_text()
+
+
+def _templates():
+    """The Jinja2 environment of the report's templates (templates/*.j2); HTML autoescaped."""
+    import jinja2
+
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(TEMPLATES),
+        autoescape=jinja2.select_autoescape(["html", "j2"]),
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -107,36 +97,37 @@ def table(
     caption: str | None = None,
     text_cols: Iterable[str] = (),
 ) -> str:
-    """An HTML table of ``df``: ``columns`` maps column -> header (and picks/orders them)."""
+    """An HTML table of ``df`` (templates/table.html.j2): ``columns`` maps column -> header (and picks and
+    orders them); ``formats`` gives a column its own formatter, which returns HTML; other numbers get
+    ``digits`` decimals, text is escaped. ``bold`` and ``highlight`` mark rows; ``caption`` is HTML."""
+    from markupsafe import Markup
+
     columns = columns or {c: c for c in df.columns}
     formats = formats or {}
     text_cols = set(text_cols)
     bold = list(bold) if bold is not None else [False] * len(df)
     highlight = list(highlight) if highlight is not None else [False] * len(df)
-    out = ['<table class="tbl">']
-    if caption:
-        out.append(f"<caption>{caption}</caption>")
-    out.append(
-        "<thead><tr>"
-        + "".join(f'<th class="{"txt" if c in text_cols else ""}">{esc(h)}</th>' for c, h in columns.items())
-        + "</tr></thead>"
-    )
-    out.append("<tbody>")
+    rows = []
     for i, (_, row) in enumerate(df.iterrows()):
-        cls = " ".join(k for k, on in (("bold", bold[i]), ("hl", highlight[i])) if on)
         cells = []
         for c in columns:
             v = row.get(c)
             if c in formats:
-                text = formats[c](v)
+                text = Markup(formats[c](v))
             elif isinstance(v, str) or c in text_cols:
-                text = esc(v if v is not None and not (isinstance(v, float) and math.isnan(v)) else "")
+                text = v if v is not None and not (isinstance(v, float) and math.isnan(v)) else ""
             else:
-                text = esc(fmt_num(v, digits))
-            cells.append(f'<td class="{"txt" if c in text_cols or isinstance(v, str) else ""}">{text}</td>')
-        out.append(f'<tr class="{cls}">' + "".join(cells) + "</tr>")
-    out.append("</tbody></table>")
-    return "\n".join(out)
+                text = fmt_num(v, digits)
+            cells.append({"text": text, "txt": c in text_cols or isinstance(v, str)})
+        cls = " ".join(k for k, on in (("bold", bold[i]), ("hl", highlight[i])) if on)
+        rows.append({"cls": cls, "cells": cells})
+    heads = [{"text": h, "txt": c in text_cols} for c, h in columns.items()]
+    html = (
+        _templates()
+        .get_template("table.html.j2")
+        .render(caption=Markup(caption) if caption else None, heads=heads, rows=rows)
+    )
+    return html.rstrip("\n")
 
 
 def obs_label(o: Any) -> str:
@@ -205,24 +196,22 @@ class Report:
 
     def page(self) -> str:
         r = self.res
-        nav = "".join(f'<li><a href="#{a}">{esc(t)}</a></li>' for a, t, _ in self.sections)
-        body = "\n".join(f'<section id="{a}"><h2>{esc(t)}</h2>\n{h}\n</section>' for a, t, h in self.sections)
         title = f"hexpipe report — preset {r.cfg.get('preset', '?')}"
-        stale = ""
         man, model = self.fig_dir / Path(L.MANIFEST).name, r.root / L.MODEL
-        if man.is_file() and model.is_file() and man.stat().st_mtime < model.stat().st_mtime:
-            stale = (
-                '<p class="warn">The figures are older than the analysis (analysis/model.json); rerun '
-                "<code>hexpipe figures</code> so they show the current results.</p>\n"
-            )
+        stale = man.is_file() and model.is_file() and man.stat().st_mtime < model.stat().st_mtime
+        from markupsafe import Markup
+
         return (
-            f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f"<title>{esc(title)}</title><style>{CSS}</style></head><body>\n"
-            f"<h1>Selecting reinforcement-learning observations for a hexapod by a fractional factorial "
-            f'experiment</h1>\n<p class="small">{esc(title)} · results: <code>{esc(r.root)}</code> · generated '
-            f"{esc(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}</p>\n"
-            f"{stale}<nav><b>Contents</b><ol>{nav}</ol></nav>\n{body}\n</body></html>\n"
+            _templates()
+            .get_template("report.html.j2")
+            .render(
+                title=title,
+                css=Markup(CSS),
+                results=str(r.root),
+                generated=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                stale=bool(stale),
+                sections=[{"anchor": a, "title": t, "body": Markup(h)} for a, t, h in self.sections],
+            )
         )
 
     # 1 --------------------------------------------------------------------------------------------------

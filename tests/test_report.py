@@ -287,9 +287,8 @@ def test_report_renders_in_headless_chromium(chromium, report, tmp_path):
 def test_a_folded_study_reports_what_the_fold_resolved(tmp_path):
     """Issue 18: a study with design.fold = C (64 runs, a block) goes through analysis, figures and the
     report; the design section states the two defining relations, the separated chains and both models."""
-    from synthetic import build_results
-
     import matplotlib.pyplot as plt
+    from synthetic import build_results
 
     from hexpipe.report import figures as F
 

@@ -257,6 +257,7 @@ def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):
     reps = load_config()["presets"]["smoke"]["replicants"]
     new = {f"{label(o)}/rep{k}" for o in t.loc[t["block"] == 2, "observations"] for k in range(reps)}
     assert len(t) == 16 and scheduled >= new
+    assert re.search(r"rule design:", r.stdout), "a changed design: block must rewrite the design table"
     assert not scheduled & {f"{label(o)}/rep{k}" for o in t.loc[t["block"] == 1, "observations"] for k in range(reps)}
     bad = tmp_path / "bad.yaml"
     bad.write_text("design:\n  fold: Q\n")

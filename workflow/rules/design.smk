@@ -9,6 +9,9 @@ rule design:
     params:
         cfg=CFG,
         out=P("design"),
+        # the design's settings: changing the generators, runs, model order or fold rewrites the design
+        # (and so everything downstream); the effective config file is a param, not an input, by design
+        design=json.dumps(config["design"], sort_keys=True),
     threads: 1
     shell:
         "hexpipe design --config {params.cfg} --out {params.out} > {log} 2>&1"

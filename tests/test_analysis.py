@@ -611,7 +611,8 @@ def test_a_fold_on_c_attributes_a_planted_ce_to_ce_not_fg(cfg):
     assert "FG" not in final.terms and "FG" in r.terms  # estimable after the fold, and eliminated
     fold = r.fold
     assert fold["relation"] == "I + ABDEG" and fold["half_relation"] == "I + CEFG + ABCDF + ABDEG"
-    assert {"chain": "CE = FG", "resolved": True} in fold["chains"]
+    chain = next(c for c in fold["chains"] if c["chain"] == "CE = FG")
+    assert chain["resolved"] and chain["groups"] == [["CE"], ["FG"]]
     assert "FG" not in design.half.model_terms(3)  # in the half FG is CE's alias, not a term of its own
     # predictions average the blocks: all 128 sets, the best has C on
     assert len(r.predictions) == 128 and "C" in r.predictions.loc[0, "observations"]

@@ -918,8 +918,11 @@ def fold_document(design: Design, cells: pd.DataFrame, cfg: Mapping[str, Any], o
         members = [w for w in row.chain.split(" + ") if w != "I" and len(w) <= order]
         if len(members) < 2:
             continue
-        together = [m for m in members[1:] if design.word(m) in design.alias_chain(members[0])]
-        chains.append({"chain": " = ".join(members), "resolved": not together})
+        groups: list[list[str]] = []  # the members as the combined design chains them
+        for m in members:
+            home = next((g for g in groups if design.word(m) in design.alias_chain(g[0])), None)
+            (home.append(m) if home is not None else groups.append([m]))
+        chains.append({"chain": " = ".join(members), "resolved": len(groups) == len(members), "groups": groups})
     return {
         "fold": design.fold,
         "half_relation": " + ".join(["I", *half.defining_relation()]),

@@ -341,9 +341,18 @@ class Report:
         if not f:
             return ""
         what = "every factor" if f["fold"] == "all" else f"factor {f['fold']}"
-        two = [c for c in f["chains"] if all(len(m) <= 2 for m in c["chain"].split(" = "))]
-        resolved = [c["chain"] for c in two if c["resolved"]]
-        still = [c["chain"] for c in two if not c["resolved"]]
+        # the chains' main effects and two-factor interactions, before and after the fold
+        resolved, still = [], []
+        for c in f["chains"]:
+            low = [m for m in c["chain"].split(" = ") if len(m) <= 2]
+            if len(low) < 2:
+                continue
+            groups = [[m for m in g if m in low] for g in c.get("groups", [low])]
+            groups = [g for g in groups if g]
+            if len(groups) > 1:
+                resolved.append(" = ".join(low) + " → " + " | ".join(" = ".join(g) for g in groups))
+            else:
+                still.append(" = ".join(low))
         n = int(self.res.design["run"].max())
         parts = [
             f"<p><b>Fold-over on {esc(what)}</b> (Minitab's Fold Design): runs {n // 2 + 1}–{n} reverse the signs "

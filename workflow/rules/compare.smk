@@ -12,6 +12,7 @@ rule compare:
         models=[f"{d}/{L.MODEL}" for d in COMPARED],
         cells=[f"{d}/{L.CELLS_TABLE}" for d in COMPARED],
         terms=[f"{d}/{L.analysis_table('terms_reduced')}" for d in COMPARED],
+        cfgs=[f"{d}/{L.CONFIG}" for d in COMPARED],  # each directory's scenario name
     output:
         f"{L.compare_root(PRESET)}/compare.html",
     log:

@@ -202,14 +202,7 @@ def term_column(levels: pd.DataFrame, term: str) -> np.ndarray:
 
 def model_matrix(levels: pd.DataFrame, terms: list[str]) -> pd.DataFrame:
     """Columns of ``terms`` (named by term) for the factor levels in ``levels``."""
-    factors = sorted({c for t in terms if t not in (CONSTANT, BLOCK) for c in t})
-    x = {f: levels[f].to_numpy(dtype=float) for f in factors}
-    ones = np.ones(len(levels))
-    cols = {
-        t: ones if t == CONSTANT else block_column(levels) if t == BLOCK else np.prod([x[c] for c in t], axis=0)
-        for t in terms
-    }
-    return pd.DataFrame(cols, index=levels.index)
+    return pd.DataFrame({t: term_column(levels, t) for t in terms}, index=levels.index)
 
 
 def hat_diagonal(X: np.ndarray) -> np.ndarray:

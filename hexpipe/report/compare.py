@@ -22,9 +22,9 @@ from __future__ import annotations
 import argparse
 import base64
 import json
-import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from hexpipe import atomic
@@ -43,13 +43,15 @@ def scenario_name(results: Path) -> str:
 
 
 def main_effects(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
-    rows = []
-    for f in factors:
-        on = cells.loc[cells["observations"].str.contains(f), RESPONSE]
-        off = cells.loc[~cells["observations"].str.contains(f), RESPONSE]
-        se = math.sqrt(on.var(ddof=1) / len(on) + off.var(ddof=1) / len(off))
-        rows.append({"factor": f, "on": on.mean(), "off": off.mean(), "effect": on.mean() - off.mean(), "se": se})
-    return pd.DataFrame(rows)
+    """Per factor: mean with the group on and off (:func:`hexpipe.report.figures.main_effects_of`), their
+    difference and its SE √(SE_on² + SE_off²)."""
+    from hexpipe.report.figures import main_effects_of
+
+    t = main_effects_of(cells, factors).pivot(index="factor", columns="level", values=["mean", "se"])
+    out = pd.DataFrame({"on": t["mean"]["on"], "off": t["mean"]["off"]}).loc[factors]
+    out["effect"] = out["on"] - out["off"]
+    out["se"] = np.hypot(t["se"]["on"], t["se"]["off"]).loc[factors]
+    return out.reset_index()
 
 
 def load_scenario(results: Path) -> dict:

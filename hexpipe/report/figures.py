@@ -1003,17 +1003,22 @@ def fig_reward_histogram(res: Results) -> Drawn:
     return Drawn(fig, "Histogram of all final average rewards (thesis Fig. 31)", caption)
 
 
-def main_effects_table(res: Results) -> pd.DataFrame:
-    """Per factor and level: mean final reward of all cells, SD, n and SE = SD/√n (thesis Fig. 32)."""
-    levels = res.design.set_index("run")[res.factors]
-    c = res.cells.dropna(subset=["run"]).join(levels, on="run")
+def main_effects_of(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
+    """Per factor and level ("off", "on": the group's letter absent from or in ``observations``): mean
+    final reward of ``cells``, SD, n and SE = SD/√n (thesis Fig. 32; also hexpipe.report.compare)."""
     rows = []
-    for f in res.factors:
-        for lev, name in ((-1, "off"), (1, "on")):
-            y = c.loc[c[f] == lev, RESPONSE].to_numpy(float)
+    for f in factors:
+        on = cells["observations"].str.contains(f, regex=False).to_numpy()
+        for sel, name in ((~on, "off"), (on, "on")):
+            y = cells.loc[sel, RESPONSE].to_numpy(float)
             se = y.std(ddof=1) / math.sqrt(len(y)) if len(y) > 1 else np.nan
             rows.append({"factor": f, "level": name, "mean": y.mean(), "sd": y.std(ddof=1), "n": len(y), "se": se})
     return pd.DataFrame(rows)
+
+
+def main_effects_table(res: Results) -> pd.DataFrame:
+    """:func:`main_effects_of` the design cells of a results directory (thesis Fig. 32)."""
+    return main_effects_of(res.cells.dropna(subset=["run"]), res.factors)
 
 
 @figure("fig32_main_effects", "experiment", "Figure 32")

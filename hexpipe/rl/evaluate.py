@@ -154,10 +154,10 @@ def run(args: argparse.Namespace) -> int:
         test_paths["seconds"] = args.seconds
     scenario_env = None
     if args.scenario is not None:
-        from hexpipe.rl.hyperparameters import scenario_of
+        from hexpipe.rl.hyperparameters import scenario_of, terrain_requested
 
         _, scenario_env = scenario_of({**cfg, "scenario": args.scenario})
-        if scenario_env.get("terrain_rms", 0) or scenario_env.get("terrain_slope", 0):
+        if terrain_requested(scenario_env):
             scenario_env.setdefault("terrain_seed", 0)  # one fixed terrain for every evaluated cell
     df = evaluate_cell(cell, test_paths, env_id=args.env, scenario_env=scenario_env)
     write_parquet(df, out)

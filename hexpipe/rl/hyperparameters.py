@@ -218,6 +218,12 @@ def scenario_of(cfg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     return name, dict(scenarios.get(name) or {})
 
 
+def terrain_requested(scenario_env: dict[str, Any]) -> bool:
+    """Whether a scenario's env arguments ask for a heightfield (rough or sloped ground), which then
+    needs a terrain seed."""
+    return bool(scenario_env.get("terrain_rms", 0) or scenario_env.get("terrain_slope", 0))
+
+
 #: [48]'s own values of the settings hexpipe adopts otherwise (docs/decisions.md, "levers")
 REFERENCE48 = {
     "tau": 1e-3,

@@ -65,6 +65,7 @@ from hexpipe.rl.hyperparameters import (
     Hyperparameters,
     check_hyperparameters,
     hyperparameters_from_config,
+    terrain_requested,
 )
 
 OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
@@ -106,7 +107,7 @@ def make_env(hp: Hyperparameters, **kwargs):
 def scenario_env_kwargs(hp: Hyperparameters) -> dict[str, Any]:
     """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
     kw = dict(hp.scenario_env)
-    if kw.get("terrain_rms", 0) or kw.get("terrain_slope", 0):
+    if terrain_requested(kw):
         cell = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario)
         kw.setdefault("terrain_seed", seeding.stream_seed(cell, "terrain"))
     return kw

@@ -4,6 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PRESET  ?= demo
+SCENARIO ?= flat
 JOBS    ?= 2
 # rules call `hexpipe ...`: the venv's bin must be on PATH for snakemake and every job it starts
 export PATH := $(abspath $(BIN)):$(PATH)
@@ -20,7 +21,7 @@ $(STAMP): environment.lock pyproject.toml
 venv: $(STAMP)
 
 report: $(STAMP)
-	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- report
+	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) scenario=$(SCENARIO) -- report
 
 # `make test`: everything but the live SLURM cluster (~12 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.

@@ -14,6 +14,9 @@ changing one line::
     R/figures/figures.json             the figure manifest (PNG + SVG beside it)
     R/report.html                      the report
     R/logs/, R/benchmarks/             one log and one Snakemake benchmark per job
+
+and, beside the presets' directories, ``results/<preset>-compare/`` (:func:`compare_root`): the scenarios
+compared, with ``robustness/`` (:data:`ROBUSTNESS_PATHS`), each study's top sets in every scenario.
 """
 
 from __future__ import annotations
@@ -74,6 +77,11 @@ def root(preset: str, scenario: str = "flat") -> str:
 def compare_root(preset: str) -> str:
     """Where the comparison of a preset's scenarios goes (``hexpipe compare``, issue 17)."""
     return f"results/{preset}-compare"
+
+
+#: a trained agent's test paths in another scenario, relative to :func:`compare_root`: ``trained`` = the
+#: scenario it trained in, ``obs``/``rep`` its cell, ``scenario`` the one its test paths ran in (issue 17)
+ROBUSTNESS_PATHS = "robustness/{trained}/{obs}/rep{rep}/in-{scenario}.parquet"
 
 
 def set_dirname(observations: str) -> str:

@@ -4,6 +4,7 @@ the comparison of scenarios."""
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,9 @@ from synthetic import build_results
 from hexpipe import atomic, seeding
 from hexpipe.cli import main
 from hexpipe.config import ConfigError, load_config
+from hexpipe.observations import label
 from hexpipe.report.compare import compare, main_effects
-from hexpipe.results import root
+from hexpipe.results import ROBUSTNESS_PATHS, root
 from hexpipe.rl.hyperparameters import hyperparameters_from_config
 from hexpipe.rl.train import make_env, scenario_env_kwargs
 
@@ -134,3 +136,80 @@ def test_the_workflow_keeps_scenarios_apart(tmp_path):
     assert "results/smoke-rough/cells/" in r.stdout and "results/smoke/cells/" not in r.stdout
     cfg = copy.deepcopy(load_config())
     assert sorted(cfg["scenarios"]) == ["damaged", "heading", "noisy", "payload", "rough", "slope"]
+
+
+def _finished_study(path: Path, scenario: str, seed: int) -> list[str]:
+    """A synthetic finished study at ``path`` in ``scenario`` with its top sets' cells; returns the sets."""
+    import json
+
+    build_results(path, seed=seed)
+    cfg = yaml.safe_load((path / "config.yaml").read_text())
+    cfg["scenario"] = scenario
+    atomic.write_text(yaml.safe_dump(cfg), path / "config.yaml")
+    top = json.loads((path / "analysis/model.json").read_text())["top_k"]
+    for o in top:
+        for k in range(cfg["presets"]["smoke"]["replicants"]):
+            cell = path / "cells" / label(o) / f"rep{k}"
+            cell.mkdir(parents=True, exist_ok=True)
+            (cell / "cell.json").write_text("{}")
+            (cell / "agent.pt").write_bytes(b"")
+    return top
+
+
+def test_robustness_counts_each_top_sets_paths_in_every_scenario(tmp_path):
+    """Issue 17 item 3: the top sets' success counts across scenarios, from the robustness layout."""
+    top = _finished_study(tmp_path / "flat", "flat", seed=7)
+    rob = tmp_path / "robustness"
+    rng = np.random.default_rng(3)
+    expect = {}
+    for scen in ("flat", "rough"):
+        for k in range(2):
+            ok = rng.random(7) < 0.5
+            fell = rng.random(7) < 0.3
+            rows = [
+                {"offset": off, "t": t, "x": 0.0, "y": 0.0, "yaw": 0.0, "success": s, "terminated": f}
+                for off, s, f in zip(np.linspace(-1.5, 1.5, 7), ok, fell, strict=True)
+                for t in (0.0, 0.1, 0.2)  # three poses per path: a path counts once
+            ]
+            rel = ROBUSTNESS_PATHS.format(trained="flat", obs=label(top[0]), rep=k, scenario=scen)
+            atomic.write_parquet(pd.DataFrame(rows), tmp_path / rel)  # rel starts with robustness/
+            s, f = expect.get(scen, (0, 0))
+            expect[scen] = (s + int(ok.sum()), f + int(fell.sum()))
+    other = _finished_study(tmp_path / "rough", "rough", seed=8)
+    tables = compare([tmp_path / "flat", tmp_path / "rough"], rob)
+    got = tables["robustness"].set_index("evaluated_in")
+    assert set(got["observations"]) == {top[0]} and (got["trained_in"] == "flat").all()
+    for scen, (s, f) in expect.items():
+        assert (got.loc[scen, "successes"], got.loc[scen, "fell"]) == (s, f)
+        assert got.loc[scen, "paths"] == 14 and got.loc[scen, "replicants"] == 2
+    out = tmp_path / "cmp"
+    args = ["compare", "--results", str(tmp_path / "flat"), str(tmp_path / "rough"), "--out", str(out)]
+    assert main([*args, "--robustness", str(rob)]) == 0
+    html = (out / "compare.html").read_text()
+    s, f = expect["rough"]
+    assert "Robustness" in html and f"{s}/14 ({f})" in html and label(other[0]) in html
+    assert pd.read_parquet(out / "robustness.parquet").equals(tables["robustness"])
+    assert main([*args, "--robustness", str(tmp_path / "none")]) == 2
+
+
+def test_the_compare_target_runs_every_top_set_in_every_scenario(tmp_path):
+    """The workflow's compare target (dry run): each finished study's top sets, every replicant, in each
+    configured scenario: 2 studies x 3 sets x 2 replicants x 7 scenarios."""
+    import re
+    import subprocess
+    import sys
+
+    _finished_study(tmp_path / "results/smoke", "flat", seed=7)
+    _finished_study(tmp_path / "results/smoke-rough", "rough", seed=8)
+    bin_ = Path(sys.executable).parent
+    r = subprocess.run(
+        [str(bin_ / "snakemake"), "-s", str(Path("Snakefile").resolve()), "-d", str(tmp_path),
+         "--configfile", str(Path("config/design.yaml").resolve()), "-n", "--config", "preset=smoke",
+         "--", "results/smoke-compare/compare.html"],
+        capture_output=True, text=True, env={**os.environ, "PATH": f"{bin_}{os.pathsep}{os.environ['PATH']}"},
+    )  # fmt: skip
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    jobs = set(re.findall(r"output: (results/smoke-compare/robustness/\S+)", r.stdout))
+    assert len(jobs) == 2 * 3 * 2 * 7, sorted(jobs)[:5]
+    assert {p.split("/")[3] for p in jobs} == {"flat", "rough"}
+    assert {p.rsplit("in-", 1)[1] for p in jobs} == {f"{s}.parquet" for s in ["flat", *load_config()["scenarios"]]}

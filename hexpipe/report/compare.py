@@ -10,11 +10,15 @@ table, the final model's term table and ``model.json``, and writes to ``--out``:
 - ``terms.parquet``: per scenario, every term of the final model with its coefficient, p and whether it
   is significant at the analysis's α;
 - ``top_k.parquet``: per scenario, the predicted top sets with their predicted reward;
+- ``robustness.parquet`` (with ``--robustness DIR``): each study's top sets, trained in its scenario, run
+  on the test paths in every scenario (``hexpipe evaluate --scenario``; the workflow's ``compare`` target
+  makes DIR): successes and falls out of the paths of all their replicants;
 - ``compare.png`` / ``.svg`` (main effects per scenario with ±1 SE) and ``compare.html``, one self-contained
-  page with the three tables and the figure.
+  page (templates/compare.html.j2) with the tables and the figure.
 
 The question it answers: which sensors does the robot need in one condition that it did not need in
-another. A factor whose effect changes sign or significance between scenarios is the answer.
+another. A factor whose effect changes sign or significance between scenarios is the answer; the
+robustness table answers the next one: does the set chosen on the flat still reach the goal on rough ground.
 """
 
 from __future__ import annotations
@@ -34,12 +38,17 @@ from hexpipe.observations import label
 RESPONSE = "final_average_reward"
 
 
-def scenario_name(results: Path) -> str:
-    """The scenario of a results directory, from its effective config (``flat`` when it has none)."""
+def study_config(results: Path) -> dict:
+    """A results directory's effective config (``{}`` when it has none)."""
     import yaml
 
-    cfg = yaml.safe_load((results / L.CONFIG).read_text()) if (results / L.CONFIG).is_file() else {}
-    return str((cfg or {}).get("scenario") or "flat")
+    path = results / L.CONFIG
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+
+def scenario_name(results: Path) -> str:
+    """The scenario of a results directory, from its effective config (``flat`` when it has none)."""
+    return str(study_config(results).get("scenario") or "flat")
 
 
 def main_effects(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
@@ -61,8 +70,9 @@ def load_scenario(results: Path) -> dict:
     if missing:
         raise FileNotFoundError(f"{results}: no {', '.join(missing)} (run the study there first)")
     model = json.loads((results / L.MODEL).read_text())
+    cfg = study_config(results)
     return {
-        "scenario": scenario_name(results),
+        "scenario": str(cfg.get("scenario") or "flat"),
         "results": str(results),
         "cells": pd.read_parquet(results / L.CELLS_TABLE),
         "model": model,
@@ -70,8 +80,43 @@ def load_scenario(results: Path) -> dict:
     }
 
 
-def compare(dirs: list[Path]) -> dict[str, pd.DataFrame]:
-    """The three comparison tables for the given results directories (at least two scenarios)."""
+def robustness(robustness_dir: Path, top: pd.DataFrame) -> pd.DataFrame:
+    """Success counts of each study's top sets in every scenario their test paths ran in.
+
+    ``robustness_dir`` holds :data:`hexpipe.results.ROBUSTNESS_PATHS` (``hexpipe evaluate --scenario`` of
+    every replicant of each top set); ``top`` is :func:`compare`'s ``top_k``. One row per (trained in,
+    solution, evaluated in): ``replicants``, ``paths``, ``successes`` and ``fell`` (paths that ended with
+    the robot down). An empty frame when there are no such files."""
+    rows = []
+    for t in top.itertuples(index=False):
+        agents = sorted((Path(robustness_dir) / t.scenario / L.set_dirname(t.observations)).glob("rep*"))
+        per: dict[str, list] = {}
+        for rep in agents:
+            for f in sorted(rep.glob("in-*.parquet")):
+                d = pd.read_parquet(f, columns=["offset", "success", "terminated"])
+                by = d.groupby("offset", sort=False)[["success", "terminated"]].first()
+                per.setdefault(f.stem.removeprefix("in-"), []).append(by)
+        for scen, frames in per.items():
+            paths = pd.concat(frames)
+            rows.append(
+                {
+                    "trained_in": t.scenario,
+                    "solution": t.solution,
+                    "observations": t.observations,
+                    "evaluated_in": scen,
+                    "replicants": len(frames),
+                    "paths": len(paths),
+                    "successes": int(paths["success"].sum()),
+                    "fell": int(paths["terminated"].sum()),
+                }
+            )
+    cols = ["trained_in", "solution", "observations", "evaluated_in", "replicants", "paths", "successes", "fell"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def compare(dirs: list[Path], robustness_dir: Path | None = None) -> dict[str, pd.DataFrame]:
+    """The comparison tables for the given results directories (at least two scenarios): main effects,
+    terms, top sets and, with ``robustness_dir``, the top sets' success counts in every scenario."""
     loaded = [load_scenario(Path(d)) for d in dirs]
     names = [x["scenario"] for x in loaded]
     if len(set(names)) != len(names):
@@ -84,11 +129,14 @@ def compare(dirs: list[Path]) -> dict[str, pd.DataFrame]:
         terms.append(t)
         for i, (o, r) in enumerate(zip(x["model"]["top_k"], x["model"]["top_k_reward"], strict=True), 1):
             top.append({"scenario": x["scenario"], "solution": i, "observations": o, "reward": r})
-    return {
+    tables = {
         "main_effects": pd.concat(effects, ignore_index=True),
         "terms": pd.concat(terms, ignore_index=True),
         "top_k": pd.DataFrame(top),
     }
+    if robustness_dir is not None:
+        tables["robustness"] = robustness(robustness_dir, tables["top_k"])
+    return tables
 
 
 def figure(effects: pd.DataFrame):
@@ -115,40 +163,92 @@ def figure(effects: pd.DataFrame):
     return fig
 
 
-def page(tables: dict[str, pd.DataFrame], png: bytes) -> str:
-    from hexpipe.report.page import CSS, esc, table
-
-    eff = tables["main_effects"]
-    wide = eff.pivot(index="factor", columns="scenario", values="effect")
+def changed_factors(effects: pd.DataFrame) -> list[str]:
+    """Factors whose main effect changes between scenarios: beyond 2 SE in some and not others, or
+    beyond 2 SE with opposite signs."""
     changed = []
-    for f, row in eff.groupby("factor"):
+    for f, row in effects.groupby("factor", sort=False):
         sig = {s: abs(e) > 2 * se for s, e, se in zip(row["scenario"], row["effect"], row["se"], strict=True)}
         signs = {s: e > 0 for s, e in zip(row["scenario"], row["effect"], strict=True)}
         if len(set(sig.values())) > 1 or len({v for s, v in signs.items() if sig[s]}) > 1:
-            changed.append(f)
+            changed.append(str(f))
+    return changed
+
+
+def robustness_wide(rob: pd.DataFrame, scenarios: list[str]) -> pd.DataFrame:
+    """The robustness table as the page shows it: one row per (trained in, solution, set), one column
+    per scenario evaluated in, each entry "successes/paths (fell)"."""
+    if rob.empty:
+        return pd.DataFrame()
+    text = [f"{s}/{n} ({f})" for s, n, f in zip(rob["successes"], rob["paths"], rob["fell"], strict=True)]
+    entry = rob.assign(text=text)
+    wide = entry.pivot(index=["trained_in", "solution", "observations"], columns="evaluated_in", values="text")
+    order = [s for s in scenarios if s in wide.columns] + sorted(set(wide.columns) - set(scenarios))
+    wide = wide[order].reset_index()
+    wide["observations"] = [label(o) for o in wide["observations"]]
+    wide.columns.name = None
+    return wide
+
+
+def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = None) -> str:
+    """The comparison page (templates/compare.html.j2), self-contained."""
+    import datetime as _dt
+
+    from markupsafe import Markup
+
+    from hexpipe.report.page import CSS, table, templates
+
+    eff = tables["main_effects"]
+    scenarios = list(dict.fromkeys(eff["scenario"]))
+    wide = eff.pivot(index="factor", columns="scenario", values="effect")[scenarios]
+    wide.columns.name = None
     top = tables["top_k"].assign(observations=lambda d: [label(o) for o in d["observations"]])
-    sig = tables["terms"][tables["terms"]["significant"] & (tables["terms"]["term"] != "1")]
-    sig_text = "; ".join(
-        f"<b>{esc(s)}</b>: {esc(', '.join(g['term']))}" for s, g in sig.groupby("scenario", sort=False)
+    terms = tables["terms"]
+    sig = terms[terms["significant"] & (terms["term"] != "1")]
+    significant = [(s, list(sig[sig["scenario"] == s]["term"])) for s in scenarios]
+    rob = tables.get("robustness")
+    rob_wide = robustness_wide(rob, scenarios) if rob is not None else pd.DataFrame()
+    tp = test_paths or {}
+    return (
+        templates()
+        .get_template("compare.html.j2")
+        .render(
+            css=Markup(CSS),
+            scenarios=scenarios,
+            generated=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            changed=changed_factors(eff),
+            png=base64.b64encode(png).decode("ascii"),
+            effects_table=Markup(table(wide.reset_index(), caption="Main effects per scenario")),
+            significant=significant,
+            top_table=Markup(
+                table(top, text_cols=["scenario", "observations"], caption="Top predicted sets per scenario")
+            ),
+            robustness_table=Markup(
+                table(
+                    rob_wide,
+                    text_cols=list(rob_wide.columns),
+                    caption="Test paths reached, trained in one scenario (rows), run in another (columns)",
+                )
+            )
+            if not rob_wide.empty
+            else None,
+            replicants=int(rob["replicants"].max()) if rob is not None and not rob.empty else 0,
+            paths_per_agent=len(tp.get("offsets", [])) or "",
+            success_x=tp.get("success_x", ""),
+            success_band=tp.get("success_band", ""),
+        )
     )
-    data = base64.b64encode(png).decode("ascii")
-    return f"""<!doctype html><html><head><meta charset="utf-8"><title>hexpipe: scenarios compared</title>
-<style>{CSS}</style></head><body><main>
-<h1>Which sensors does the robot need, scenario by scenario</h1>
-<p>Main effects (mean final average reward with the group on minus off, ±1 SE) of each observation group in
-each scenario. Groups whose effect changes sign or crosses two standard errors between scenarios:
-<b>{esc(", ".join(changed) or "none")}</b>.</p>
-<figure><img src="data:image/png;base64,{data}" alt="main effects per scenario"></figure>
-{table(wide.reset_index(), caption="Main effects per scenario")}
-<p>Significant terms of each final model: {sig_text or "none"}.</p>
-{table(top, text_cols=["scenario", "observations"], caption="Top predicted sets per scenario")}
-</main></body></html>
-"""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--results", nargs="+", required=True, type=Path, help="results directories, one per scenario")
     p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument(
+        "--robustness",
+        type=Path,
+        default=None,
+        help="directory of the top sets' test paths in every scenario (results/<preset>-compare/robustness)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -156,12 +256,15 @@ def run(args: argparse.Namespace) -> int:
 
     if len(args.results) < 2:
         raise ValueError("--results needs at least two scenarios' results directories")
-    tables = compare(args.results)
+    if args.robustness is not None and not args.robustness.is_dir():
+        raise ValueError(f"--robustness {args.robustness}: not a directory")
+    tables = compare(args.results, args.robustness)
     for name, t in tables.items():
         atomic.write_parquet(t, args.out / f"{name}.parquet")
     fig = figure(tables["main_effects"])
     png, _ = atomic.save_figure(fig, args.out / "compare")
     plt.close(fig)
-    atomic.write_text(page(tables, png.read_bytes()), args.out / "compare.html")
+    test_paths = study_config(args.results[0]).get("test_paths")
+    atomic.write_text(page(tables, png.read_bytes(), test_paths), args.out / "compare.html")
     print(f"hexpipe compare: {', '.join(tables['top_k']['scenario'].unique())} -> {args.out}/compare.html")
     return 0

@@ -40,7 +40,7 @@ TEMPLATES = Path(__file__).resolve().parent / "templates"
 CSS = (TEMPLATES / "report.css").read_text()
 
 
-def _templates():
+def templates():
     """The Jinja2 environment of the report's templates (templates/*.j2); HTML autoescaped."""
     import jinja2
 
@@ -123,7 +123,7 @@ def table(
         rows.append({"cls": cls, "cells": cells})
     heads = [{"text": h, "txt": c in text_cols} for c, h in columns.items()]
     html = (
-        _templates()
+        templates()
         .get_template("table.html.j2")
         .render(caption=Markup(caption) if caption else None, heads=heads, rows=rows)
     )
@@ -202,7 +202,7 @@ class Report:
         from markupsafe import Markup
 
         return (
-            _templates()
+            templates()
             .get_template("report.html.j2")
             .render(
                 title=title,

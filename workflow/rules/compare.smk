@@ -1,25 +1,69 @@
 # Scenarios side by side (issue 17): `snakemake -j2 compare` compares every scenario of this preset whose
-# study has finished (its model.json exists); run a scenario's study first with --config scenario=NAME.
-COMPARED = [
-    L.root(PRESET, s)
-    for s in ["flat", *sorted(config.get("scenarios") or {})]
-    if os.path.exists(f"{L.root(PRESET, s)}/{L.MODEL}")
-]
+# study has finished (its validation table exists); run a scenario's study first with --config scenario=NAME.
+SCENARIO_NAMES = ["flat", *sorted(config.get("scenarios") or {})]
+# a study counts once its validation is collected: its model and its top sets' cells exist
+COMPARED = {s: L.root(PRESET, s) for s in SCENARIO_NAMES if os.path.exists(f"{L.root(PRESET, s)}/{L.VALIDATION}")}
+ROBUSTNESS = f"{L.compare_root(PRESET)}/robustness"
+
+
+def top_sets(results_dir):
+    """A finished study's top predicted sets (directory names), from its model.json."""
+    return [L.set_dirname(o) for o in json.loads(open(f"{results_dir}/{L.MODEL}").read())["top_k"]]
+
+
+def robustness_paths():
+    """Every replicant of each compared study's top sets, run on the test paths in every scenario."""
+    return [
+        f"{L.compare_root(PRESET)}/{L.ROBUSTNESS_PATHS}".format(trained=s, obs=o, rep=k, scenario=t)
+        for s, d in COMPARED.items()
+        for o in top_sets(d)
+        for k in range(REPLICANTS)
+        for t in SCENARIO_NAMES
+    ]
+
+
+def trained_cell(wc):
+    return f"{L.root(PRESET, wc.trained)}/{L.CELL.format(obs=wc.obs, rep=wc.rep)}"
+
+
+# A trained agent in another scenario (robustness): the top sets' cells are the studies' validation cells.
+rule robustness_paths:
+    input:
+        meta=lambda wc: f"{trained_cell(wc)}/{L.CELL_META}",
+        agent=lambda wc: f"{trained_cell(wc)}/{L.CELL_AGENT}",
+    output:
+        f"{L.compare_root(PRESET)}/{L.ROBUSTNESS_PATHS}",
+    wildcard_constraints:
+        trained="[a-z][a-z0-9_]*",
+        scenario="[a-z][a-z0-9_]*",
+    log:
+        f"{L.compare_root(PRESET)}/logs/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.log",
+    params:
+        cfg=CFG,
+        cell=trained_cell,
+        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
+    threads: 1
+    shell:
+        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --scenario {wildcards.scenario}"
+        " --seconds {params.seconds} --out {output} > {log} 2>&1"
 
 
 rule compare:
     input:
-        models=[f"{d}/{L.MODEL}" for d in COMPARED],
-        cells=[f"{d}/{L.CELLS_TABLE}" for d in COMPARED],
-        terms=[f"{d}/{L.analysis_table('terms_reduced')}" for d in COMPARED],
-        cfgs=[f"{d}/{L.CONFIG}" for d in COMPARED],  # each directory's scenario name
+        models=[f"{d}/{L.MODEL}" for d in COMPARED.values()],
+        cells=[f"{d}/{L.CELLS_TABLE}" for d in COMPARED.values()],
+        terms=[f"{d}/{L.analysis_table('terms_reduced')}" for d in COMPARED.values()],
+        cfgs=[f"{d}/{L.CONFIG}" for d in COMPARED.values()],  # each directory's scenario name
+        robustness=robustness_paths(),
     output:
         f"{L.compare_root(PRESET)}/compare.html",
     log:
         f"{L.compare_root(PRESET)}/compare.log",
     params:
-        dirs=" ".join(COMPARED),
+        dirs=" ".join(COMPARED.values()),
         out=L.compare_root(PRESET),
+        robustness=ROBUSTNESS,
     threads: 1
     shell:
-        "hexpipe compare --results {params.dirs} --out {params.out} > {log} 2>&1"
+        "hexpipe compare --results {params.dirs} --out {params.out} --robustness {params.robustness}"
+        " > {log} 2>&1"

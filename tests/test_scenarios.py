@@ -17,7 +17,7 @@ from hexpipe import atomic, seeding
 from hexpipe.cli import main
 from hexpipe.config import ConfigError, load_config
 from hexpipe.observations import label
-from hexpipe.report.compare import compare, main_effects
+from hexpipe.report.compare import compare, effect_changes, main_effects
 from hexpipe.results import ROBUSTNESS_PATHS, root
 from hexpipe.rl.hyperparameters import hyperparameters_from_config
 from hexpipe.rl.train import make_env, scenario_env_kwargs
@@ -213,3 +213,30 @@ def test_the_compare_target_runs_every_top_set_in_every_scenario(tmp_path):
     assert len(jobs) == 2 * 3 * 2 * 7, sorted(jobs)[:5]
     assert {p.split("/")[3] for p in jobs} == {"flat", "rough"}
     assert {p.rsplit("in-", 1)[1] for p in jobs} == {f"{s}.parquet" for s in ["flat", *load_config()["scenarios"]]}
+
+
+def test_effect_changes_finds_a_planted_change_and_not_a_kept_effect():
+    """A main effect that grows by 6 in one scenario is found (p tiny, change 6 ± its SE); one that stays
+    at 10 is not; each scenario's effect equals its difference of means (the design is balanced)."""
+    from hexpipe.doe.design import design_from_config
+
+    obs = list(design_from_config(load_config()["design"]).table()["observations"])
+    rng = np.random.default_rng(11)
+
+    def cells(b_effect: float) -> pd.DataFrame:
+        rows = []
+        for o in obs:
+            for k in range(3):
+                y = 10 / 2 * (1 if "C" in o else -1) + b_effect / 2 * (1 if "B" in o else -1) + rng.normal(0, 1)
+                rows.append({"observations": o, "replicant": k, "final_average_reward": y})
+        return pd.DataFrame(rows)
+
+    base, other = cells(0.0), cells(6.0)
+    got = effect_changes(base, other, list("ABCDEFG"), alpha=0.05).set_index("factor")
+    assert got.loc["B", "change"] == pytest.approx(6.0, abs=4 * got.loc["B", "se"]) and got.loc["B", "p"] < 1e-6
+    assert got.loc["C", "effect"] == pytest.approx(10.0, abs=0.5) and not got.loc["C", "significant"]
+    raw = main_effects(other, list("ABCDEFG")).set_index("factor")
+    assert np.allclose(got["effect"], raw["effect"]) and np.allclose(
+        got["effect_base"], main_effects(base, list("ABCDEFG")).set_index("factor")["effect"]
+    )
+    assert got["significant"].sum() <= 2  # B, and at most one false alarm among the six unchanged

@@ -10,6 +10,8 @@ table, the final model's term table and ``model.json``, and writes to ``--out``:
 - ``terms.parquet``: per scenario, every term of the final model with its coefficient, p and whether it
   is significant at the analysis's α;
 - ``top_k.parquet``: per scenario, the predicted top sets with their predicted reward;
+- ``changes.parquet``: per scenario other than the baseline (flat, or the first given) and factor, the
+  main effect there and in the baseline, the change and its p-value (:func:`effect_changes`);
 - ``robustness.parquet`` (with ``--robustness DIR``): each study's top sets, trained in its scenario, run
   on the test paths in every scenario (``hexpipe evaluate --scenario``; the workflow's ``compare`` target
   makes DIR): successes and falls out of the paths of all their replicants;
@@ -17,7 +19,7 @@ table, the final model's term table and ``model.json``, and writes to ``--out``:
   page (templates/compare.html.j2) with the tables and the figure.
 
 The question it answers: which sensors does the robot need in one condition that it did not need in
-another. A factor whose effect changes sign or significance between scenarios is the answer; the
+another. A factor whose main effect changes significantly against the flat is the answer; the
 robustness table answers the next one: does the set chosen on the flat still reach the goal on rough ground.
 """
 
@@ -80,6 +82,41 @@ def load_scenario(results: Path) -> dict:
     }
 
 
+def effect_changes(base: pd.DataFrame, other: pd.DataFrame, factors: list[str], alpha: float) -> pd.DataFrame:
+    """Whether each factor's main effect differs between two scenarios' cells, with a p-value.
+
+    One least-squares fit on the cells of both: ``y = b0 + Σ b_f x_f + c z + Σ d_f x_f z`` with every
+    factor coded x_f = ±1 (group off/on) and z = −1 for ``base``, +1 for ``other``. A factor's main effect
+    (mean on − mean off) in a scenario is 2(b_f ± d_f), so the change is 4 d_f and its test is d_f's t
+    test. The covariance is heteroscedasticity-robust (HC3), because a scenario can change the cells'
+    spread as well as their mean. Columns: factor, effect_base, effect, change, se, p, significant (p < α)
+    and alpha.
+    """
+    import statsmodels.api as sm
+
+    both = pd.concat([base.assign(z=-1.0), other.assign(z=1.0)], ignore_index=True)
+    x = pd.DataFrame({f: np.where(both["observations"].str.contains(f, regex=False), 1.0, -1.0) for f in factors})
+    cols = {"const": 1.0, **{f: x[f] for f in factors}, "z": both["z"]}
+    cols.update({f"{f}:z": x[f] * both["z"] for f in factors})
+    fit = sm.OLS(both[RESPONSE].to_numpy(float), pd.DataFrame(cols)).fit(cov_type="HC3")
+    b, se, p = fit.params, fit.bse, fit.pvalues
+    rows = [
+        {
+            "factor": f,
+            "effect_base": 2 * (b[f] - b[f"{f}:z"]),
+            "effect": 2 * (b[f] + b[f"{f}:z"]),
+            "change": 4 * b[f"{f}:z"],
+            "se": 4 * se[f"{f}:z"],
+            "p": float(p[f"{f}:z"]),
+        }
+        for f in factors
+    ]
+    out = pd.DataFrame(rows)
+    out["significant"] = out["p"] < alpha
+    out["alpha"] = alpha
+    return out
+
+
 def robustness(robustness_dir: Path, top: pd.DataFrame) -> pd.DataFrame:
     """Success counts of each study's top sets in every scenario their test paths ran in.
 
@@ -121,8 +158,14 @@ def compare(dirs: list[Path], robustness_dir: Path | None = None) -> dict[str, p
     names = [x["scenario"] for x in loaded]
     if len(set(names)) != len(names):
         raise ValueError(f"each results directory must be another scenario; got {names}")
-    effects, terms, top = [], [], []
+    effects, terms, top, changes = [], [], [], []
+    base = next((x for x in loaded if x["scenario"] == "flat"), loaded[0])  # changes are against the flat
     for x in loaded:
+        if x is not base:
+            factors = list(x["model"]["factors"])
+            alpha = float(x["model"].get("alpha", 0.05))
+            change = effect_changes(base["cells"], x["cells"], factors, alpha)
+            changes.append(change.assign(scenario=x["scenario"], baseline=base["scenario"]))
         factors = list(x["model"]["factors"])
         effects.append(main_effects(x["cells"], factors).assign(scenario=x["scenario"]))
         t = x["terms"][["term", "coef", "p", "significant"]].assign(scenario=x["scenario"])
@@ -133,6 +176,7 @@ def compare(dirs: list[Path], robustness_dir: Path | None = None) -> dict[str, p
         "main_effects": pd.concat(effects, ignore_index=True),
         "terms": pd.concat(terms, ignore_index=True),
         "top_k": pd.DataFrame(top),
+        "changes": pd.concat(changes, ignore_index=True),
     }
     if robustness_dir is not None:
         tables["robustness"] = robustness(robustness_dir, tables["top_k"])
@@ -161,18 +205,6 @@ def figure(effects: pd.DataFrame):
     ax.legend(title="scenario")
     fig.tight_layout()
     return fig
-
-
-def changed_factors(effects: pd.DataFrame) -> list[str]:
-    """Factors whose main effect changes between scenarios: beyond 2 SE in some and not others, or
-    beyond 2 SE with opposite signs."""
-    changed = []
-    for f, row in effects.groupby("factor", sort=False):
-        sig = {s: abs(e) > 2 * se for s, e, se in zip(row["scenario"], row["effect"], row["se"], strict=True)}
-        signs = {s: e > 0 for s, e in zip(row["scenario"], row["effect"], strict=True)}
-        if len(set(sig.values())) > 1 or len({v for s, v in signs.items() if sig[s]}) > 1:
-            changed.append(str(f))
-    return changed
 
 
 def robustness_wide(rob: pd.DataFrame, scenarios: list[str]) -> pd.DataFrame:
@@ -206,6 +238,8 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
     terms = tables["terms"]
     sig = terms[terms["significant"] & (terms["term"] != "1")]
     significant = [(s, list(sig[sig["scenario"] == s]["term"])) for s in scenarios]
+    chg = tables["changes"]
+    alpha = float(chg["alpha"].iloc[0]) if len(chg) else None
     rob = tables.get("robustness")
     rob_wide = robustness_wide(rob, scenarios) if rob is not None else pd.DataFrame()
     tp = test_paths or {}
@@ -216,7 +250,26 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
             css=Markup(CSS),
             scenarios=scenarios,
             generated=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            changed=changed_factors(eff),
+            changed=sorted(set(chg.loc[chg["significant"], "factor"]), key=list(wide.index).index),
+            baseline=str(chg["baseline"].iloc[0]) if len(chg) else "",
+            alpha=alpha,
+            changes_table=Markup(
+                table(
+                    chg.assign(p=[f"{v:.2g}" for v in chg["p"]]),
+                    columns={
+                        "scenario": "scenario",
+                        "factor": "factor",
+                        "effect_base": "effect, baseline",
+                        "effect": "effect",
+                        "change": "change",
+                        "se": "SE",
+                        "p": "p",
+                    },
+                    text_cols=["scenario", "factor", "p"],
+                    bold=list(chg["significant"]),
+                    caption="Change of each main effect against the baseline (bold: p &lt; α)",
+                )
+            ),
             png=base64.b64encode(png).decode("ascii"),
             effects_table=Markup(table(wide.reset_index(), caption="Main effects per scenario")),
             significant=significant,

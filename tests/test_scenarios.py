@@ -96,31 +96,6 @@ def test_a_trained_cell_is_tested_in_its_own_scenario_or_another(tmp_path):
     assert main([*args[:-2], "--scenario", "moon"]) == 2
 
 
-def test_compare_two_scenarios(tmp_path, capsys):
-    flat = build_results(tmp_path / "flat", seed=7)
-    other = build_results(tmp_path / "rough", seed=8)
-    cfg = yaml.safe_load((other / "config.yaml").read_text())
-    cfg["scenario"] = "rough"
-    atomic.write_text(yaml.safe_dump(cfg), other / "config.yaml")
-    tables = compare([flat, other])
-    eff = tables["main_effects"]
-    assert set(eff["scenario"]) == {"flat", "rough"} and len(eff) == 14
-    cells = pd.read_parquet(flat / "tables/cells.parquet")
-    direct = main_effects(cells, list("ABCDEFG")).set_index("factor")
-    got = eff[eff.scenario == "flat"].set_index("factor")
-    assert np.allclose(got["effect"], direct["effect"]) and np.allclose(got["se"], direct["se"])
-    c_on = cells[cells.observations.str.contains("C")]["final_average_reward"]
-    c_off = cells[~cells.observations.str.contains("C")]["final_average_reward"]
-    assert got.loc["C", "effect"] == pytest.approx(c_on.mean() - c_off.mean())
-    assert set(tables["top_k"]["scenario"]) == {"flat", "rough"}
-    out = tmp_path / "cmp"
-    assert main(["compare", "--results", str(flat), str(other), "--out", str(out)]) == 0
-    html = (out / "compare.html").read_text()
-    assert "Main effects per scenario" in html and "data:image/png;base64," in html
-    assert main(["compare", "--results", str(flat), str(flat), "--out", str(out)]) == 2  # one scenario twice
-    assert main(["compare", "--results", str(flat), str(tmp_path / "none"), "--out", str(out)]) == 2
-
-
 def test_the_workflow_keeps_scenarios_apart(tmp_path):
     import subprocess
     import sys
@@ -156,51 +131,19 @@ def _finished_study(path: Path, scenario: str, seed: int) -> list[str]:
     return top
 
 
-def test_robustness_counts_each_top_sets_paths_in_every_scenario(tmp_path):
-    """Issue 17 item 3: the top sets' success counts across scenarios, from the robustness layout."""
-    top = _finished_study(tmp_path / "flat", "flat", seed=7)
-    rob = tmp_path / "robustness"
-    rng = np.random.default_rng(3)
-    expect = {}
-    for scen in ("flat", "rough"):
-        for k in range(2):
-            ok = rng.random(7) < 0.5
-            fell = rng.random(7) < 0.3
-            rows = [
-                {"offset": off, "t": t, "x": 0.0, "y": 0.0, "yaw": 0.0, "success": s, "terminated": f}
-                for off, s, f in zip(np.linspace(-1.5, 1.5, 7), ok, fell, strict=True)
-                for t in (0.0, 0.1, 0.2)  # three poses per path: a path counts once
-            ]
-            rel = ROBUSTNESS_PATHS.format(trained="flat", obs=label(top[0]), rep=k, scenario=scen)
-            atomic.write_parquet(pd.DataFrame(rows), tmp_path / rel)  # rel starts with robustness/
-            s, f = expect.get(scen, (0, 0))
-            expect[scen] = (s + int(ok.sum()), f + int(fell.sum()))
-    other = _finished_study(tmp_path / "rough", "rough", seed=8)
-    tables = compare([tmp_path / "flat", tmp_path / "rough"], rob)
-    got = tables["robustness"].set_index("evaluated_in")
-    assert set(got["observations"]) == {top[0]} and (got["trained_in"] == "flat").all()
-    for scen, (s, f) in expect.items():
-        assert (got.loc[scen, "successes"], got.loc[scen, "fell"]) == (s, f)
-        assert got.loc[scen, "paths"] == 14 and got.loc[scen, "replicants"] == 2
-    out = tmp_path / "cmp"
-    args = ["compare", "--results", str(tmp_path / "flat"), str(tmp_path / "rough"), "--out", str(out)]
-    assert main([*args, "--robustness", str(rob)]) == 0
-    html = (out / "compare.html").read_text()
-    s, f = expect["rough"]
-    assert "Robustness" in html and f"{s}/14 ({f})" in html and label(other[0]) in html
-    assert pd.read_parquet(out / "robustness.parquet").equals(tables["robustness"])
-    assert main([*args, "--robustness", str(tmp_path / "none")]) == 2
-
-
-def test_the_compare_target_runs_every_top_set_in_every_scenario(tmp_path):
-    """The workflow's compare target (dry run): each finished study's top sets, every replicant, in each
-    configured scenario: 2 studies x 3 sets x 2 replicants x 7 scenarios."""
+def test_robustness_runs_every_top_set_in_every_scenario_and_counts_its_paths(tmp_path):
+    """Issue 17 items 2-3 on two synthetic finished studies. The workflow's compare target (a dry run)
+    runs each one's top sets, every replicant, in each configured scenario: 2 studies x 3 sets x 2
+    replicants x 7 scenarios. `hexpipe compare` gives the main effects (as computed directly), top sets,
+    changes against the flat and, with --robustness, each set's successes and falls per scenario; the
+    page has the figure and the tables; two results of one scenario, or a missing one, are errors."""
     import re
     import subprocess
     import sys
 
-    _finished_study(tmp_path / "results/smoke", "flat", seed=7)
-    _finished_study(tmp_path / "results/smoke-rough", "rough", seed=8)
+    flat, rough = tmp_path / "results/smoke", tmp_path / "results/smoke-rough"
+    top = _finished_study(flat, "flat", seed=7)
+    other = _finished_study(rough, "rough", seed=8)
     bin_ = Path(sys.executable).parent
     r = subprocess.run(
         [str(bin_ / "snakemake"), "-s", str(Path("Snakefile").resolve()), "-d", str(tmp_path),
@@ -213,6 +156,51 @@ def test_the_compare_target_runs_every_top_set_in_every_scenario(tmp_path):
     assert len(jobs) == 2 * 3 * 2 * 7, sorted(jobs)[:5]
     assert {p.split("/")[3] for p in jobs} == {"flat", "rough"}
     assert {p.rsplit("in-", 1)[1] for p in jobs} == {f"{s}.parquet" for s in ["flat", *load_config()["scenarios"]]}
+
+    cmp = tmp_path / "results/smoke-compare"
+    rng = np.random.default_rng(3)
+    expect = {}
+    for scen in ("flat", "rough"):
+        for k in range(2):
+            ok = rng.random(7) < 0.5
+            fell = rng.random(7) < 0.3
+            rows = [
+                {"offset": off, "t": t, "x": 0.0, "y": 0.0, "yaw": 0.0, "success": s, "terminated": f}
+                for off, s, f in zip(np.linspace(-1.5, 1.5, 7), ok, fell, strict=True)
+                for t in (0.0, 0.1, 0.2)  # three poses per path: a path counts once
+            ]
+            rel = ROBUSTNESS_PATHS.format(trained="flat", obs=label(top[0]), rep=k, scenario=scen)
+            atomic.write_parquet(pd.DataFrame(rows), cmp / rel)
+            s, f = expect.get(scen, (0, 0))
+            expect[scen] = (s + int(ok.sum()), f + int(fell.sum()))
+    tables = compare([flat, rough], cmp / "robustness")
+    eff = tables["main_effects"]
+    assert set(eff["scenario"]) == {"flat", "rough"} and len(eff) == 14
+    cells = pd.read_parquet(flat / "tables/cells.parquet")
+    direct = main_effects(cells, list("ABCDEFG")).set_index("factor")
+    got = eff[eff.scenario == "flat"].set_index("factor")
+    assert np.allclose(got["effect"], direct["effect"]) and np.allclose(got["se"], direct["se"])
+    c_on = cells[cells.observations.str.contains("C")]["final_average_reward"]
+    c_off = cells[~cells.observations.str.contains("C")]["final_average_reward"]
+    assert got.loc["C", "effect"] == pytest.approx(c_on.mean() - c_off.mean())
+    assert set(tables["top_k"]["scenario"]) == {"flat", "rough"}
+    assert set(tables["changes"]["scenario"]) == {"rough"} and len(tables["changes"]) == 7
+    got = tables["robustness"].set_index("evaluated_in")
+    assert set(got["observations"]) == {top[0]} and (got["trained_in"] == "flat").all()
+    for scen, (s, f) in expect.items():
+        assert (got.loc[scen, "successes"], got.loc[scen, "fell"]) == (s, f)
+        assert got.loc[scen, "paths"] == 14 and got.loc[scen, "replicants"] == 2
+    out = tmp_path / "cmp"
+    args = ["compare", "--results", str(flat), str(rough), "--out", str(out)]
+    assert main([*args, "--robustness", str(cmp / "robustness")]) == 0
+    html = (out / "compare.html").read_text()
+    s, f = expect["rough"]
+    assert "Robustness" in html and f"{s}/14 ({f})" in html and label(other[0]) in html
+    assert "Main effects per scenario" in html and "data:image/png;base64," in html
+    assert main([*args[:2], str(flat), str(flat), *args[4:]]) == 2  # one scenario twice
+    assert main([*args[:2], str(flat), str(tmp_path / "none"), *args[4:]]) == 2
+    assert pd.read_parquet(out / "robustness.parquet").equals(tables["robustness"])
+    assert main([*args, "--robustness", str(tmp_path / "none")]) == 2
 
 
 def test_effect_changes_finds_a_planted_change_and_not_a_kept_effect():

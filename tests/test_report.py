@@ -143,7 +143,7 @@ def test_report_content_comes_from_the_data(report):
     cells = pd.read_parquet(root / "tables/cells.parquet")
     c_on = cells[cells["observations"].str.contains("C")]["final_average_reward"].mean()
     assert f"{c_on:,.1f}".replace("-", "−") in text
-    assert "Largest main effect: <b>C</b>" in text
+    assert "Largest main effect: <b>C</b>" in text and "Scenario <b>flat</b>" in text
     assert re.search(r"Run 32 with all 7 groups \(ABCDEFG\) averages", text)
     # the cost section (issue 18) states model.json's answer and the front
     cost = text[text.index('id="cost"') :]
@@ -176,6 +176,7 @@ def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
     shutil.copytree(report.parent, root, ignore=shutil.ignore_patterns("benchmarks", "validation.parquet", "*.html"))
     cfg = load_config(root / "config.yaml")
     cfg["analysis"]["transform"] = "none"
+    cfg["scenario"] = "rough"  # a scenario's study says which world it ran in (issue 17)
     atomic.write_text(yaml.safe_dump(cfg), root / "config.yaml")
     shutil.rmtree(root / "analysis")
     write_outputs(analyze(pd.read_parquet(root / "tables/cells.parquet"), cfg), root / "analysis")
@@ -187,6 +188,8 @@ def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
     assert main(["report", "--results", str(root)]) == 0
     text = (root / "report.html").read_text()
     assert "older than the analysis" in text  # stale figures are flagged
+    assert "<title>hexpipe report — preset smoke, scenario rough</title>" in text
+    assert "Scenario <b>rough</b>" in text and "terrain_rms = 0.01" in text
     assert "transform: none" in text and "Model using transformed data" not in text
     eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
     assert eq.startswith("Ŷ = ") and "ln(" not in eq

@@ -196,7 +196,10 @@ class Report:
 
     def page(self) -> str:
         r = self.res
-        title = f"hexpipe report — preset {r.cfg.get('preset', '?')}"
+        scenario = r.cfg.get("scenario") or "flat"
+        title = f"hexpipe report — preset {r.cfg.get('preset', '?')}" + (
+            f", scenario {scenario}" if scenario != "flat" else ""
+        )
         man, model = self.fig_dir / Path(L.MANIFEST).name, r.root / L.MODEL
         stale = man.is_file() and model.is_file() and man.stat().st_mtime < model.stat().st_mtime
         from markupsafe import Markup
@@ -226,9 +229,23 @@ class Report:
             f"{esc(m.get('design', r.design_obj.describe()))} design: {len(s)} runs × {reps.max()} replicants = "
             f"{n_cells} training cells (preset <b>{esc(r.cfg.get('preset'))}</b>). Each cell's response is its final "
             f"average reward.</p>",
+            self.scenario_note(),
             "<ul>" + "".join(f"<li>{x}</li>" for x in self.findings()) + "</ul>",
         ]
         self.add("summary", "Summary of findings", "\n".join(parts))
+
+    def scenario_note(self) -> str:
+        """Which world the study ran in (issue 17): the thesis's flat one, or a named scenario's settings."""
+        from hexpipe.rl.hyperparameters import scenario_of
+
+        name, env = scenario_of(self.res.cfg)
+        if name == "flat":
+            return "<p>Scenario <b>flat</b>: the thesis's world (flat ground, exact sensors, start along the line).</p>"
+        settings = ", ".join(f"{esc(k)} = {esc(v)}" for k, v in env.items())
+        return (
+            f"<p>Scenario <b>{esc(name)}</b> (the thesis's future work, §6.2): {settings}. Every cell trained and "
+            "was tested in it; <code>snakemake compare</code> sets it beside the flat study.</p>"
+        )
 
     def findings(self) -> list[str]:
         from hexpipe.report.figures import main_effects_table

@@ -9,7 +9,7 @@ JOBS    ?= 2
 # rules call `hexpipe ...`: the venv's bin must be on PATH for snakemake and every job it starts
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: venv report test test-cluster lint bench clean-venv
+.PHONY: venv report compare test test-cluster lint bench clean-venv
 
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -22,6 +22,10 @@ venv: $(STAMP)
 
 report: $(STAMP)
 	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) scenario=$(SCENARIO) -- report
+
+# the finished scenarios' studies side by side, with their top sets run in every scenario (issue 17)
+compare: $(STAMP)
+	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- compare
 
 # `make test`: everything but the live SLURM cluster (~12 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.

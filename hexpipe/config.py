@@ -69,6 +69,9 @@ def validate_config(cfg: dict[str, Any], source: str = "config") -> None:
     if cfg["preset"] not in cfg["presets"]:
         raise ConfigError(f"{source}: preset {cfg['preset']!r} is not one of {sorted(cfg['presets'])}")
     scenario = cfg.get("scenario") or "flat"
+    reserved = sorted({"flat", "compare"} & set(cfg.get("scenarios") or {}))
+    if reserved:  # flat is the thesis's world; results/<preset>-compare holds the comparison
+        raise ConfigError(f"{source}: scenarios: {reserved[0]!r} is a reserved name (flat, compare)")
     if scenario != "flat" and scenario not in (cfg.get("scenarios") or {}):
         raise ConfigError(f"{source}: scenario {scenario!r} is not one of {sorted(cfg.get('scenarios') or {})}")
 

@@ -79,9 +79,12 @@ def compare_root(preset: str) -> str:
     return f"results/{preset}-compare"
 
 
-#: a trained agent's test paths in another scenario, relative to :func:`compare_root`: ``trained`` = the
-#: scenario it trained in, ``obs``/``rep`` its cell, ``scenario`` the one its test paths ran in (issue 17)
-ROBUSTNESS_PATHS = "robustness/{trained}/{obs}/rep{rep}/in-{scenario}.parquet"
+#: the top sets' test paths in every scenario, relative to :func:`compare_root` (issue 17)
+ROBUSTNESS = "robustness"
+#: one trained agent's test paths in one scenario, relative to :data:`ROBUSTNESS`: ``trained`` = the
+#: scenario it trained in, ``obs``/``rep`` its cell, ``scenario`` the one its test paths ran in
+ROBUSTNESS_IN = "{trained}/{obs}/rep{rep}/in-{scenario}.parquet"
+ROBUSTNESS_PATHS = ROBUSTNESS + "/" + ROBUSTNESS_IN
 
 
 def set_dirname(observations: str) -> str:

@@ -4,6 +4,7 @@ the comparison of scenarios."""
 from __future__ import annotations
 
 import copy
+import json
 import os
 from pathlib import Path
 
@@ -66,6 +67,10 @@ def test_an_unknown_scenario_is_a_config_error(tmp_path):
     p.write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match="scenario 'moon'"):
         load_config(p)
+    raw["scenario"], raw["scenarios"] = "flat", {"compare": {"payload_mass": 0.1}}
+    p.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="'compare' is a reserved name"):
+        load_config(p)
     raw["scenario"], raw["scenarios"] = "wet", {"wet": {"friction": 0.1}}
     p.write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match="friction"):
@@ -83,11 +88,13 @@ def test_a_trained_cell_is_tested_in_its_own_scenario_or_another(tmp_path):
     train_cell(hp, tmp_path / "c", quiet=True)
     _, meta = load_actor(tmp_path / "c" / "agent.pt")
     assert meta["scenario"] == "heading" and meta["scenario_env"] == {"start_heading_range": 0.5}
-    tp = dict(cfg["test_paths"], seconds=1.0, offsets=[0.0])
+    tp = dict(cfg["test_paths"], seconds=1.0, offsets=[0.0, 0.5])
     own = evaluate_cell(tmp_path / "c", tp)
     flat = evaluate_cell(tmp_path / "c", tp, scenario_env={})
-    # a test path fixes its start (offset, heading 0), so the heading range alone does not change it
-    assert np.allclose(own["x"], flat["x"])
+    # in the heading scenario the paths start at the range's ends, alternately; on the flat along the line
+    start = own[own["t"] == 0].set_index("offset")["yaw"]
+    assert start.loc[0.0] == pytest.approx(0.5) and start.loc[0.5] == pytest.approx(-0.5)
+    assert np.allclose(flat[flat["t"] == 0]["yaw"], 0.0)
     heavy = evaluate_cell(tmp_path / "c", tp, scenario_env={"payload_mass": 0.5, "payload_offset": [0.1, 0.0, 0.0]})
     assert not np.allclose(heavy[["x", "y", "yaw"]], flat[["x", "y", "yaw"]])
     out = tmp_path / "p.parquet"
@@ -115,8 +122,6 @@ def test_the_workflow_keeps_scenarios_apart(tmp_path):
 
 def _finished_study(path: Path, scenario: str, seed: int) -> list[str]:
     """A synthetic finished study at ``path`` in ``scenario`` with its top sets' cells; returns the sets."""
-    import json
-
     build_results(path, seed=seed)
     cfg = yaml.safe_load((path / "config.yaml").read_text())
     cfg["scenario"] = scenario
@@ -148,12 +153,13 @@ def test_robustness_runs_every_top_set_in_every_scenario_and_counts_its_paths(tm
     r = subprocess.run(
         [str(bin_ / "snakemake"), "-s", str(Path("Snakefile").resolve()), "-d", str(tmp_path),
          "--configfile", str(Path("config/design.yaml").resolve()), "-n", "--config", "preset=smoke",
-         "--", "results/smoke-compare/compare.html"],
+         "scenario=heading", "--", "results/smoke-compare/compare.html"],
         capture_output=True, text=True, env={**os.environ, "PATH": f"{bin_}{os.pathsep}{os.environ['PATH']}"},
     )  # fmt: skip
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     jobs = set(re.findall(r"output: (results/smoke-compare/robustness/\S+)", r.stdout))
     assert len(jobs) == 2 * 3 * 2 * 7, sorted(jobs)[:5]
+    assert "rule train_cell" not in r.stdout  # finished studies are read, never retrained
     assert {p.split("/")[3] for p in jobs} == {"flat", "rough"}
     assert {p.rsplit("in-", 1)[1] for p in jobs} == {f"{s}.parquet" for s in ["flat", *load_config()["scenarios"]]}
 
@@ -195,12 +201,20 @@ def test_robustness_runs_every_top_set_in_every_scenario_and_counts_its_paths(tm
     assert main([*args, "--robustness", str(cmp / "robustness")]) == 0
     html = (out / "compare.html").read_text()
     s, f = expect["rough"]
-    assert "Robustness" in html and f"{s}/14 ({f})" in html and label(other[0]) in html
+    assert "Robustness" in html and f"{s}/14 ({f})" in html
+    rob_html = html[html.index('id="robustness"') :]
+    assert all(f">{label(o)}<" in rob_html for o in other) and "—" in rob_html  # rough's sets: not run
     assert "Main effects per scenario" in html and "data:image/png;base64," in html
     assert main([*args[:2], str(flat), str(flat), *args[4:]]) == 2  # one scenario twice
     assert main([*args[:2], str(flat), str(tmp_path / "none"), *args[4:]]) == 2
     assert pd.read_parquet(out / "robustness.parquet").equals(tables["robustness"])
     assert main([*args, "--robustness", str(tmp_path / "none")]) == 2
+    with pytest.raises(ValueError, match="at least two"):
+        compare([flat])
+    model = json.loads((rough / "analysis/model.json").read_text())
+    atomic.write_json({**model, "factors": model["factors"][:-1]}, rough / "analysis/model.json")
+    with pytest.raises(ValueError, match="one design"):
+        compare([flat, rough])
 
 
 def test_effect_changes_finds_a_planted_change_and_not_a_kept_effect():
@@ -227,4 +241,5 @@ def test_effect_changes_finds_a_planted_change_and_not_a_kept_effect():
     assert np.allclose(got["effect"], raw["effect"]) and np.allclose(
         got["effect_base"], main_effects(base, list("ABCDEFG")).set_index("factor")["effect"]
     )
+    assert (got["p_holm"] >= got["p"]).all() and got.loc["B", "p_holm"] < 1e-5
     assert got["significant"].sum() <= 2  # B, and at most one false alarm among the six unchanged

@@ -48,11 +48,6 @@ def study_config(results: Path) -> dict:
     return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
 
 
-def scenario_name(results: Path) -> str:
-    """The scenario of a results directory, from its effective config (``flat`` when it has none)."""
-    return str(study_config(results).get("scenario") or "flat")
-
-
 def main_effects(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
     """Per factor: mean with the group on and off (:func:`hexpipe.report.figures.main_effects_of`), their
     difference and its SE √(SE_on² + SE_off²)."""
@@ -76,6 +71,7 @@ def load_scenario(results: Path) -> dict:
     return {
         "scenario": str(cfg.get("scenario") or "flat"),
         "results": str(results),
+        "test_paths": dict(cfg.get("test_paths") or {}),
         "cells": pd.read_parquet(results / L.CELLS_TABLE),
         "model": model,
         "terms": pd.read_parquet(results / L.analysis_table("terms_reduced")),
@@ -89,16 +85,18 @@ def effect_changes(base: pd.DataFrame, other: pd.DataFrame, factors: list[str], 
     factor coded x_f = ±1 (group off/on) and z = −1 for ``base``, +1 for ``other``. A factor's main effect
     (mean on − mean off) in a scenario is 2(b_f ± d_f), so the change is 4 d_f and its test is d_f's t
     test. The covariance is heteroscedasticity-robust (HC3), because a scenario can change the cells'
-    spread as well as their mean. Columns: factor, effect_base, effect, change, se, p, significant (p < α)
-    and alpha.
+    spread as well as their mean. The k factors are k tests, so ``p_holm`` is Holm's step-down adjustment
+    over them and ``significant`` is p_holm < α. Columns: factor, effect_base, effect, change, se, p,
+    p_holm, significant, alpha.
     """
     import statsmodels.api as sm
+    from statsmodels.stats.multitest import multipletests
 
     both = pd.concat([base.assign(z=-1.0), other.assign(z=1.0)], ignore_index=True)
     x = pd.DataFrame({f: np.where(both["observations"].str.contains(f, regex=False), 1.0, -1.0) for f in factors})
     cols = {"const": 1.0, **{f: x[f] for f in factors}, "z": both["z"]}
     cols.update({f"{f}:z": x[f] * both["z"] for f in factors})
-    fit = sm.OLS(both[RESPONSE].to_numpy(float), pd.DataFrame(cols)).fit(cov_type="HC3")
+    fit = sm.OLS(both[RESPONSE].to_numpy(float), pd.DataFrame(cols)).fit(cov_type="HC3", use_t=True)
     b, se, p = fit.params, fit.bse, fit.pvalues
     rows = [
         {
@@ -112,27 +110,42 @@ def effect_changes(base: pd.DataFrame, other: pd.DataFrame, factors: list[str], 
         for f in factors
     ]
     out = pd.DataFrame(rows)
-    out["significant"] = out["p"] < alpha
+    out["p_holm"] = multipletests(out["p"].to_numpy(), method="holm")[1]
+    out["significant"] = out["p_holm"] < alpha
     out["alpha"] = alpha
+    return out
+
+
+def _robustness_files(robustness_dir: Path, trained: str, obs: str) -> list[tuple[int, str, Path]]:
+    """(replicant, scenario evaluated in, file) of one trained set's robustness files
+    (:data:`hexpipe.results.ROBUSTNESS_IN`)."""
+    import re
+
+    pattern = L.ROBUSTNESS_IN.format(trained=trained, obs=L.set_dirname(obs), rep="*", scenario="*")
+    rx = re.escape(L.ROBUSTNESS_IN).replace(r"\{trained\}", ".+").replace(r"\{obs\}", ".+")
+    rx = rx.replace(r"\{rep\}", r"(?P<rep>\d+)").replace(r"\{scenario\}", r"(?P<scenario>[a-z][a-z0-9_]*)")
+    out = []
+    for f in sorted(Path(robustness_dir).glob(pattern)):
+        m = re.fullmatch(rx, f.relative_to(robustness_dir).as_posix())
+        if m:
+            out.append((int(m["rep"]), m["scenario"], f))
     return out
 
 
 def robustness(robustness_dir: Path, top: pd.DataFrame) -> pd.DataFrame:
     """Success counts of each study's top sets in every scenario their test paths ran in.
 
-    ``robustness_dir`` holds :data:`hexpipe.results.ROBUSTNESS_PATHS` (``hexpipe evaluate --scenario`` of
-    every replicant of each top set); ``top`` is :func:`compare`'s ``top_k``. One row per (trained in,
-    solution, evaluated in): ``replicants``, ``paths``, ``successes`` and ``fell`` (paths that ended with
-    the robot down). An empty frame when there are no such files."""
+    ``robustness_dir`` is ``results/<preset>-compare/robustness`` (:data:`hexpipe.results.ROBUSTNESS`),
+    with ``hexpipe evaluate --scenario`` of every replicant of each top set in the layout
+    :data:`hexpipe.results.ROBUSTNESS_IN`; ``top`` is :func:`compare`'s ``top_k``. One row per (trained
+    in, solution, evaluated in): ``replicants``, ``paths``, ``successes`` and ``fell`` (paths that ended
+    with the robot down). A top set without files has no rows (the page shows it as missing)."""
     rows = []
     for t in top.itertuples(index=False):
-        agents = sorted((Path(robustness_dir) / t.scenario / L.set_dirname(t.observations)).glob("rep*"))
         per: dict[str, list] = {}
-        for rep in agents:
-            for f in sorted(rep.glob("in-*.parquet")):
-                d = pd.read_parquet(f, columns=["offset", "success", "terminated"])
-                by = d.groupby("offset", sort=False)[["success", "terminated"]].first()
-                per.setdefault(f.stem.removeprefix("in-"), []).append(by)
+        for _, scen, f in _robustness_files(robustness_dir, t.scenario, t.observations):
+            d = pd.read_parquet(f, columns=["offset", "success", "terminated"])
+            per.setdefault(scen, []).append(d.groupby("offset", sort=False)[["success", "terminated"]].first())
         for scen, frames in per.items():
             paths = pd.concat(frames)
             rows.append(
@@ -154,6 +167,8 @@ def robustness(robustness_dir: Path, top: pd.DataFrame) -> pd.DataFrame:
 def compare(dirs: list[Path], robustness_dir: Path | None = None) -> dict[str, pd.DataFrame]:
     """The comparison tables for the given results directories (at least two scenarios): main effects,
     terms, top sets and, with ``robustness_dir``, the top sets' success counts in every scenario."""
+    if len(dirs) < 2:
+        raise ValueError(f"compare needs at least two scenarios' results directories, got {len(dirs)}")
     loaded = [load_scenario(Path(d)) for d in dirs]
     names = [x["scenario"] for x in loaded]
     if len(set(names)) != len(names):
@@ -161,6 +176,11 @@ def compare(dirs: list[Path], robustness_dir: Path | None = None) -> dict[str, p
     effects, terms, top, changes = [], [], [], []
     base = next((x for x in loaded if x["scenario"] == "flat"), loaded[0])  # changes are against the flat
     for x in loaded:
+        if list(x["model"]["factors"]) != list(base["model"]["factors"]):
+            raise ValueError(
+                f"{x['results']} has factors {x['model']['factors']}, {base['results']} has "
+                f"{base['model']['factors']}: scenarios are compared on one design"
+            )
         if x is not base:
             factors = list(x["model"]["factors"])
             alpha = float(x["model"].get("alpha", 0.05))
@@ -207,17 +227,20 @@ def figure(effects: pd.DataFrame):
     return fig
 
 
-def robustness_wide(rob: pd.DataFrame, scenarios: list[str]) -> pd.DataFrame:
-    """The robustness table as the page shows it: one row per (trained in, solution, set), one column
-    per scenario evaluated in, each entry "successes/paths (fell)"."""
+def robustness_wide(rob: pd.DataFrame, top: pd.DataFrame, scenarios: list[str]) -> pd.DataFrame:
+    """The robustness table as the page shows it: one row per top set (trained in, solution, set), one
+    column per scenario evaluated in, each entry "successes/paths (fell)", "—" where there are no files."""
     if rob.empty:
         return pd.DataFrame()
     text = [f"{s}/{n} ({f})" for s, n, f in zip(rob["successes"], rob["paths"], rob["fell"], strict=True)]
     entry = rob.assign(text=text)
-    wide = entry.pivot(index=["trained_in", "solution", "observations"], columns="evaluated_in", values="text")
+    key = ["trained_in", "solution", "observations"]
+    wide = entry.pivot(index=key, columns="evaluated_in", values="text")
+    rows = pd.MultiIndex.from_frame(top.rename(columns={"scenario": "trained_in"})[key])
     order = [s for s in scenarios if s in wide.columns] + sorted(set(wide.columns) - set(scenarios))
-    wide = wide[order].reset_index()
+    wide = wide.reindex(index=rows, columns=order).fillna("—").reset_index()
     wide["observations"] = [label(o) for o in wide["observations"]]
+    wide["solution"] = wide["solution"].astype(str)
     wide.columns.name = None
     return wide
 
@@ -241,7 +264,7 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
     chg = tables["changes"]
     alpha = float(chg["alpha"].iloc[0]) if len(chg) else None
     rob = tables.get("robustness")
-    rob_wide = robustness_wide(rob, scenarios) if rob is not None else pd.DataFrame()
+    rob_wide = robustness_wide(rob, tables["top_k"], scenarios) if rob is not None else pd.DataFrame()
     tp = test_paths or {}
     return (
         templates()
@@ -250,12 +273,13 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
             css=Markup(CSS),
             scenarios=scenarios,
             generated=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            changed=sorted(set(chg.loc[chg["significant"], "factor"]), key=list(wide.index).index),
+            changed=[f"{r.factor} ({r.scenario})" for r in chg[chg["significant"]].itertuples()],
+            tests=len(chg),
             baseline=str(chg["baseline"].iloc[0]) if len(chg) else "",
             alpha=alpha,
             changes_table=Markup(
                 table(
-                    chg.assign(p=[f"{v:.2g}" for v in chg["p"]]),
+                    chg.assign(p=[f"{v:.2g}" for v in chg["p"]], p_holm=[f"{v:.2g}" for v in chg["p_holm"]]),
                     columns={
                         "scenario": "scenario",
                         "factor": "factor",
@@ -264,10 +288,11 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
                         "change": "change",
                         "se": "SE",
                         "p": "p",
+                        "p_holm": "p (Holm)",
                     },
-                    text_cols=["scenario", "factor", "p"],
+                    text_cols=["scenario", "factor", "p", "p_holm"],
                     bold=list(chg["significant"]),
-                    caption="Change of each main effect against the baseline (bold: p &lt; α)",
+                    caption="Change of each main effect against the baseline (bold: Holm-adjusted p &lt; α)",
                 )
             ),
             png=base64.b64encode(png).decode("ascii"),
@@ -287,6 +312,7 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
             else None,
             replicants=int(rob["replicants"].max()) if rob is not None and not rob.empty else 0,
             paths_per_agent=len(tp.get("offsets", [])) or "",
+            path_seconds=tp.get("seconds", ""),
             success_x=tp.get("success_x", ""),
             success_band=tp.get("success_band", ""),
         )
@@ -317,7 +343,9 @@ def run(args: argparse.Namespace) -> int:
     fig = figure(tables["main_effects"])
     png, _ = atomic.save_figure(fig, args.out / "compare")
     plt.close(fig)
-    test_paths = study_config(args.results[0]).get("test_paths")
+    cfgs = [study_config(d) for d in args.results]
+    base = next((c for c in cfgs if (c.get("scenario") or "flat") == "flat"), cfgs[0])
+    test_paths = base.get("test_paths")  # the baseline's: every study of one preset shares them
     atomic.write_text(page(tables, png.read_bytes(), test_paths), args.out / "compare.html")
     print(f"hexpipe compare: {', '.join(tables['top_k']['scenario'].unique())} -> {args.out}/compare.html")
     return 0

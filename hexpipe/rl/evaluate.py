@@ -8,6 +8,10 @@ has one row per pose — ``offset, t, x, y, yaw, success`` — with the start po
 ``reset`` info reports it. A path is a success when at some time ``t <= seconds`` it is at
 ``x > success_x`` with ``|y| <= success_band`` (4 m and 0.25 m); ``success`` repeats that flag on every
 row of its path, and ``terminated`` records whether the robot fell (ended the episode early).
+
+In a scenario with a start heading range ±r (``heading``, issue 17) the paths start off the line's
+direction at the range's ends, alternately: path i (in the order of ``offsets``) at heading +r for even
+i and −r for odd i, so the test is deterministic and as hard as the range allows. Elsewhere r = 0.
 """
 
 from __future__ import annotations
@@ -30,12 +34,19 @@ def path_success(t, x, y, *, success_x: float, success_band: float, seconds: flo
     return bool(ok.any())
 
 
-def run_path(env, actor, offset: float, seconds: float, seed: int = 0) -> dict[str, Any]:
-    """One deterministic rollout from ``offset``; returns arrays t, x, y, yaw and ``terminated``."""
+def start_headings(n: int, heading_range: float) -> list[float]:
+    """Start headings (rad) of ``n`` test paths: ±``heading_range`` alternately, from +."""
+    return [float(heading_range) * (1.0 if i % 2 == 0 else -1.0) for i in range(n)]
+
+
+def run_path(env, actor, offset: float, seconds: float, seed: int = 0, heading: float = 0.0) -> dict[str, Any]:
+    """One deterministic rollout from ``offset`` and ``heading`` (rad, from the line's direction); returns
+    arrays t, x, y, yaw and ``terminated``."""
     import torch
 
     obs, info = env.reset(
-        seed=seed, options={"start_offset": float(offset), "heading": 0.0, "episode_seconds": float(seconds)}
+        seed=seed,
+        options={"start_offset": float(offset), "heading": float(heading), "episode_seconds": float(seconds)},
     )
     u = env.unwrapped
     dt = float(getattr(u, "control_dt", getattr(u, "dt", 0.025)))
@@ -91,8 +102,10 @@ def evaluate_cell(
     if n != meta["obs_dim"]:
         raise ValueError(f"{cell}: the actor expects {meta['obs_dim']} observations, {env_id} gives {n}")
     frames = []
-    for offset in test_paths["offsets"]:
-        p = run_path(env, actor, offset, seconds)
+    offsets = list(test_paths["offsets"])
+    headings = start_headings(len(offsets), float((meta.get("scenario_env") or {}).get("start_heading_range", 0.0)))
+    for offset, heading in zip(offsets, headings, strict=True):
+        p = run_path(env, actor, offset, seconds, heading=heading)
         ok = path_success(
             p["t"],
             p["x"],

@@ -3,7 +3,7 @@
 SCENARIO_NAMES = ["flat", *sorted(config.get("scenarios") or {})]
 # a study counts once its validation is collected: its model and its top sets' cells exist
 COMPARED = {s: L.root(PRESET, s) for s in SCENARIO_NAMES if os.path.exists(f"{L.root(PRESET, s)}/{L.VALIDATION}")}
-ROBUSTNESS = f"{L.compare_root(PRESET)}/robustness"
+ROBUSTNESS = f"{L.compare_root(PRESET)}/{L.ROBUSTNESS}"
 
 
 def top_sets(results_dir):
@@ -11,8 +11,14 @@ def top_sets(results_dir):
     return [L.set_dirname(o) for o in json.loads(open(f"{results_dir}/{L.MODEL}").read())["top_k"]]
 
 
-def robustness_paths():
-    """Every replicant of each compared study's top sets, run on the test paths in every scenario."""
+def robustness_paths(wildcards=None):
+    """Every replicant of each compared study's top sets, run on the test paths in every scenario (an
+    error naming what is missing when fewer than two studies have finished)."""
+    if len(COMPARED) < 2:
+        raise ValueError(
+            f"compare needs two finished studies of preset {PRESET}, found {sorted(COMPARED) or 'none'}: "
+            "run one first with `make report SCENARIO=name`"
+        )
     return [
         f"{L.compare_root(PRESET)}/{L.ROBUSTNESS_PATHS}".format(trained=s, obs=o, rep=k, scenario=t)
         for s, d in COMPARED.items()
@@ -38,6 +44,8 @@ rule robustness_paths:
         scenario="[a-z][a-z0-9_]*",
     log:
         f"{L.compare_root(PRESET)}/logs/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.log",
+    benchmark:
+        f"{L.compare_root(PRESET)}/benchmarks/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.tsv",
     params:
         cfg=CFG,
         cell=trained_cell,
@@ -54,7 +62,7 @@ rule compare:
         cells=[f"{d}/{L.CELLS_TABLE}" for d in COMPARED.values()],
         terms=[f"{d}/{L.analysis_table('terms_reduced')}" for d in COMPARED.values()],
         cfgs=[f"{d}/{L.CONFIG}" for d in COMPARED.values()],  # each directory's scenario name
-        robustness=robustness_paths(),
+        robustness=robustness_paths,
     output:
         f"{L.compare_root(PRESET)}/compare.html",
     log:

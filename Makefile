@@ -30,7 +30,7 @@ compare: $(STAMP)
 # `make test`: everything but the live SLURM cluster (~12 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not cluster" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -m "not cluster" --durations=15 $(PYTEST_ARGS)
 
 test-cluster: $(STAMP)
 	$(BIN)/python -m pytest -q -m cluster $(PYTEST_ARGS)

@@ -914,7 +914,10 @@ def fold_document(design: Design, cells: pd.DataFrame, cfg: Mapping[str, Any], o
         groups: list[list[str]] = []  # the members as the combined design chains them
         for m in members:
             home = next((g for g in groups if design.word(m) in design.alias_chain(g[0])), None)
-            (home.append(m) if home is not None else groups.append([m]))
+            if home is None:
+                groups.append([m])
+            else:
+                home.append(m)
         chains.append({"chain": " = ".join(members), "resolved": len(groups) == len(members), "groups": groups})
     return {
         "fold": design.fold,

@@ -36,6 +36,7 @@ import pandas as pd
 from hexpipe import atomic
 from hexpipe import results as L
 from hexpipe.observations import label
+from hexpipe.rl.hyperparameters import scenario_of
 
 RESPONSE = "final_average_reward"
 
@@ -67,11 +68,9 @@ def load_scenario(results: Path) -> dict:
     if missing:
         raise FileNotFoundError(f"{results}: no {', '.join(missing)} (run the study there first)")
     model = json.loads((results / L.MODEL).read_text())
-    cfg = study_config(results)
     return {
-        "scenario": str(cfg.get("scenario") or "flat"),
+        "scenario": scenario_of(study_config(results))[0],
         "results": str(results),
-        "test_paths": dict(cfg.get("test_paths") or {}),
         "cells": pd.read_parquet(results / L.CELLS_TABLE),
         "model": model,
         "terms": pd.read_parquet(results / L.analysis_table("terms_reduced")),
@@ -92,8 +91,10 @@ def effect_changes(base: pd.DataFrame, other: pd.DataFrame, factors: list[str], 
     import statsmodels.api as sm
     from statsmodels.stats.multitest import multipletests
 
+    from hexpipe.doe.design import levels_from_observations
+
     both = pd.concat([base.assign(z=-1.0), other.assign(z=1.0)], ignore_index=True)
-    x = pd.DataFrame({f: np.where(both["observations"].str.contains(f, regex=False), 1.0, -1.0) for f in factors})
+    x = levels_from_observations(both["observations"], factors).astype(float)
     cols = {"const": 1.0, **{f: x[f] for f in factors}, "z": both["z"]}
     cols.update({f"{f}:z": x[f] * both["z"] for f in factors})
     fit = sm.OLS(both[RESPONSE].to_numpy(float), pd.DataFrame(cols)).fit(cov_type="HC3", use_t=True)
@@ -344,7 +345,7 @@ def run(args: argparse.Namespace) -> int:
     png, _ = atomic.save_figure(fig, args.out / "compare")
     plt.close(fig)
     cfgs = [study_config(d) for d in args.results]
-    base = next((c for c in cfgs if (c.get("scenario") or "flat") == "flat"), cfgs[0])
+    base = next((c for c in cfgs if scenario_of(c)[0] == "flat"), cfgs[0])
     test_paths = base.get("test_paths")  # the baseline's: every study of one preset shares them
     atomic.write_text(page(tables, png.read_bytes(), test_paths), args.out / "compare.html")
     print(f"hexpipe compare: {', '.join(tables['top_k']['scenario'].unique())} -> {args.out}/compare.html")

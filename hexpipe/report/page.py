@@ -196,7 +196,9 @@ class Report:
 
     def page(self) -> str:
         r = self.res
-        scenario = r.cfg.get("scenario") or "flat"
+        from hexpipe.rl.hyperparameters import scenario_of
+
+        scenario = scenario_of(r.cfg)[0]
         title = f"hexpipe report — preset {r.cfg.get('preset', '?')}" + (
             f", scenario {scenario}" if scenario != "flat" else ""
         )

@@ -4,6 +4,7 @@ SCENARIO_NAMES = ["flat", *sorted(config.get("scenarios") or {})]
 # a study counts once its validation is collected: its model and its top sets' cells exist
 COMPARED = {s: L.root(PRESET, s) for s in SCENARIO_NAMES if os.path.exists(f"{L.root(PRESET, s)}/{L.VALIDATION}")}
 ROBUSTNESS = f"{L.compare_root(PRESET)}/{L.ROBUSTNESS}"
+ROBUSTNESS_FILE = f"{ROBUSTNESS}/{L.ROBUSTNESS_IN}"  # one agent's test paths in one scenario
 
 
 def top_sets(results_dir):
@@ -20,7 +21,7 @@ def robustness_paths(wildcards=None):
             "run one first with `make report SCENARIO=name`"
         )
     return [
-        f"{L.compare_root(PRESET)}/{L.ROBUSTNESS_PATHS}".format(trained=s, obs=o, rep=k, scenario=t)
+        ROBUSTNESS_FILE.format(trained=s, obs=o, rep=k, scenario=t)
         for s, d in COMPARED.items()
         for o in top_sets(d)
         for k in range(REPLICANTS)
@@ -38,7 +39,7 @@ rule robustness_paths:
         meta=lambda wc: f"{trained_cell(wc)}/{L.CELL_META}",
         agent=lambda wc: f"{trained_cell(wc)}/{L.CELL_AGENT}",
     output:
-        f"{L.compare_root(PRESET)}/{L.ROBUSTNESS_PATHS}",
+        ROBUSTNESS_FILE,
     wildcard_constraints:
         trained="[a-z][a-z0-9_]*",
         scenario="[a-z][a-z0-9_]*",

@@ -540,7 +540,7 @@ def test_ou_noise_matches_torchrl_module_bit_for_bit():
     for t, mu in enumerate(mus):
         if t % 100 == 0:
             fast.reset()
-        got.append(fast(mu.clone()))
+        got.append(torch.from_numpy(fast(mu.numpy())))
     assert torch.equal(torch.stack(ref), torch.stack(got))
     assert (torch.stack(got).abs() <= 1).all() and not torch.equal(torch.stack(got), mus.clamp(-1, 1))
 
@@ -584,6 +584,55 @@ def test_fast_sample_reads_what_rb_sample_returns():
             strict=True,
         ):
             assert torch.equal(want, have)
+
+
+def test_transition_writer_leaves_the_buffer_as_rb_add_does():
+    """transition_writer writes TorchRL's private bookkeeping fields itself: through a wrap of the ring,
+    the storage's tensors, its length and last cursor, the writer's cursor and write count, the mutation
+    revision and what the sampler then draws all equal ``rb.add``'s — and so a torchrl upgrade that
+    changes these fields fails here. A buffer the direct path does not know falls back to ``rb.add``."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+
+    from hexpipe.rl.ddpg import make_replay_buffer, transition_writer
+
+    hp = tiny_hp(minibatch=4, buffer_size=7)
+    ref, fast = make_replay_buffer(hp, 3), make_replay_buffer(hp, 3)
+    other = ReplayBuffer(storage=LazyTensorStorage(7), sampler=SamplerWithoutReplacement(), batch_size=4)
+    write, write_other = transition_writer(fast, 3, 2), transition_writer(other, 3, 2)
+    rng = np.random.default_rng(0)
+    for i in range(17):
+        obs, act, nxt = rng.normal(size=3), rng.uniform(-1, 1, 2).astype(np.float32), rng.normal(size=3)
+        reward, term = float(rng.normal()), bool(i % 5 == 4)
+        ref.add(
+            TensorDict(
+                {
+                    "observation": torch.tensor(obs, dtype=torch.float32),
+                    "action": torch.tensor(act),
+                    "next": {
+                        "observation": torch.tensor(nxt, dtype=torch.float32),
+                        "reward": torch.tensor([reward], dtype=torch.float32),
+                        "terminated": torch.tensor([term]),
+                        "done": torch.tensor([term or i == 9]),
+                    },
+                },
+                batch_size=[],
+            )
+        )
+        write(obs, act, nxt, reward, term, term or i == 9)
+        write_other(obs, act, nxt, reward, term, term or i == 9)
+        assert len(fast) == len(ref) == len(other) == min(i + 1, 7)
+        assert fast._writer._cursor == ref._writer._cursor == (i + 1) % 7
+        assert fast._writer._write_count == ref._writer._write_count == i + 1
+        assert fast.storage._last_cursor == ref.storage._last_cursor
+        assert fast.storage._mutation_revision == ref.storage._mutation_revision
+    for key, want in ref.storage._storage.items(include_nested=True, leaves_only=True):
+        assert want.dtype == fast.storage._storage.get(key).dtype
+        assert torch.equal(want, fast.storage._storage.get(key)), key
+        assert torch.equal(want, other.storage._storage.get(key)), key
+    for _ in range(3):
+        a, b = ref.sample(), fast.sample()
+        assert all(torch.equal(a.get(k), b.get(k)) for k in a.keys(include_nested=True, leaves_only=True))
 
 
 def test_the_default_critic_stays_alive_and_coupled_l2_would_kill_it(tmp_path):

@@ -219,31 +219,35 @@ class OUNoise:
     """Ornstein-Uhlenbeck noise added to the actor's action, clipped to [-1, 1]; :meth:`reset` at each
     episode start.
 
-    The same tensor operations, in the same order and on torch's global generator, as TorchRL's
-    ``OrnsteinUhlenbeckProcessModule`` (:func:`make_exploration`) with ``eps`` 1 and no sigma annealing —
-    tests/test_train.py checks the two bit for bit — without its per-step TensorDict traffic (~0.2–0.4 ms
-    per control step, measured in docs/benchmarks.md)::
+    The same draws (torch's global generator, ``randn`` of the action's size) and the same float32
+    arithmetic, in the same order, as TorchRL's ``OrnsteinUhlenbeckProcessModule``
+    (:func:`make_exploration`) with ``eps`` 1 and no sigma annealing — tests/test_train.py checks the two
+    bit for bit — but in NumPy on the action's 30 numbers, without the module's per-step TensorDict
+    traffic (~0.2–0.4 ms per control step) or torch's per-op dispatch (docs/benchmarks.md)::
 
         n ← n + θ (0 − n) dt + σ √dt ε,   ε ~ N(0, I);   action = clip(μ(s) + n, −1, 1)
+
+    ``__call__`` takes μ(s) as a float32 array (or tensor) and returns the action as a float32 array.
     """
 
     def __init__(self, act_dim: int, hp: Hyperparameters):
-        torch = _lazy_torch()
-        self.theta, self.dt = float(hp.ou_theta), hp.ou_time_step()
-        self.sigma = torch.full((act_dim,), float(hp.ou_sigma))  # TorchRL's current_sigma(), a float32 tensor
-        self.sqrt_dt = np.sqrt(self.dt)
-        self.eps = torch.tensor(1.0)
-        self.noise = torch.zeros(act_dim)
+        f32 = np.float32
+        self.act_dim = int(act_dim)
+        # TorchRL multiplies float32 tensors by Python floats, which torch rounds to float32 first
+        self.theta, self.dt = f32(hp.ou_theta), f32(hp.ou_time_step())
+        self.sigma_sqrt_dt = f32(hp.ou_sigma) * f32(np.sqrt(hp.ou_time_step()))  # σ (a float32 tensor) · √dt
+        self.noise = np.zeros(self.act_dim, dtype=f32)
 
     def reset(self) -> None:
-        self.noise = self.noise.new_zeros(self.noise.shape)
+        self.noise = np.zeros(self.act_dim, dtype=np.float32)
 
-    def __call__(self, mu):
+    def __call__(self, mu) -> np.ndarray:
         torch = _lazy_torch()
-        prev = self.noise + 0.0
-        noise = prev + self.theta * (0.0 - prev) * self.dt + self.sigma * self.sqrt_dt * torch.randn_like(prev)
-        self.noise = noise - 0.0
-        return (mu + self.eps * noise).clamp(-1.0, 1.0)
+        eps = torch.randn(self.act_dim).numpy()  # randn_like(noise): the same draws from the global generator
+        prev = self.noise
+        self.noise = prev + self.theta * (np.float32(0.0) - prev) * self.dt + self.sigma_sqrt_dt * eps
+        out = np.asarray(mu, dtype=np.float32) + self.noise  # TorchRL's eps (1.0) times the noise is exact
+        return np.clip(out, np.float32(-1.0), np.float32(1.0), out=out)
 
 
 def minibatch_reader(rb, batch_size: int):
@@ -264,6 +268,85 @@ def minibatch_reader(rb, batch_size: int):
         return [c[index] for c in columns]
 
     return sample
+
+
+def transition_writer(rb, obs_dim: int, act_dim: int):
+    """A function ``write(obs, action, next_obs, reward, terminated, done)`` that stores one transition
+    in ``rb`` as ``rb.add`` of its TensorDict would — same slot, same contents (float32 observations and
+    actions, float32 reward and bool flags of shape (1,)), same buffer state (writer cursor and write
+    count, storage length, last cursor, mutation revision; tested against ``rb.add`` through a wrap of
+    the ring) — but by NumPy assignment into the storage's tensors, without TensorDict indexing (~0.2 ms
+    per control step: docs/benchmarks.md). Arguments are array-likes and Python scalars.
+
+    The first transition goes through ``rb.add`` (it creates the lazy storage). The direct path needs
+    the buffer :func:`make_replay_buffer` builds (round-robin writer, random sampler, no transforms, no
+    generation tracking, nothing but the buffer attached to the storage); any other buffer gets ``rb.add`` every time.
+    It sets TorchRL's private bookkeeping fields, so tests/test_train.py pins it to the TorchRL in the lock.
+    """
+    torch = _lazy_torch()
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, RandomSampler, RoundRobinWriter
+
+    columns: list = []  # NumPy views of the storage's tensors, once the storage exists
+    direct = (
+        type(rb._writer) is RoundRobinWriter
+        and type(rb._sampler) is RandomSampler
+        and type(rb.storage) is LazyTensorStorage
+        and (rb._transform is None or len(rb._transform) == 0)
+        and not rb._writer.tracks_generations
+        and rb.storage.ndim == 1
+    )
+
+    def add(obs, action, next_obs, reward, terminated, done) -> None:
+        rb.add(
+            TensorDict(
+                {
+                    "observation": torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(obs_dim)).clone(),
+                    "action": torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(act_dim)).clone(),
+                    "next": {
+                        "observation": torch.as_tensor(np.asarray(next_obs, dtype=np.float32).reshape(obs_dim)).clone(),
+                        "reward": torch.tensor([float(reward)], dtype=torch.float32),
+                        "terminated": torch.tensor([bool(terminated)]),
+                        "done": torch.tensor([bool(done)]),
+                    },
+                },
+                batch_size=[],
+            )
+        )
+
+    def write(obs, action, next_obs, reward, terminated, done) -> None:
+        st = rb.storage
+        if not columns:
+            add(obs, action, next_obs, reward, terminated, done)
+            attached = list(st._attached_entities_iter())  # the buffer itself: its RandomSampler ignores updates
+            if direct and st.initialized and all(e is rb for e in attached) and rb._writer._generation is None:
+                td = st._storage
+                keys = (
+                    "observation",
+                    "action",
+                    ("next", "observation"),
+                    ("next", "reward"),
+                    ("next", "terminated"),
+                    ("next", "done"),
+                )
+                columns.extend(td.get(k).numpy() for k in keys)
+            return
+        w = rb._writer
+        i = w._cursor  # RoundRobinWriter.add, then LazyTensorStorage.set, in their order
+        w._cursor = (i + 1) % st.max_size
+        w._write_count += 1
+        st._last_cursor = i
+        st._len = min(st._len + 1, st.max_size)
+        o, a, no, r, te, do = columns
+        o[i] = obs
+        a[i] = action
+        no[i] = next_obs
+        r[i, 0] = reward
+        te[i, 0] = terminated
+        do[i, 0] = done
+        st._bump_mutation_revision()
+
+    return write
 
 
 def make_exploration(act_dim: int, hp: Hyperparameters):

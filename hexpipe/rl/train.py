@@ -8,9 +8,10 @@ DDPG losses back-propagated before either optimizer steps; the critic alone for 
 ``critic_only_updates``), soft-update the targets. TorchRL provides the loss (:class:`ThesisDDPGLoss`,
 a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``) and the replay buffer and
 its sampler. The per-step path avoids TensorDict traffic where it costs (issue 15): :class:`OUNoise`
-computes TorchRL's ``OrnsteinUhlenbeckProcessModule`` bit for bit, one transition TensorDict is refilled
-in place, and :func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (both
-tested against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
+computes TorchRL's ``OrnsteinUhlenbeckProcessModule`` bit for bit in NumPy, :func:`transition_writer`
+stores a transition as ``rb.add`` would by NumPy assignment into the buffer's storage, and
+:func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (both
+each tested against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
 resets and the per-step ``info`` reward terms stay simple. Subnormal floats are flushed to zero.
 
 A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each
@@ -59,6 +60,7 @@ from hexpipe.rl.ddpg import (
     make_replay_buffer,
     make_target_updater,
     minibatch_reader,
+    transition_writer,
 )
 from hexpipe.rl.hyperparameters import (
     BEHAVIOUR_VERSION,
@@ -171,7 +173,6 @@ def train_cell(
     """
     torch = _lazy_torch()
     import pandas as pd
-    from tensordict import TensorDict
 
     check_hyperparameters(hp)
     out = Path(out)
@@ -197,22 +198,10 @@ def train_cell(
     rb = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
     exploration = OUNoise(act_dim, hp)
     actor = loss.actor
-    # one transition, refilled in place each step and copied into the buffer by rb.add
-    transition = TensorDict(
-        {
-            "observation": torch.zeros(obs_dim),
-            "action": torch.zeros(act_dim),
-            "next": {
-                "observation": torch.zeros(obs_dim),
-                "reward": torch.zeros(1),
-                "terminated": torch.zeros(1, dtype=torch.bool),
-                "done": torch.zeros(1, dtype=torch.bool),
-            },
-        },
-        batch_size=[],
-    )
-    t_obs, t_action, t_next = transition["observation"], transition["action"], transition["next"]
-    t_next_obs, t_reward, t_term, t_done = (t_next[k] for k in ("observation", "reward", "terminated", "done"))
+    # the current observation, as float32, in one array the actor reads through a tensor view (a copy:
+    # envs may reuse their buffers)
+    obs_np = np.zeros(obs_dim, dtype=np.float32)
+    obs_t = torch.from_numpy(obs_np)
     torch.manual_seed(seeding.stream_seed(seed, "noise"))
     np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
 
@@ -298,7 +287,8 @@ def train_cell(
             hp.buffer_size,
         )
 
-    sample = minibatch_reader(rb, hp.minibatch)
+    sample = minibatch_reader(rb, hp.minibatch)  # both on the buffer in use: a resumed cell's refilled one
+    store = transition_writer(rb, obs_dim, act_dim)
 
     def update(ep: int, t: int, train_actor: bool) -> tuple[float, float]:
         losses = loss.losses(*sample())
@@ -337,6 +327,7 @@ def train_cell(
             )
         )
         check_finite(obs, "observation", ep, 0)
+        obs_np[:] = np.asarray(obs, dtype=np.float32).reshape(obs_dim)
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
         n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
@@ -346,15 +337,14 @@ def train_cell(
         while True:
             # act: deterministic actor, then OU noise (reset at each episode start)
             c0 = clock()
-            obs_t = torch.tensor(np.asarray(obs, dtype=np.float32).reshape(-1))  # a copy: envs may reuse buffers
             with torch.no_grad():
-                mu = actor(obs_t)
-                saturated += int((mu.abs() > SATURATED).sum())
-                if t == 0:
-                    exploration.reset()
-                action = exploration(mu)
+                mu = actor(obs_t).numpy()
+            saturated += int(np.count_nonzero(np.abs(mu) > SATURATED))
+            if t == 0:
+                exploration.reset()
+            action = exploration(mu)
             # step
-            env_action = (low + (action.numpy().astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
+            env_action = (low + (action.astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
             c1 = clock()
             next_obs, reward, terminated, truncated, info = env.step(env_action)
             c2 = clock()
@@ -366,14 +356,10 @@ def train_cell(
             for k, v in info.items():
                 if k.startswith("reward_"):
                     terms[k] = terms.get(k, 0.0) + float(v)
-            # store
-            t_obs.copy_(obs_t)
-            t_action.copy_(action)
-            t_next_obs.copy_(torch.from_numpy(np.asarray(next_obs, dtype=np.float32).reshape(-1)))
-            t_reward.fill_(float(reward) * hp.reward_scale)  # rounded to float32 as torch.tensor([...]) did
-            t_term.fill_(bool(terminated))
-            t_done.fill_(bool(terminated or truncated))
-            rb.add(transition)
+            # store (the reward rounded to float32 in the buffer, as torch.tensor([...]) did)
+            next_flat = np.asarray(next_obs, dtype=np.float32).reshape(obs_dim)
+            store(obs_np, action, next_flat, float(reward) * hp.reward_scale, terminated, terminated or truncated)
+            obs_np[:] = next_flat
             c3 = clock()
             # update + soft-update
             if steps > hp.warmup_steps and len(rb) >= hp.minibatch and steps % hp.update_every == 0:
@@ -386,7 +372,6 @@ def train_cell(
             spent["env"] += c2 - c1
             spent["store"] += c3 - c2
             spent["update"] += c4 - c3
-            obs = next_obs
             if terminated or truncated:
                 break
         rets = [r["return"] for r in rows] + [ret]

@@ -652,7 +652,7 @@ class HexapodTrajectoryEnv(gym.Env):
         action = np.asarray(action, dtype=float).reshape(30)
         if not np.isfinite(action).all():
             raise ValueError(f"non-finite action at step {self._steps}: {action}")
-        action = np.clip(action, -1.0, 1.0)
+        action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip's result, without its Python wrapper
         self._prev_action = action
         cx, cy, c0 = self._command_coefficients(action)
 
@@ -721,7 +721,8 @@ class HexapodTrajectoryEnv(gym.Env):
         """
         m, d = self.model, self.data
         targets, self._filter_state = self._filter.run(commands, self._filter_state)
-        touch, sensors, ctrl, sl = self._touch_max, d.sensordata, d.ctrl, self._touch
+        touch, ctrl = self._touch_max, d.ctrl
+        sensed = d.sensordata[self._touch]  # a view: MjData's arrays stay put across steps
         touch[:] = 0.0
         step = mujoco.mj_step
         frozen = self._frozen_joints
@@ -731,12 +732,12 @@ class HexapodTrajectoryEnv(gym.Env):
                 ctrl[:] = target
                 step(m, d)
                 d.qpos[qs : qs + 3], d.qvel[vs : vs + 3] = pose, 0.0
-                np.maximum(touch, sensors[sl], out=touch)
+                np.maximum(touch, sensed, out=touch)
             return
         for target in targets:
             ctrl[:] = target
             step(m, d)
-            np.maximum(touch, sensors[sl], out=touch)
+            np.maximum(touch, sensed, out=touch)
 
     # ------------------------------------------------------------------ observations
     @property
@@ -825,7 +826,8 @@ class HexapodTrajectoryEnv(gym.Env):
             "y": pose["y"],
             "z": pose["z"],
             "height": pose["h"],
-            "yaw": euler_zyx(self.data.xquat[self._torso])[2],
+            # the world-frame yaw; with the goal line along x the goal frame is the world's (same numbers)
+            "yaw": pose["heading"] if self._goal_half == (1.0, 0.0) else euler_zyx(self.data.xquat[self._torso])[2],
             "along": pose["along"],
             "offset": pose["offset"],
             "roll": pose["roll"],

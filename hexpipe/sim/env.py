@@ -366,6 +366,7 @@ class HexapodTrajectoryEnv(gym.Env):
         self._torso = self.model.body("torso").id
         self._half_thickness = robot.body_thickness / 2
         self._tip_of_geom = {self.model.geom(f"{leg}_tip").id: i for i, leg in enumerate(LEG_NAMES)}
+        self._f6 = np.zeros(6)  # mj_contactForce's output
         qpos = [self.model.joint(n).qposadr[0] for n in JOINT_NAMES]
         qvel = [self.model.joint(n).dofadr[0] for n in JOINT_NAMES]
         touch = [self.model.sensor(f"{leg}_touch").adr[0] for leg in LEG_NAMES]
@@ -515,6 +516,7 @@ class HexapodTrajectoryEnv(gym.Env):
     # ------------------------------------------------------------------ goal line frame
     def _set_goal(self, point, direction: float) -> None:
         self.goal_point = np.array(point, dtype=float).reshape(2)
+        self._goal_xy = tuple(self.goal_point.tolist())
         self.goal_direction = float(direction)
         self._goal_cos, self._goal_sin = math.cos(direction), math.sin(direction)
         c, s = self._goal_cos, self._goal_sin
@@ -534,31 +536,32 @@ class HexapodTrajectoryEnv(gym.Env):
         return self._observation()
 
     def _measure(self) -> None:
-        """Torso pose in the goal-line frame, computed once per step (plain floats: 4-vectors are
-        cheaper in Python than in numpy)."""
+        """Torso pose in the goal-line frame, computed once per step (plain Python floats: 4-vectors are
+        cheaper in Python than in numpy, and the same IEEE double arithmetic)."""
         d, t = self.data, self._torso
-        px, py, pz = d.xpos[t]
-        dx, dy = px - self.goal_point[0], py - self.goal_point[1]
+        px, py, pz = d.xpos[t].tolist()
+        gx, gy = self._goal_xy
+        dx, dy = px - gx, py - gy
         c, s = self._goal_cos, self._goal_sin
         along, offset = c * dx + s * dy, -s * dx + c * dy
         # relative orientation q_goal⁻¹ ⊗ q_body, q_goal = rotation about z by the goal direction
-        w2, x2, y2, z2 = d.xquat[t]
+        w2, x2, y2, z2 = d.xquat[t].tolist()
         hc, hs = self._goal_half
         w, x, y, z = hc * w2 + hs * z2, hc * x2 + hs * y2, hc * y2 - hs * x2, hc * z2 - hs * w2
         if w < 0:
             w, x, y, z = -w, -x, -y, -z
         roll, pitch, heading = euler_zyx((w, x, y, z))
         # centre of the underside: the torso centre minus half the thickness along the body's z axis
-        h = float(pz) - self._half_thickness * float(d.xmat[t, 8])
+        h = pz - self._half_thickness * d.xmat[t, 8].item()
         if self._terrain is not None:  # on rough ground h (and E) is the height above the ground below
-            h -= self.ground_height(float(px), float(py))
+            h -= self.ground_height(px, py)
         self._pose = {
-            "x": float(px),
-            "y": float(py),
-            "z": float(pz),
+            "x": px,
+            "y": py,
+            "z": pz,
             "h": h,
-            "along": float(along),
-            "offset": float(offset),
+            "along": along,
+            "offset": offset,
             "quat": (w, x, y, z),
             "roll": roll,
             "pitch": pitch,
@@ -747,20 +750,21 @@ class HexapodTrajectoryEnv(gym.Env):
 
     def tip_contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Per tip, now: contact flag (6,) and [normal, friction] force magnitudes (6, 2) in N."""
-        d = self.data
-        flags = np.zeros(6)
-        forces = np.zeros((6, 2))
-        f6 = np.zeros(6)
-        tips = self._tip_of_geom
-        for i, (g1, g2) in enumerate(d.contact.geom.tolist()):
-            tip = tips.get(g1, tips.get(g2))
-            if tip is None:
-                continue
-            mujoco.mj_contactForce(self.model, d, i, f6)
-            flags[tip] = 1.0
-            forces[tip, 0] += abs(f6[0])
-            forces[tip, 1] += math.hypot(f6[1], f6[2])
-        return flags, forces
+        d, model, f6, tips = self.data, self.model, self._f6, self._tip_of_geom
+        flags, normal, friction = [0.0] * 6, [0.0] * 6, [0.0] * 6  # Python floats: cheaper than numpy items
+        if d.ncon:
+            for i, (g1, g2) in enumerate(d.contact.geom.tolist()):
+                tip = tips.get(g1, tips.get(g2))
+                if tip is None:
+                    continue
+                mujoco.mj_contactForce(model, d, i, f6)
+                fn, f1, f2 = f6[:3].tolist()
+                flags[tip] = 1.0
+                normal[tip] += abs(fn)
+                friction[tip] += math.hypot(f1, f2)
+        forces = np.empty((6, 2))
+        forces[:, 0], forces[:, 1] = normal, friction
+        return np.array(flags), forces
 
     def _observation(self) -> np.ndarray:
         d, obs, sl, pose = self.data, self._obs, self.observation_structure, self._pose

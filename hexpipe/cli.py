@@ -11,6 +11,8 @@ import argparse
 import importlib
 import sys
 
+from hexpipe.startup import collector_paused
+
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "config": ("hexpipe.config", "print the effective configuration, or (--markdown) its reference"),
@@ -48,12 +50,13 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     command = argv[0] if argv and argv[0] in COMMANDS else None
-    parser = build_parser(command)
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
-        return 2
-    mod = importlib.import_module(COMMANDS[args.command][0])
+    with collector_paused():  # the stage module's imports: hexpipe.startup
+        parser = build_parser(command)
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        mod = importlib.import_module(COMMANDS[args.command][0])
     runner = getattr(mod, f"run_{args.command}", None) or mod.run
     try:
         return int(runner(args) or 0)

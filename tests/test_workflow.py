@@ -1,8 +1,11 @@
-"""The Snakemake workflow end to end (issue 5): DAG, a killed-and-resumed smoke run, the report.
+"""The Snakemake workflow end to end (issue 5): a killed-and-resumed smoke run, the report.
 
-One smoke run of the whole workflow (`--config preset=smoke`) in a temporary working directory is
-shared by the tests here: it is killed (SIGKILL to snakemake and every job it started) once a few cells
-have finished, then rerun with `--rerun-incomplete`; the finished cells must not be retrained.
+One smoke run of the whole workflow (`--config preset=smoke`, the 8-run design of
+tests/workflow_common.py) in a temporary working directory is shared by the tests here: it is killed
+(SIGKILL to snakemake and every job it started) once a few cells have finished, then rerun with
+`--rerun-incomplete`; the finished cells must not be retrained. The DAG's dry-run tests are in
+tests/test_workflow_dag.py, a separate file so that the parallel test run (`make test`, pytest-xdist
+by file) runs them beside this one.
 """
 
 from __future__ import annotations
@@ -13,80 +16,13 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pandas as pd
 import pytest
-
-REPO = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
-ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
+from workflow_common import BIN, CONFIG, ENV, REPO, SMALL_DESIGN, snakemake
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
-
-
-# The smoke run's study: the smoke preset on Minitab's 8-run 2^(7-4) design, as the SLURM test uses, so
-# the whole DAG runs in minutes (16 design cells plus the validation cells). The 32-run design's DAG is
-# covered by the dry run of the thesis preset below.
-SMALL_DESIGN = REPO / "tests" / "data" / "small_design.yaml"
-CONFIG = [str(REPO / "config" / "design.yaml"), str(SMALL_DESIGN)]
-
-
-def snakemake(workdir: Path, *args: str, configfiles: list[str] | None = None, **kw) -> subprocess.CompletedProcess:
-    """snakemake on REPO's Snakefile in ``workdir`` with ``configfiles`` (default: the repo's config)."""
-    files = configfiles or [str(REPO / "config" / "design.yaml")]
-    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--configfile", *files, *args]
-    return subprocess.run(cmd, env=ENV, capture_output=True, text=True, **kw)
-
-
-def test_dry_run_of_the_thesis_preset_lists_320_training_cells(tmp_path):
-    r = snakemake(tmp_path, "-n", "--config", "preset=thesis", "--", "report")
-    assert r.returncode == 0, r.stderr[-3000:]
-    counts = {}
-    for line in r.stdout.splitlines():
-        parts = line.split()
-        if len(parts) == 2 and parts[1].isdigit():
-            counts[parts[0]] = int(parts[1])
-    assert counts["train_cell"] == 320 and counts["evaluate_cell"] == 320
-    assert counts["design"] == 1 and counts["analyze"] == 1
-
-
-def _group_train_cells(tmp_path, cells_per_job: int) -> list[str]:
-    """Training cells in the SLURM profile's group jobs, as a dry run lists them (one entry per listing)."""
-    env = {**ENV, "HEXPIPE_CELLS_PER_JOB": str(cells_per_job)}
-    cmd = [
-        str(BIN / "snakemake"),
-        "-n",
-        "-s",
-        str(REPO / "Snakefile"),
-        "-d",
-        str(tmp_path),
-        "--profile",
-        str(REPO / "profiles" / "slurm"),
-        "--configfile",
-        str(REPO / "config" / "design.yaml"),
-        str(REPO / "tests" / "data" / "slurm_study.yaml"),
-        "--",
-        "report",
-    ]
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout)
-
-
-def test_slurm_profile_default_submits_every_cell_once(tmp_path):
-    # with HEXPIPE_CELLS_PER_JOB=2 Snakemake 9.27.1 lists some cells in two group jobs (docs/cluster.md)
-    cells = _group_train_cells(tmp_path, 1)
-    assert len(cells) == 16 and len(set(cells)) == 16  # 8 runs x 2 replicants, each in one group job
-
-
-def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):
-    r = snakemake(tmp_path, "-n", "--config", "preset=smoke", "base_sed=3", "--", "report")
-    assert r.returncode != 0 and "base_sed" in (r.stdout + r.stderr)
-    r = snakemake(tmp_path, "-n", "--config", "preset=huge", "--", "report")
-    assert r.returncode != 0 and "huge" in (r.stdout + r.stderr)
 
 
 @pytest.fixture(scope="module")
@@ -182,58 +118,6 @@ def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text(errors="replace")
     assert out.stat().st_size > 100_000 and "report.html" in text and "model.json" in text
-
-
-# ------------------------------------------------------------------------------------- no stale cells
-STALE_CELLS = ["none/rep0", "C/rep0"]
-STALE_BASE = {
-    "preset": "smoke",
-    "presets": {"smoke": {"episodes": 2, "episode_seconds": 1.0, "window": 1, "warmup_steps": 16, "minibatch": 16}},
-}
-
-
-def _dry_run_trains(work: Path, overlay: dict) -> set[str]:
-    """The training cells a dry run of STALE_CELLS would (re)train with ``overlay`` on the base config."""
-    import yaml
-
-    path = work / "overlay.yaml"
-    path.write_text(yaml.safe_dump(overlay))
-    targets = [f"results/smoke/cells/{c}/cell.json" for c in STALE_CELLS]
-    r = snakemake(work, "-n", "--", *targets, configfiles=[CONFIG[0], str(work / "base.yaml"), str(path)])
-    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
-    return set(re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout))
-
-
-@pytest.mark.timeout(900)
-def test_changing_a_training_setting_retrains_exactly_the_cells_it_changes(tmp_path):
-    """Issue 14: every setting that changes what a cell trains is in train_cell's params (the cell's
-    fingerprint), so a dry run after changing it lists exactly the affected cells; an analysis or
-    evaluation setting, or no change, retrains nothing."""
-    import yaml
-
-    (tmp_path / "base.yaml").write_text(yaml.safe_dump(STALE_BASE))
-    targets = [f"results/smoke/cells/{c}/cell.json" for c in STALE_CELLS]
-    r = snakemake(tmp_path, "-j2", "--", *targets, configfiles=[CONFIG[0], str(tmp_path / "base.yaml")])
-    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
-    both, c_only = set(STALE_CELLS), {"C/rep0"}
-    cases = [
-        ({}, set()),
-        ({"analysis": {"alpha": 0.1, "trim_worst": 1}}, set()),
-        ({"test_paths": {"seconds": 3.0}}, set()),
-        ({"presets": {"smoke": {"episodes": 3}}}, both),
-        ({"presets": {"smoke": {"control_dt": 0.05}}}, both),
-        ({"ddpg": {"tau": 0.01}}, both),
-        ({"ddpg": {"weight_decay": "coupled"}}, both),
-        ({"base_seed": 7}, both),
-        ({"common_starts": False}, both),
-        ({"tilt_scale": 2.0}, c_only),  # scales observation C: the set without C is unchanged
-        ({"reward": {"form": "ts_weighted"}}, both),
-        ({"reward": {"weights": [50, 5, 50, 50, 500]}}, both),
-        ({"reward": {"h_ref": 0.12}}, both),
-        ({"reward": {"horizon": 30.0}}, both),
-    ]
-    for overlay, expected in cases:
-        assert _dry_run_trains(tmp_path, overlay) == expected, overlay
 
 
 def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):

@@ -22,6 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from hexpipe.startup import import_dependencies
+
+# imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
+DEPENDENCIES = ("torch", "gymnasium", "mujoco", "pandas", "pyarrow.parquet")
+
 COLUMNS = ["offset", "t", "x", "y", "yaw", "success", "terminated"]
 
 
@@ -172,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
         _, scenario_env = scenario_of({**cfg, "scenario": args.scenario})
         if terrain_requested(scenario_env):
             scenario_env.setdefault("terrain_seed", 0)  # one fixed terrain for every evaluated cell
+    import_dependencies(DEPENDENCIES)
     df = evaluate_cell(cell, test_paths, env_id=args.env, scenario_env=scenario_env)
     write_parquet(df, out)
     per_path = df.groupby("offset", sort=False)["success"].first()

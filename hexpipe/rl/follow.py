@@ -24,6 +24,10 @@ import numpy as np
 import pandas as pd
 
 from hexpipe import atomic
+from hexpipe.startup import import_dependencies
+
+# imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
+DEPENDENCIES = ("torch", "gymnasium", "mujoco", "pandas", "pyarrow.parquet")
 
 
 def alternating_goals(n: int = 6, spacing: float = 1.5, lanes: tuple[float, float] = (-1.0, 0.0)):
@@ -174,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
     agent = args.cell / "agent.pt"
     if not agent.is_file():
         raise FileNotFoundError(f"no trained agent at {agent}")
+    import_dependencies(DEPENDENCIES)
     actor, meta = load_actor(agent)
     paths, goals = [], []
     for name, gl in (("alternating", alternating_goals()), ("sweep", sweep_goals())):

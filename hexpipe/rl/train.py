@@ -69,6 +69,7 @@ from hexpipe.rl.hyperparameters import (
     hyperparameters_from_config,
     terrain_requested,
 )
+from hexpipe.startup import import_dependencies
 
 OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
 SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output (episodes.actor_saturation)
@@ -76,6 +77,20 @@ SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output 
 
 # --------------------------------------------------------------------------------------------------
 # environment
+
+
+# imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
+DEPENDENCIES = (
+    "torch",
+    "tensordict",
+    "torchrl.data",
+    "torchrl.modules",
+    "torchrl.objectives",
+    "gymnasium",
+    "mujoco",
+    "pandas",
+    "pyarrow.parquet",
+)
 
 
 def make_env(hp: Hyperparameters, **kwargs):
@@ -527,6 +542,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     check_out_path(out, args.force)
+    import_dependencies(DEPENDENCIES)
     try:
         result = train_cell(hp, out)
     except NonFiniteError as exc:

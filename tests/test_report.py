@@ -249,6 +249,8 @@ def _chromium(binary: Path, tmp: Path, *args: str) -> subprocess.CompletedProces
 
 
 def test_report_renders_in_headless_chromium(chromium, report, tmp_path):
+    """The report as a browser draws it (headless Chromium, installed by apt-get as root): a screenshot
+    that is not blank, every image a valid PNG in the parsed DOM, and each decoded by the browser."""
     from PIL import Image
 
     shot = tmp_path / "shot.png"

@@ -256,6 +256,7 @@ def test_ddpg_learns_pendulum(tmp_path):
 
 
 def test_outputs_and_determinism(tmp_path):
+    """A cell's outputs and their columns; two runs of one configuration are identical, bit for bit."""
     a = train_cell(tiny_hp(), tmp_path / "a", quiet=True)
     train_cell(tiny_hp(), tmp_path / "b", quiet=True)
     assert_same_cell(tmp_path / "a", tmp_path / "b")
@@ -673,6 +674,8 @@ def test_truncated_state_resumes_from_the_previous_generation(tmp_path, capsys):
 
 
 def test_truncated_buffer_chunk_falls_back_and_nothing_readable_restarts(tmp_path, capsys):
+    """A truncated replay chunk makes the resume fall back a checkpoint generation and still end
+    identical; with no readable generation left the cell restarts, saying so."""
     hp = tiny_hp()
     train_cell(hp, tmp_path / "ref", quiet=True)
     train_cell(hp, tmp_path / "a", quiet=True, stop_after_episodes=5)

@@ -27,7 +27,14 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run."""
+    """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run.
+
+    The suite's slowest fixture (~4.5 min of two-job work on 2 cores): every rule of the DAG for real on
+    the 8-run design at the smoke preset — design, 16 training and evaluation cells, collect, analyze
+    (its checkpoint), the validation cells of the top 3, validate, follow, figures, report — through
+    the `hexpipe` CLI as Snakemake runs it, SIGKILLed mid-run and resumed. The 32-run design's DAG is
+    covered by the thesis preset's dry run (tests/test_workflow_dag.py), the analysis of 32 runs by
+    tests/test_analysis.py, and the cells' training by tests/test_train.py."""
     work = tmp_path_factory.mktemp("smoke")
     cmd = [
         str(BIN / "snakemake"),

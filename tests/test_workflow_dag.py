@@ -14,6 +14,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 def test_dry_run_of_the_thesis_preset_lists_320_training_cells(tmp_path):
+    """The 32-run design's whole DAG (the smoke run uses the 8-run one): 32 runs x 10 replicants."""
     r = snakemake(tmp_path, "-n", "--config", "preset=thesis", "--", "report")
     assert r.returncode == 0, r.stderr[-3000:]
     counts = {}

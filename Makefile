@@ -29,10 +29,11 @@ compare: $(STAMP)
 
 # `make test`: everything but the live SLURM cluster (~9.5 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.
-# two pytest workers, one test file each at a time (module fixtures such as the smoke workflow run once)
+# two pytest workers, one test file each at a time (module fixtures such as the smoke workflow run once),
+# in tests/conftest.py's order (xdist would otherwise sort the files by their number of tests)
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not cluster" -n $(TEST_WORKERS) --dist loadfile --durations=15 $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -m "not cluster" -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15 $(PYTEST_ARGS)
 
 test-cluster: $(STAMP)
 	$(BIN)/python -m pytest -q -m cluster $(PYTEST_ARGS)

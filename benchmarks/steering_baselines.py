@@ -56,13 +56,11 @@ def episode(env: HexapodTrajectoryEnv, seed: int, k_offset: float, k_yaw: float)
 
 def noisy_zero_episode(env: HexapodTrajectoryEnv, seed: int, noise) -> float:
     """Return of one episode of the zero action plus the trainer's OU noise (``train.OUNoise``)."""
-    import torch
-
     env.reset(seed=seed)
     noise.reset()  # the OU state restarts at the episode start, as in training
     ret = 0.0
     while True:
-        _, r, terminated, truncated, _ = env.step(noise(torch.zeros(30)).numpy())
+        _, r, terminated, truncated, _ = env.step(noise(np.zeros(30, dtype=np.float32)))
         ret += float(r)
         if terminated or truncated:
             return ret

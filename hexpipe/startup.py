@@ -20,12 +20,15 @@ from collections.abc import Iterable, Iterator
 
 @contextlib.contextmanager
 def collector_paused() -> Iterator[None]:
-    """The block runs with the cyclic collector off; on a normal exit the survivors are frozen."""
+    """The block runs with the cyclic collector off (then back as it was); on a normal exit the
+    survivors are frozen."""
+    was_enabled = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
-        gc.enable()
+        if was_enabled:
+            gc.enable()
     gc.collect()
     gc.freeze()
 

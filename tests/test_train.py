@@ -625,7 +625,8 @@ def test_transition_writer_leaves_the_buffer_as_rb_add_does():
         assert len(fast) == len(ref) == len(other) == min(i + 1, 7)
         assert fast._writer._cursor == ref._writer._cursor == (i + 1) % 7
         assert fast._writer._write_count == ref._writer._write_count == i + 1
-        assert fast.storage._last_cursor == ref.storage._last_cursor
+        assert fast.storage._last_cursor == ref.storage._last_cursor == i % 7
+        assert fast.storage._last_cursor_index == ref.storage._last_cursor_index == i % 7
         assert fast.storage._mutation_revision == ref.storage._mutation_revision
     for key, want in ref.storage._storage.items(include_nested=True, leaves_only=True):
         assert want.dtype == fast.storage._storage.get(key).dtype

@@ -335,7 +335,7 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
         i = w._cursor  # RoundRobinWriter.add, then LazyTensorStorage.set, in their order
         w._cursor = (i + 1) % st.max_size
         w._write_count += 1
-        st._last_cursor = i
+        st._set_last_cursor(i)  # _last_cursor and the shared last-cursor index
         st._len = min(st._len + 1, st.max_size)
         o, a, no, r, te, do = columns
         o[i] = obs

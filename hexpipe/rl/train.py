@@ -10,8 +10,8 @@ a :class:`torchrl.objectives.DDPGLoss`), the target updater (``SoftUpdate``) and
 its sampler. The per-step path avoids TensorDict traffic where it costs (issue 15): :class:`OUNoise`
 computes TorchRL's ``OrnsteinUhlenbeckProcessModule`` bit for bit in NumPy, :func:`transition_writer`
 stores a transition as ``rb.add`` would by NumPy assignment into the buffer's storage, and
-:func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (both
-each tested against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
+:func:`minibatch_reader` reads the sampler's rows straight from the buffer's storage (each tested
+against TorchRL's own calls). The environment is driven as a plain gymnasium env so that seeded
 resets and the per-step ``info`` reward terms stay simple. Subnormal floats are flushed to zero.
 
 A cell writes, in ``--out DIR``: ``episodes.parquet`` (one row per episode: episode, return, each

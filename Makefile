@@ -27,7 +27,7 @@ report: $(STAMP)
 compare: $(STAMP)
 	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- compare
 
-# `make test`: everything but the live SLURM cluster (~9.5 min on 2 cores from a fresh clone);
+# `make test`: everything but the live SLURM cluster (~9 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.
 # two pytest workers, one test file each at a time (module fixtures such as the smoke workflow run once),
 # in tests/conftest.py's order (xdist would otherwise sort the files by their number of tests)

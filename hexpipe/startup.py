@@ -1,8 +1,10 @@
 """A stage process's start-up: long-lived imported objects kept out of the garbage collector's scans.
 
-Importing torch, TorchRL and MuJoCo makes ~400 000 objects that live as long as the process. Python's
-cyclic garbage collector, triggered again and again while the heap grew, scanned them all: about a
-third of a smoke training job's 12 s, and a second of an evaluation's 4 s (docs/benchmarks.md).
+Importing torch, TorchRL and MuJoCo makes ~390 000 objects that live as long as the process. Python's
+cyclic garbage collector, triggered again and again while the heap grew, scanned them all: six full
+collections, ~1.5 s, during a training job's imports; paused, one collection takes ~0.5 s. End to end
+(docs/benchmarks.md) an evaluation job went from 4.85 to 4.29 s and a smoke training job from 9.69 to
+9.42 s (medians of six; the latter within the run-to-run noise).
 :func:`collector_paused` pauses it while a stage imports its module (``hexpipe.cli``) and
 :func:`import_dependencies` while it imports its heavy dependencies, once its arguments are checked
 (a bad invocation still fails in a second); each then collects once and freezes the survivors

@@ -516,7 +516,6 @@ class HexapodTrajectoryEnv(gym.Env):
     # ------------------------------------------------------------------ goal line frame
     def _set_goal(self, point, direction: float) -> None:
         self.goal_point = np.array(point, dtype=float).reshape(2)
-        self._goal_xy = tuple(self.goal_point.tolist())
         self.goal_direction = float(direction)
         self._goal_cos, self._goal_sin = math.cos(direction), math.sin(direction)
         c, s = self._goal_cos, self._goal_sin
@@ -540,7 +539,7 @@ class HexapodTrajectoryEnv(gym.Env):
         cheaper in Python than in numpy, and the same IEEE double arithmetic)."""
         d, t = self.data, self._torso
         px, py, pz = d.xpos[t].tolist()
-        gx, gy = self._goal_xy
+        gx, gy = self.goal_point.tolist()
         dx, dy = px - gx, py - gy
         c, s = self._goal_cos, self._goal_sin
         along, offset = c * dx + s * dy, -s * dx + c * dy

@@ -390,7 +390,9 @@ def train_cell(
             if terminated or truncated:
                 break
         rets = [r["return"] for r in rows] + [ret]
-        wall = wall_before + (time.perf_counter() - t_start)
+        # one reading for both: the episode's profile then never exceeds its share of wall_seconds
+        episode_end = clock()
+        wall = wall_before + (episode_end - t_start)
         rows.append(
             {
                 "episode": ep,
@@ -406,7 +408,7 @@ def train_cell(
                 "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
                 "actor_saturation": saturated / (t * act_dim),
                 **{f"seconds_{k}": v for k, v in spent.items()},
-                "seconds_other": (clock() - episode_start) - sum(spent.values()),
+                "seconds_other": (episode_end - episode_start) - sum(spent.values()),
                 **dead_unit_shares(loss),
             }
         )

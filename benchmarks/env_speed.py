@@ -1,19 +1,24 @@
 """Environment speed: control steps per second of HexapodTrajectory-v0 against bare ``mj_step`` loops.
 
-    .venv/bin/python benchmarks/env_speed.py [--steps 2000] [--repeats 5] [--observations ABCDEFG] [--control-dt 0.1]
+    .venv/bin/python benchmarks/env_speed.py [--steps 2000] [--repeats 5] [--block 100] [--observations ABCDEFG]
+                                             [--control-dt 0.1]
 
 The env walks with random actions. Two bare loops run the same model for the same number of physics
-steps per control step (10 at Ts = 25 ms, dt = 2.5 ms), interleaved with the env, repeated:
+steps per control step (10 at Ts = 25 ms, dt = 2.5 ms):
 
 - ``replay``: the env's own servo targets, recorded per physics step, written to ``ctrl`` and stepped —
   the same physics, bit for bit (checked), with nothing but the ``ctrl`` write around ``mj_step``. The
-  env's Python overhead is (t_env − t_replay) / t_env, the share of a control step spent outside the
+  env's Python overhead is 1 − t_replay / t_env, the share of a control step spent outside the
   physics it needs.
 - ``stand``: ``mj_step`` on the standing robot with its start command (the script's reference before
   session 9). A standing robot's physics is cheaper than a walking one's (fewer contact changes), so
   this share overstates the overhead; it is printed for comparison with older numbers.
 
-The medians are printed.
+Env and replay are timed in pairs, block by block (``--block`` control steps each, the replay from a
+copy of the physics state at the block's start, the order alternating from block to block), because
+this machine's speed drifts from second to second: a pair is timed within tens of milliseconds, so the
+drift cancels in its ratio. The overhead printed is the median over all blocks of all repeats, with
+its quartiles; the whole-run times are medians over repeats.
 """
 
 import argparse
@@ -30,41 +35,44 @@ def episode(env, steps):
     env.reset(seed=0, options={"start_offset": 0.0, "episode_seconds": (steps + 1) * env.control_dt})
 
 
-def time_env(env, actions):
-    episode(env, len(actions))
-    t = time.perf_counter()
-    for a in actions:
-        env.step(a)
-    return (time.perf_counter() - t) / len(actions)
-
-
-def record_targets(env, actions) -> tuple[np.ndarray, np.ndarray]:
-    """The servo target of every physics step of ``actions`` (and the final qpos), from the env itself."""
-    targets, step = [], mujoco.mj_step
+def record(env, actions, block) -> tuple[list[np.ndarray], list[mujoco.MjData], np.ndarray]:
+    """Per block: the servo target of every physics step and a copy of the physics state at the block's
+    start, from the env itself; and the episode's final qpos."""
+    targets, snapshots, step = [], [], mujoco.mj_step
 
     def recording_step(m, d):
-        targets.append(d.ctrl.copy())
+        targets[-1].append(d.ctrl.copy())
         step(m, d)
 
     mujoco.mj_step = recording_step  # the env looks mj_step up at each control step
     try:
         episode(env, len(actions))
-        for a in actions:
+        for i, a in enumerate(actions):
+            if i % block == 0:
+                snapshots.append(mujoco.MjData(env.model))
+                mujoco.mj_copyData(snapshots[-1], env.model, env.data)
+                targets.append([])
             env.step(a)
     finally:
         mujoco.mj_step = step
-    return np.array(targets), env.data.qpos.copy()
+    return [np.array(t) for t in targets], snapshots, env.data.qpos.copy()
 
 
-def time_replay(env, targets, steps):
-    m, d = env.model, env.data
-    episode(env, steps)
-    ctrl, step = d.ctrl, mujoco.mj_step
+def time_env(env, actions):
+    t = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return time.perf_counter() - t
+
+
+def time_replay(model, data, snapshot, targets):
+    mujoco.mj_copyData(data, model, snapshot)
+    ctrl, step = data.ctrl, mujoco.mj_step
     t = time.perf_counter()
     for target in targets:
         ctrl[:] = target
-        step(m, d)
-    return (time.perf_counter() - t) / steps
+        step(model, data)
+    return time.perf_counter() - t
 
 
 def time_stand(env, steps):
@@ -77,32 +85,64 @@ def time_stand(env, steps):
     return (time.perf_counter() - t) / steps
 
 
+def paired_run(env, actions, targets, snapshots, block, replay_data):
+    """One episode, env and replay timed block by block: (env seconds, replay seconds) per block."""
+    episode(env, len(actions))
+    pairs = []
+    for i, (tg, snap) in enumerate(zip(targets, snapshots)):
+        acts = actions[i * block : (i + 1) * block]
+        if i % 2 == 0:
+            te = time_env(env, acts)
+            tr = time_replay(env.model, replay_data, snap, tg)
+        else:
+            tr = time_replay(env.model, replay_data, snap, tg)
+            te = time_env(env, acts)
+        pairs.append((te, tr))
+    return pairs
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--block", type=int, default=100, help="control steps per env/replay pair")
     p.add_argument("--observations", default="ABCDEFG")
     p.add_argument("--control-dt", type=float, default=0.025, help="control step Ts in s (the demo preset: 0.1)")
     args = p.parse_args()
+    if args.steps < args.block or args.block < 1:
+        raise SystemExit(f"--block must be in [1, --steps]; got {args.block} with --steps {args.steps}")
     env = HexapodTrajectoryEnv(args.observations, control_dt=args.control_dt)
     actions = np.random.default_rng(0).uniform(-0.2, 0.2, (args.steps, 30)).astype(np.float32)
-    targets, final_qpos = record_targets(env, actions)
-    time_replay(env, targets, args.steps)
-    if not np.array_equal(env.data.qpos, final_qpos):
-        raise SystemExit("the replay did not reproduce the env's physics: the overhead would be meaningless")
-    time_env(env, actions[:200])  # warm-up
-    envs, replays, stands = [], [], []
+    targets, snapshots, final_qpos = record(env, actions, args.block)
+    replay_data = mujoco.MjData(env.model)
+    for i, (tg, snap) in enumerate(zip(targets, snapshots)):  # every block's replay reproduces the env's physics
+        time_replay(env.model, replay_data, snap, tg)
+        end = snapshots[i + 1].qpos if i + 1 < len(snapshots) else final_qpos
+        if not np.array_equal(replay_data.qpos, end):
+            raise SystemExit(f"block {i}: the replay did not reproduce the env's physics; no overhead to measure")
+    paired_run(env, actions[: 2 * args.block], targets[:2], snapshots[:2], args.block, replay_data)  # warm-up
+    shares, envs, replays, stands = [], [], [], []
     for _ in range(args.repeats):
-        envs.append(time_env(env, actions))
-        replays.append(time_replay(env, targets, args.steps))
+        pairs = paired_run(env, actions, targets, snapshots, args.block, replay_data)
+        shares += [1 - tr / te for te, tr in pairs]
+        envs.append(sum(te for te, _ in pairs) / args.steps)
+        replays.append(sum(tr for _, tr in pairs) / args.steps)
         stands.append(time_stand(env, args.steps))
     te, tr, ts_ = (statistics.median(x) for x in (envs, replays, stands))
+    q1, med, q3 = statistics.quantiles(shares, n=4)
     ts = env.control_dt
-    print(f"observations={args.observations!r} steps={args.steps} repeats={args.repeats} substeps={env.substeps}")
+    print(
+        f"observations={args.observations!r} steps={args.steps} repeats={args.repeats} block={args.block} "
+        f"substeps={env.substeps}"
+    )
     print(f"env         : {1 / te:8.0f} control steps/s  {ts / te:7.1f}x real time  ({te * 1e6:.0f} us/step)")
     print(f"bare replay : {1 / tr:8.0f} control steps/s  {ts / tr:7.1f}x real time  ({tr * 1e6:.0f} us/step)")
     print(f"bare stand  : {1 / ts_:8.0f} control steps/s  {ts / ts_:7.1f}x real time  ({ts_ * 1e6:.0f} us/step)")
-    print(f"env overhead: {(te - tr) / te:.1%} of a control step (env/replay = {te / tr:.2f}x)")
+    print(
+        f"env overhead: {med:.1%} of a control step (median of {len(shares)} paired blocks; "
+        f"quartiles {q1:.1%} to {q3:.1%})"
+    )
+    print(f"  whole runs: {(te - tr) / te:.1%} (env/replay = {te / tr:.2f}x)")
     print(f"  against the standing robot: {(te - ts_) / te:.1%} (env/stand = {te / ts_:.2f}x)")
 
 

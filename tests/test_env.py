@@ -326,12 +326,15 @@ def test_env_commands_match_the_mapping_functions():
 
     env = henv.HexapodTrajectoryEnv("")
     env.reset(seed=0)
-    a = np.random.default_rng(2).uniform(-1, 1, 30)
-    cx, cy, c0 = env._command_coefficients(a)
-    x, y = np.random.default_rng(3).normal(size=(2, 6))
-    ref = cpg.joint_commands(x, y, cpg.actions_to_params(a))
-    per_joint = np.repeat(np.arange(6), 3)
-    assert np.allclose(x[per_joint] * cx + y[per_joint] * cy + c0, ref)
+    for _ in range(7):  # somewhere into the oscillators' table
+        env.step(np.zeros(30))
+    rows = slice(env._k + 1, env._k + 1 + env.substeps)
+    x, y = env._table[rows, 0], env._table[rows, 1]
+    for seed in (2, 3):
+        a = np.random.default_rng(seed).uniform(-1, 1, 30)
+        ref = np.clip(cpg.joint_commands(x, y, cpg.actions_to_params(a)), -env._joint_range, env._joint_range)
+        got = env._commands(a)
+        assert got.shape == (env.substeps, 18) and np.allclose(got, ref, rtol=0, atol=1e-15)
 
 
 def test_set_goal_moves_the_frame_mid_episode():

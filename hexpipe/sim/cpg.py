@@ -47,6 +47,8 @@ PARAM_NAMES = ("k0", "k1", "k2", "b1", "b2")
 PARAM_LOW = np.array([0.0, 0.0, 0.0, -0.1, -0.1])
 PARAM_HIGH = np.array([0.3, 0.3, 0.3, 0.1, 0.1])
 _MID, _HALF_SPAN = (PARAM_HIGH + PARAM_LOW) / 2, (PARAM_HIGH - PARAM_LOW) / 2
+# the same per action, leg after leg (flat arrays: cheaper for numpy than a (6, 5) broadcast)
+_MID_30, _HALF_SPAN_30, _LOW_30, _HIGH_30 = (np.tile(v, 6) for v in (_MID, _HALF_SPAN, PARAM_LOW, PARAM_HIGH))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,10 +149,14 @@ class HopfCPG:
         return final[0].copy(), final[1].copy()
 
 
-def actions_to_params(action: np.ndarray) -> np.ndarray:
-    """30 actions in [−1, 1] → (6, 5) mapping parameters k₀ k₁ k₂ b₁ b₂ per leg (clipped to range)."""
-    a = np.asarray(action, dtype=float).reshape(6, 5)
-    return np.minimum(np.maximum(a * _HALF_SPAN + _MID, PARAM_LOW), PARAM_HIGH)
+def actions_to_params(action: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """30 actions in [−1, 1] → (6, 5) mapping parameters k₀ k₁ k₂ b₁ b₂ per leg (clipped to range),
+    written into ``out`` (a contiguous float array of 30) when given."""
+    a = np.asarray(action, dtype=float).reshape(30)
+    p = np.multiply(a, _HALF_SPAN_30, out=out)
+    p += _MID_30
+    np.maximum(p, _LOW_30, out=p)
+    return np.minimum(p, _HIGH_30, out=p).reshape(6, 5)
 
 
 def params_to_actions(params: np.ndarray) -> np.ndarray:

@@ -380,6 +380,16 @@ class HexapodTrajectoryEnv(gym.Env):
         self._gyro = slice(self.model.sensor("body_gyro").adr[0], self.model.sensor("body_gyro").adr[0] + 3)
         self._joint_range = np.array(robot.joint_range * 6)
         self._inv_joint_range = 1.0 / self._joint_range
+        self._range_col = self._joint_range[:, None]  # (18, 1): the range per joint, as the commands' rows
+        self._neg_range_col = -self._range_col
+        # Views into MjData's arrays, made once: the arrays stay put for the data's life (mj_resetData
+        # included), and each attribute lookup and slice is a Python call the step need not make.
+        d, t = self.data, self._torso
+        self._d_qpos, self._d_qvel, self._d_ctrl = d.qpos[self._qpos], d.qvel[self._qvel], d.ctrl
+        self._d_touch, self._d_force = d.sensordata[self._touch], d.actuator_force
+        self._d_linvel, self._d_gyro = d.sensordata[self._linvel], d.sensordata[self._gyro]
+        self._d_xpos, self._d_xquat = d.xpos[t], d.xquat[t]
+        self._d_xmat, self._d_xmat33 = d.xmat[t], d.xmat[t].reshape(3, 3)
 
         self.cpg = cpg.HopfCPG(hopf, gait)
         self._gait = gait
@@ -396,6 +406,7 @@ class HexapodTrajectoryEnv(gym.Env):
             start += n
         self.obs_size = start
         self._obs = np.zeros(self.obs_size)
+        self._obs_parts = {name: self._obs[s] for name, s in self.observation_structure.items()}  # views
         self._noisy = bool(any(self.sensor_noise.values()) or any(self.bias_drift.values()))
         self._noise_scales = {
             "joint_angle": self._joint_range,
@@ -407,7 +418,19 @@ class HexapodTrajectoryEnv(gym.Env):
             "contact_force": FORCE_SCALE,
         }
         self._noise_rng, self._bias = None, {}
-        self._coef = np.zeros((3, 6, 3))
+        # The step's mapping parameters (k0 k1 k2 b1 b2 per leg, 30) and the constants 1, -1, 0: per
+        # joint column the command's slope and constant are products of two of these (``_commands``).
+        self._factors = np.zeros(33)
+        self._factors[30:] = 1.0, -1.0, 0.0
+        self._gather = _command_factor_index()
+        self._slope_const = np.zeros((2, 18))
+        self._slope_col, self._const_col = self._slope_const[0][:, None], self._slope_const[1][:, None]
+        # The step's joint commands, computed as (18, substeps) and handed on as its transpose, a
+        # (substeps, 18) array in Fortran order: the servo filter's matrix products sum in an order that
+        # depends on their operand's layout, and this is the layout the commands have always had (a
+        # cell's numbers stay bit for bit what they were).
+        self._cmd_t = np.empty((18, self.substeps))
+        self._cmd = self._cmd_t.T
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (30,), np.float32)
         self._renderer = None
@@ -521,6 +544,7 @@ class HexapodTrajectoryEnv(gym.Env):
         c, s = self._goal_cos, self._goal_sin
         self._goal_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # goal -> world
         self._goal_half = (math.cos(direction / 2), math.sin(direction / 2))
+        self._world_frame = self._goal_half == (1.0, 0.0)  # the goal frame is the world's: rotations skipped
 
     def set_goal(self, point, direction: float) -> np.ndarray:
         """Move the goal line during an episode and return the observation in its frame.
@@ -537,21 +561,20 @@ class HexapodTrajectoryEnv(gym.Env):
     def _measure(self) -> None:
         """Torso pose in the goal-line frame, computed once per step (plain Python floats: 4-vectors are
         cheaper in Python than in numpy, and the same IEEE double arithmetic)."""
-        d, t = self.data, self._torso
-        px, py, pz = d.xpos[t].tolist()
+        px, py, pz = self._d_xpos.tolist()
         gx, gy = self.goal_point.tolist()
         dx, dy = px - gx, py - gy
         c, s = self._goal_cos, self._goal_sin
         along, offset = c * dx + s * dy, -s * dx + c * dy
         # relative orientation q_goal⁻¹ ⊗ q_body, q_goal = rotation about z by the goal direction
-        w2, x2, y2, z2 = d.xquat[t].tolist()
+        w2, x2, y2, z2 = self._d_xquat.tolist()
         hc, hs = self._goal_half
         w, x, y, z = hc * w2 + hs * z2, hc * x2 + hs * y2, hc * y2 - hs * x2, hc * z2 - hs * w2
         if w < 0:
             w, x, y, z = -w, -x, -y, -z
         roll, pitch, heading = euler_zyx((w, x, y, z))
         # centre of the underside: the torso centre minus half the thickness along the body's z axis
-        h = pz - self._half_thickness * d.xmat[t, 8].item()
+        h = pz - self._half_thickness * self._d_xmat[8].item()
         if self._terrain is not None:  # on rough ground h (and E) is the height above the ground below
             h -= self.ground_height(px, py)
         self._pose = {
@@ -568,23 +591,35 @@ class HexapodTrajectoryEnv(gym.Env):
         }
 
     # ------------------------------------------------------------------ CPG
-    def _cpg_table(self, n_steps: int, schedule: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Oscillator states for an episode, and x and y repeated per joint column (hip, knee, ankle)."""
+    def _cpg_table(self, n_steps: int, schedule: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Oscillator states for an episode (n, 2, 6), and per joint column and physics step the state
+        that joint's command follows (18, n): y for a hip, x for a knee and an ankle (eqs. 9–11)."""
         key = (n_steps, schedule)
         if key not in self._cpg_tables:
             tab = self.cpg.table(n_steps, self.robot.timestep, self._cpg_x0, self._cpg_y0, list(schedule))
-            per_joint = np.repeat(np.arange(6), 3)
-            self._cpg_tables[key] = (tab, tab[:, 0, per_joint], tab[:, 1, per_joint])
+            z = np.repeat(tab[:, 0, :, None], 3, axis=2)  # (n, leg, joint)
+            z[:, :, 0] = tab[:, 1]
+            self._cpg_tables[key] = (tab, np.ascontiguousarray(z.reshape(-1, 18).T))
         return self._cpg_tables[key]
 
-    def _command_coefficients(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Eqs. 9–11 as command = cx·x + cy·y + c0 per joint column (same as cpg.joint_commands)."""
-        k0, k1, k2, b1, b2 = cpg.actions_to_params(action).T
-        cx, cy, c0 = self._coef  # (3, 6, 3) buffers: [coefficient][leg][hip, knee, ankle]
-        cx[:, 1], cx[:, 2] = k1, k2 * k1
-        cy[:, 0] = cpg.HIP_SIGN * k0
-        c0[:, 1], c0[:, 2] = b1, k2 * b1 + b2
-        return cx.reshape(18), cy.reshape(18), c0.reshape(18)
+    def _commands(self, action: np.ndarray) -> np.ndarray:
+        """Joint commands (substeps, 18) for the control step ahead, clipped to the joint range: eqs. 9–11
+        as command = slope·z + constant per joint, z the oscillator state it follows (``_cpg_table``).
+
+        Per leg, with k0 k1 k2 b1 b2 the action's mapping parameters: hip sign·k0·y, knee k1·x + b1,
+        ankle k2·k1·x + k2·b1 + b2 (the ankle of eq. 11 expanded: its constant is computed once per step).
+        """
+        f, sc = self._factors, self._slope_const
+        cpg.actions_to_params(action, out=f[:30])
+        g = f[self._gather]  # (5, 18)
+        np.multiply(g[0:4:2], g[1:4:2], out=sc)  # slope, and the constant's product term
+        sc[1] += g[4]
+        k, c = self._k + 1, self._cmd_t
+        np.multiply(self._z_t[:, k : k + self.substeps], self._slope_col, out=c)
+        c += self._const_col
+        np.minimum(c, self._range_col, out=c)
+        np.maximum(c, self._neg_range_col, out=c)
+        return self._cmd
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -601,7 +636,7 @@ class HexapodTrajectoryEnv(gym.Env):
         schedule = tuple((float(t), g) for t, g in options.get("gait_schedule", ()))
         for _, g in schedule:
             cpg.gait_lags(g)
-        self._table, self._x18, self._y18 = self._cpg_table(self._max_steps * self.substeps, schedule)
+        self._table, self._z_t = self._cpg_table(self._max_steps * self.substeps, schedule)
         self._set_goal(options.get("goal_point", (0.0, 0.0)), float(options.get("goal_direction", 0.0)))
         if "start_offset" in options:
             offset = float(options["start_offset"])
@@ -651,21 +686,17 @@ class HexapodTrajectoryEnv(gym.Env):
         return self._observation(), self._info(0.0, {})
 
     def step(self, action):
-        action = np.asarray(action, dtype=float).reshape(30)
         if not np.isfinite(action).all():
             raise ValueError(f"non-finite action at step {self._steps}: {action}")
-        action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip's result, without its Python wrapper
+        # saturated in float64 (np.clip's result, without its Python wrapper)
+        action = np.maximum(action, -1.0, dtype=float).reshape(30)
+        np.minimum(action, 1.0, out=action)
         self._prev_action = action
-        cx, cy, c0 = self._command_coefficients(action)
-
-        rows = slice(self._k + 1, self._k + 1 + self.substeps)
-        commands = self._x18[rows] * cx + self._y18[rows] * cy + c0
-        np.minimum(commands, self._joint_range, out=commands)
-        np.maximum(commands, -self._joint_range, out=commands)
+        commands = self._commands(action)
         self._simulate(commands)
         self._k += self.substeps
         self._steps += 1
-        self._command = commands[-1]
+        self._command = commands[-1]  # a view of the commands' buffer, which only the next step rewrites
 
         self._measure()
         pose = self._pose
@@ -723,8 +754,7 @@ class HexapodTrajectoryEnv(gym.Env):
         """
         m, d = self.model, self.data
         targets, self._filter_state = self._filter.run(commands, self._filter_state)
-        touch, ctrl = self._touch_max, d.ctrl
-        sensed = d.sensordata[self._touch]  # a view: MjData's arrays stay put across steps
+        touch, ctrl, sensed = self._touch_max, self._d_ctrl, self._d_touch
         touch[:] = 0.0
         step = mujoco.mj_step
         frozen = self._frozen_joints
@@ -749,8 +779,14 @@ class HexapodTrajectoryEnv(gym.Env):
 
     def tip_contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Per tip, now: contact flag (6,) and [normal, friction] force magnitudes (6, 2) in N."""
+        flags, forces = self._tip_forces()
+        return np.array(flags), np.array(forces).reshape(6, 2)
+
+    def _tip_forces(self) -> tuple[list[float], list[float]]:
+        """Per tip: contact flag (6) and [normal, friction] force magnitudes in N, tip by tip (12), as
+        Python floats (cheaper than numpy items for a handful of contacts)."""
         d, model, f6, tips = self.data, self.model, self._f6, self._tip_of_geom
-        flags, normal, friction = [0.0] * 6, [0.0] * 6, [0.0] * 6  # Python floats: cheaper than numpy items
+        flags, forces = [0.0] * 6, [0.0] * 12
         if d.ncon:
             for i, (g1, g2) in enumerate(d.contact.geom.tolist()):
                 tip = tips.get(g1, tips.get(g2))
@@ -759,46 +795,44 @@ class HexapodTrajectoryEnv(gym.Env):
                 mujoco.mj_contactForce(model, d, i, f6)
                 fn, f1, f2 = f6[:3].tolist()
                 flags[tip] = 1.0
-                normal[tip] += abs(fn)
-                friction[tip] += math.hypot(f1, f2)
-        forces = np.empty((6, 2))
-        forces[:, 0], forces[:, 1] = normal, friction
-        return np.array(flags), forces
+                forces[2 * tip] += abs(fn)
+                forces[2 * tip + 1] += math.hypot(f1, f2)
+        return flags, forces
 
     def _observation(self) -> np.ndarray:
-        d, obs, sl, pose = self.data, self._obs, self.observation_structure, self._pose
-        np.multiply(d.qpos[self._qpos], self._inv_joint_range, out=obs[sl["joint_angle"]])
-        np.multiply(d.qvel[self._qvel], 1.0 / JOINT_VELOCITY_SCALE, out=obs[sl["joint_velocity"]])
-        np.multiply(self._table[self._k, 0], 1.0 / self.hopf_x_scale, out=obs[sl["hopf_x"]])
-        obs[sl["previous_action"]] = self._prev_action
+        obs, part, pose = self._obs, self._obs_parts, self._pose  # part: views of obs, one per group
+        np.multiply(self._d_qpos, self._inv_joint_range, out=part["joint_angle"])
+        np.multiply(self._d_qvel, 1.0 / JOINT_VELOCITY_SCALE, out=part["joint_velocity"])
+        np.multiply(self._table[self._k, 0], 1.0 / self.hopf_x_scale, out=part["hopf_x"])
+        part["previous_action"][:] = self._prev_action
         offset = pose["offset"]
         if self._noisy and self.sensor_noise.get("offset", 0.0) > 0:
             offset += self._noise_rng.normal(0.0, self.sensor_noise["offset"])
-        obs[sl["offset"]] = math.tanh(offset / OFFSET_SCALE)
+        part["offset"][0] = math.tanh(offset / OFFSET_SCALE)
         letters = self.observations
         if letters:
             if "B" in letters or "D" in letters:
-                rot = self._goal_rot.T @ d.xmat[self._torso].reshape(3, 3)  # body -> goal frame
+                # body -> goal frame (the identity's product skipped: it would give the same numbers)
+                rot = self._d_xmat33 if self._world_frame else self._goal_rot.T @ self._d_xmat33
             if "A" in letters:
-                np.multiply(d.actuator_force, 1.0 / TORQUE_SCALE, out=obs[sl["joint_torque"]])
+                np.multiply(self._d_force, 1.0 / TORQUE_SCALE, out=part["joint_torque"])
             if "B" in letters:
-                obs[sl["body_linear_velocity"]] = rot @ d.sensordata[self._linvel] / LINEAR_VELOCITY_SCALE
+                np.divide(rot @ self._d_linvel, LINEAR_VELOCITY_SCALE, out=part["body_linear_velocity"])
             if "C" in letters:
                 w, x, y, z = self._noisy_quat(pose["quat"]) if self._noisy else pose["quat"]
                 k = self.tilt_scale  # the vector part x, y, z is ~half the angle in rad: scaled, then saturated
-                obs[sl["body_tilt"]] = (w, k * x, k * y, k * z)
+                part["body_tilt"][:] = (w, k * x, k * y, k * z)
             if "D" in letters:
-                obs[sl["body_angular_velocity"]] = rot @ d.sensordata[self._gyro] / ANGULAR_VELOCITY_SCALE
+                np.divide(rot @ self._d_gyro, ANGULAR_VELOCITY_SCALE, out=part["body_angular_velocity"])
             if "E" in letters:
-                obs[sl["body_height"]] = pose["h"] / HEIGHT_SCALE
+                part["body_height"][0] = pose["h"] / HEIGHT_SCALE
             if "F" in letters:
-                obs[sl["ground_contact"]] = self._touch_max > 0
+                np.greater(self._touch_max, 0.0, out=part["ground_contact"])
             if "G" in letters:
-                obs[sl["contact_force"]] = self.tip_contacts()[1].reshape(12) / FORCE_SCALE
+                np.divide(self._tip_forces()[1], FORCE_SCALE, out=part["contact_force"])
         if self._noisy:
             self._add_noise(obs)
-        out = obs.astype(np.float32)
-        np.minimum(out, 1.0, out=out)
+        out = np.minimum(obs, 1.0, dtype=np.float32)  # rounded to float32, then saturated
         return np.maximum(out, -1.0, out=out)
 
     def _noisy_quat(self, q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -830,7 +864,7 @@ class HexapodTrajectoryEnv(gym.Env):
             "z": pose["z"],
             "height": pose["h"],
             # the world-frame yaw; with the goal line along x the goal frame is the world's (same numbers)
-            "yaw": pose["heading"] if self._goal_half == (1.0, 0.0) else euler_zyx(self.data.xquat[self._torso])[2],
+            "yaw": pose["heading"] if self._world_frame else euler_zyx(self._d_xquat)[2],
             "along": pose["along"],
             "offset": pose["offset"],
             "roll": pose["roll"],
@@ -870,6 +904,18 @@ class HexapodTrajectoryEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _command_factor_index() -> np.ndarray:
+    """Indices (5, 18) into [30 mapping parameters, 1, -1, 0] (``HexapodTrajectoryEnv._factors``): per
+    joint column, command slope = f[i0]·f[i1] and constant = f[i2]·f[i3] + f[i4] (eqs. 9–11)."""
+    one, minus_one, zero = 30, 31, 32
+    rows = []
+    for leg in range(6):
+        k0, k1, k2, b1, b2 = range(5 * leg, 5 * leg + 5)
+        sign = minus_one if cpg.HIP_SIGN[leg] < 0 else one
+        rows += [(k0, sign, zero, one, zero), (k1, one, b1, one, zero), (k1, k2, k2, b1, b2)]  # hip, knee, ankle
+    return np.array(rows).T
 
 
 def make(observations: str = "", **kwargs) -> HexapodTrajectoryEnv:

@@ -483,3 +483,61 @@ def test_rough_ground_has_its_rms_and_the_nominal_gait_still_walks():
     slope = henv.HexapodTrajectoryEnv(terrain_slope=0.05)
     assert slope.ground_height(2.0, 0.0) == pytest.approx(2.0 * math.tan(0.05), rel=1e-6)
     assert flat.terrain_heights is None and flat.ground_height(1.0, 2.0) == 0.0
+
+
+# The env's numbers at the behaviour version in tests/data/env_reference.json: a guard for speed work,
+# which must leave every trajectory as it was. Regenerate the file (python -m tests.test_env) only with a
+# deliberate behaviour change, and bump hexpipe.rl.hyperparameters.BEHAVIOUR_VERSION with it.
+REFERENCE_CASES = {
+    "all_ts0.025_goal_turned": ({"observations": "ABCDEFG"}, {"goal_direction": 0.7, "goal_point": (0.3, -0.2)}),
+    "all_ts0.1": ({"observations": "ABCDEFG", "control_dt": 0.1}, {}),
+    "noisy_frozen_leg": (
+        {
+            "observations": "CFG",
+            "sensor_noise": {"joint_angle": 0.01, "body_tilt": 0.02, "contact_false_positive": 0.05},
+            "bias_drift": {"body_angular_velocity": 0.01},
+            "damaged_leg": "LM",
+        },
+        {},
+    ),
+}
+
+
+def reference_summary(kwargs: dict, options: dict, steps: int = 40) -> dict:
+    """Return, summed reward terms, the last observation and the torso's qpos after ``steps`` random actions."""
+    env = henv.HexapodTrajectoryEnv(**kwargs)
+    obs, _ = env.reset(seed=3, options=options)
+    total, terms = 0.0, {}
+    for a in np.random.default_rng(1).uniform(-1.2, 1.2, (steps, 30)).astype(np.float32):
+        obs, r, term, trunc, info = env.step(a)
+        total += r
+        for k, v in info.items():
+            if k.startswith("reward_"):
+                terms[k] = terms.get(k, 0.0) + v
+        assert not (term or trunc)
+    return {"return": total, **terms, "obs": obs.tolist(), "torso_qpos": env.data.qpos[:7].tolist()}
+
+
+def test_env_trajectories_match_the_reference():
+    """Three configurations (all observations at Ts 25 ms on a turned goal line, Ts 0.1 s, sensor noise and
+    a frozen leg), 40 random control steps each, against the numbers recorded in tests/data. The physics
+    is chaotic, so a change in a last bit grows; the tolerance allows another CPU's BLAS kernels, not a
+    change of behaviour."""
+    import json
+    from pathlib import Path
+
+    reference = json.loads((Path(__file__).parent / "data" / "env_reference.json").read_text())
+    assert sorted(reference) == sorted(REFERENCE_CASES)
+    for name, (kwargs, options) in REFERENCE_CASES.items():
+        got, want = reference_summary(kwargs, options), reference[name]
+        assert sorted(got) == sorted(want), name
+        for key in want:
+            assert np.allclose(got[key], want[key], rtol=1e-6, atol=1e-9), (name, key)
+
+
+if __name__ == "__main__":  # regenerate tests/data/env_reference.json (see REFERENCE_CASES)
+    import json
+    from pathlib import Path
+
+    out = {name: reference_summary(kw, opts) for name, (kw, opts) in REFERENCE_CASES.items()}
+    (Path(__file__).parent / "data" / "env_reference.json").write_text(json.dumps(out, indent=1) + "\n")

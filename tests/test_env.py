@@ -485,6 +485,36 @@ def test_rough_ground_has_its_rms_and_the_nominal_gait_still_walks():
     assert flat.terrain_heights is None and flat.ground_height(1.0, 2.0) == 0.0
 
 
+@pytest.mark.parametrize("control_dt, damaged_leg", [(0.025, None), (0.1, None), (0.025, "RM")])
+def test_contact_latch_is_the_maximum_over_the_control_steps_physics_steps(monkeypatch, control_dt, damaged_leg):
+    """The latched contact switches (``contact_flags``, observation F) read MuJoCo's touch-sensor history;
+    they must equal a latch taken by hand after every physics step of the control step."""
+    import mujoco
+
+    env = henv.HexapodTrajectoryEnv("F", control_dt=control_dt, damaged_leg=damaged_leg)
+    seen, step = [], mujoco.mj_step
+
+    def latching_step(m, d):
+        step(m, d)
+        seen.append(d.sensordata[env._touch].copy())
+
+    monkeypatch.setattr(mujoco, "mj_step", latching_step)
+    env.reset(seed=4)
+    flips = 0
+    for a in np.random.default_rng(5).uniform(-1, 1, (60, 30)).astype(np.float32):
+        seen.clear()
+        obs, _, term, _, _ = env.step(a)
+        assert len(seen) == env.substeps
+        by_hand = np.max(seen, axis=0)
+        assert np.array_equal(env._touch_max, np.maximum(by_hand, 0.0))
+        assert np.array_equal(env.contact_flags, (by_hand > 0).astype(float))
+        assert np.array_equal(obs[env.observation_structure["ground_contact"]], (by_hand > 0).astype(np.float32))
+        flips += int(((np.array(seen) > 0).any(axis=0) != (seen[-1] > 0)).any())  # a tip that lifted mid-step
+        if term:
+            break
+    assert flips > 0  # the latch mattered: some tip touched during a control step but not at its end
+
+
 # The env's numbers at the behaviour version in tests/data/env_reference.json: a guard for speed work,
 # which must leave every trajectory as it was. Regenerate the file (python -m tests.test_env) only with a
 # deliberate behaviour change, and bump hexpipe.rl.hyperparameters.BEHAVIOUR_VERSION with it.

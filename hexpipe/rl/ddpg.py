@@ -247,7 +247,8 @@ class OUNoise:
         prev = self.noise
         self.noise = prev + self.theta * (np.float32(0.0) - prev) * self.dt + self.sigma_sqrt_dt * eps
         out = np.asarray(mu, dtype=np.float32) + self.noise  # TorchRL's eps (1.0) times the noise is exact
-        return np.clip(out, np.float32(-1.0), np.float32(1.0), out=out)
+        np.maximum(out, np.float32(-1.0), out=out)  # np.clip's result, without its Python wrapper
+        return np.minimum(out, np.float32(1.0), out=out)
 
 
 def minibatch_reader(rb, batch_size: int):

@@ -325,7 +325,7 @@ def train_cell(
         return losses["loss_value"].item(), losses["loss_actor"].item()
 
     def check_finite(x, what: str, ep: int, t: int) -> None:
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise NonFiniteError(f"non-finite {what} at episode {ep} step {t} (env step {steps})")
 
     t_start = time.perf_counter()
@@ -333,6 +333,8 @@ def train_cell(
     updates_done = sum(int(r["updates"]) for r in rows)  # gradient steps so far (restored with the rows)
     last_print = -math.inf
     scale = (high - low) / 2.0
+    env_action64 = np.empty(act_dim)  # the action mapped onto the env's bounds, in float64 (then its dtype)
+    action_dtype = env.action_space.dtype
     for ep in range(start_episode, hp.episodes):
         if stop_after_episodes is not None and ep >= stop_after_episodes:
             return None
@@ -359,14 +361,17 @@ def train_cell(
                 exploration.reset()
             action = exploration(mu)
             # step
-            env_action = (low + (action.astype(np.float64) + 1.0) * scale).astype(env.action_space.dtype)
+            np.add(action, 1.0, out=env_action64, dtype=np.float64)  # low + (action + 1) · (high - low) / 2
+            env_action64 *= scale
+            env_action = np.add(low, env_action64, out=env_action64).astype(action_dtype)
             c1 = clock()
             next_obs, reward, terminated, truncated, info = env.step(env_action)
             c2 = clock()
             t += 1
             steps += 1
             check_finite(next_obs, "observation", ep, t)
-            check_finite(reward, "reward", ep, t)
+            if not math.isfinite(reward):
+                check_finite(reward, "reward", ep, t)
             ret += float(reward)
             for k, v in info.items():
                 if k.startswith("reward_"):

@@ -355,7 +355,7 @@ class HexapodTrajectoryEnv(gym.Env):
         if self.terrain_rms > 0 or self.terrain_slope != 0:
             self.model = self._terrain_model(robot)
         else:
-            self.model = build_model(robot)
+            self.model = build_model(robot, touch_samples=self.substeps)
         self.start_heading_range = float(start_heading_range)
         self.payload_mass, self.payload_offset = float(payload_mass), tuple(float(v) for v in payload_offset)
         self.damaged_leg, self.damage, self.limp_factor = damaged_leg, damage, float(limp_factor)
@@ -390,6 +390,7 @@ class HexapodTrajectoryEnv(gym.Env):
         self._d_linvel, self._d_gyro = d.sensordata[self._linvel], d.sensordata[self._gyro]
         self._d_xpos, self._d_xquat = d.xpos[t], d.xquat[t]
         self._d_xmat, self._d_xmat33 = d.xmat[t], d.xmat[t].reshape(3, 3)
+        self._touch_history = self._touch_history_view()
 
         self.cpg = cpg.HopfCPG(hopf, gait)
         self._gait = gait
@@ -436,6 +437,26 @@ class HexapodTrajectoryEnv(gym.Env):
         self._renderer = None
         self._set_goal((0.0, 0.0), 0.0)
 
+    def _touch_history_view(self) -> np.ndarray:
+        """A view (6, substeps) of the tip touch sensors' values at each physics step of the last control
+        step, in MuJoCo's history buffer (``build_mjcf``'s ``touch_samples``). MuJoCo 4.0 lays out a
+        one-dimensional sensor's history as [user slot, cursor, nsample times, nsample values]; the slot
+        order of the ring does not matter for a maximum. Checked here against the model."""
+        m, n = self.model, self.substeps
+        ids = [m.sensor(f"{leg}_touch").id for leg in LEG_NAMES]
+        adr, block = m.sensor_historyadr[ids], 2 + 2 * n
+        if not (
+            (m.sensor_history[ids, 0] == n).all()
+            and (m.sensor_dim[ids] == 1).all()
+            and np.array_equal(adr, adr[0] + block * np.arange(6))
+            and adr[0] + 6 * block <= m.nhistory
+        ):
+            raise RuntimeError(
+                f"the touch sensors' history is not laid out as expected (nsample {m.sensor_history[ids, 0]}, "
+                f"addresses {adr}, {m.nhistory} in all): has MuJoCo's history buffer changed?"
+            )
+        return self.data.history[adr[0] : adr[0] + 6 * block].reshape(6, block)[:, 2 + n :]
+
     # ------------------------------------------------------------------ scenario options (issue 17)
     def _apply_payload_and_damage(self) -> None:
         """A payload: a point mass on the torso at ``payload_offset`` (body frame, m from the torso's
@@ -477,7 +498,7 @@ class HexapodTrajectoryEnv(gym.Env):
             z = (z - z.mean()) * (self.terrain_rms / z.std())
         z = z + math.tan(self.terrain_slope) * xs[None, :]
         lo, span = float(z.min()), max(float(z.max() - z.min()), 1e-6)
-        model = build_terrain_model(robot, (TERRAIN_X0, TERRAIN_RX, TERRAIN_RY, nrow, ncol, span))
+        model = build_terrain_model(robot, (TERRAIN_X0, TERRAIN_RX, TERRAIN_RY, nrow, ncol, span), self.substeps)
         model.hfield_data[:] = ((z - lo) / span).ravel()
         model.geom_pos[model.geom("floor").id, 2] = lo
         self._terrain = {"z": z, "x": xs, "y": np.linspace(-TERRAIN_RY, TERRAIN_RY, nrow)}
@@ -748,15 +769,14 @@ class HexapodTrajectoryEnv(gym.Env):
 
         The two filter stages are linear, so their outputs for the whole control step come from one
         matrix product (:class:`ServoFilter`); the loop only sets the servo targets and steps MuJoCo.
-        It also latches the tip contact switches: a tip counts as in contact for this control step if it
-        touched the ground at any physics step of it (a 40 Hz sampled, latched contact switch).
+        Then it latches the tip contact switches: a tip counts as in contact for this control step if it
+        touched the ground at any physics step of it (a 40 Hz sampled, latched contact switch), read in
+        one call from the touch sensors' history of those steps (``_touch_history_view``).
         (``mujoco.rollout`` running these steps in C was measured and not kept: docs/benchmarks.md.)
         """
         m, d = self.model, self.data
         targets, self._filter_state = self._filter.run(commands, self._filter_state)
-        touch, ctrl, sensed = self._touch_max, self._d_ctrl, self._d_touch
-        touch[:] = 0.0
-        step = mujoco.mj_step
+        ctrl, step = self._d_ctrl, mujoco.mj_step
         frozen = self._frozen_joints
         if frozen is not None:  # a frozen leg: its joints pinned at the nominal pose, velocity zero
             qs, vs, pose = self._qpos.start + frozen.start, self._qvel.start + frozen.start, self._frozen_pose
@@ -764,12 +784,11 @@ class HexapodTrajectoryEnv(gym.Env):
                 ctrl[:] = target
                 step(m, d)
                 d.qpos[qs : qs + 3], d.qvel[vs : vs + 3] = pose, 0.0
-                np.maximum(touch, sensed, out=touch)
-            return
-        for target in targets:
-            ctrl[:] = target
-            step(m, d)
-            np.maximum(touch, sensed, out=touch)
+        else:
+            for target in targets:
+                ctrl[:] = target
+                step(m, d)
+        np.maximum.reduce(self._touch_history, axis=1, out=self._touch_max, initial=0.0)
 
     # ------------------------------------------------------------------ observations
     @property

@@ -123,9 +123,14 @@ def _f(v: float) -> str:
     return f"{v:.6g}"
 
 
-def build_mjcf(p: RobotParams = RobotParams(), terrain: tuple | None = None) -> str:
+def build_mjcf(p: RobotParams = RobotParams(), terrain: tuple | None = None, touch_samples: int = 0) -> str:
     """MJCF text of the hexapod on a flat floor, or (``terrain`` = (x0, rx, ry, nrow, ncol, elevation),
-    m and grid points) on a heightfield centred at (x0, 0) whose heights the env fills in."""
+    m and grid points) on a heightfield centred at (x0, 0) whose heights the env fills in.
+
+    ``touch_samples`` > 0 gives each tip's touch sensor a history of that many physics steps (MuJoCo's
+    ``nsample``, no delay: the simulation is unaffected), from which the env latches a control step's
+    contacts in one call."""
+    touch_history = f' nsample="{int(touch_samples)}"' if touch_samples > 0 else ""
     legs = []
     m_coxa, m_femur, m_tibia = p.link_masses
     r_hip, r_knee, r_ankle = p.joint_range
@@ -203,23 +208,23 @@ def build_mjcf(p: RobotParams = RobotParams(), terrain: tuple | None = None) -> 
   <sensor>
     <velocimeter name="body_linvel" site="imu"/>
     <gyro name="body_gyro" site="imu"/>
-{chr(10).join(f'    <touch name="{leg}_touch" site="{leg}_tip"/>' for leg in LEG_NAMES)}
+{chr(10).join(f'    <touch name="{leg}_touch" site="{leg}_tip"{touch_history}/>' for leg in LEG_NAMES)}
   </sensor>
 </mujoco>
 """
 
 
 @lru_cache(maxsize=8)
-def build_model(p: RobotParams = RobotParams()):
+def build_model(p: RobotParams = RobotParams(), touch_samples: int = 0):
     """Compiled ``mujoco.MjModel`` for ``p`` (cached: parameters are immutable)."""
     import mujoco
 
-    return mujoco.MjModel.from_xml_string(build_mjcf(p))
+    return mujoco.MjModel.from_xml_string(build_mjcf(p, touch_samples=touch_samples))
 
 
-def build_terrain_model(p: RobotParams, terrain: tuple):
+def build_terrain_model(p: RobotParams, terrain: tuple, touch_samples: int = 0):
     """A compiled model on a heightfield (:func:`build_mjcf`'s ``terrain``); a new model each call, since
     the env writes its own heights into it."""
     import mujoco
 
-    return mujoco.MjModel.from_xml_string(build_mjcf(p, terrain))
+    return mujoco.MjModel.from_xml_string(build_mjcf(p, terrain, touch_samples))

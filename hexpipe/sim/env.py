@@ -246,11 +246,17 @@ class ServoFilter:
 
     def run(self, u: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inputs (n, 18) and state (2, 18) → servo targets (n, 18) and the new state (2, 18)."""
-        targets = self.P @ u + self.Q @ state
+        targets = np.empty((self.P.shape[0], u.shape[1]))
+        return targets, self.run_into(u, state, targets)
+
+    def run_into(self, u: np.ndarray, state: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """:meth:`run` with the servo targets written into ``targets`` (n, 18); returns the new state."""
+        np.matmul(self.P, u, out=targets)
+        targets += self.Q @ state
         new_state = self.S @ state
         new_state[0] += self.R @ u
         new_state[1] = targets[-1]
-        return targets, new_state
+        return new_state
 
 
 class HexapodTrajectoryEnv(gym.Env):
@@ -399,6 +405,8 @@ class HexapodTrajectoryEnv(gym.Env):
         steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())[0]
         self.hopf_x_scale = float(np.abs(steady[:, 0]).max())
         self._filter = ServoFilter(filter_tau, robot.timestep, self.substeps)
+        self._targets = np.empty((self.substeps, 18))  # the servo targets of a control step's physics steps
+        self._target_rows = list(self._targets)  # their rows as views, made once
 
         self.observation_structure: dict[str, slice] = {}
         start = 0
@@ -775,8 +783,8 @@ class HexapodTrajectoryEnv(gym.Env):
         (``mujoco.rollout`` running these steps in C was measured and not kept: docs/benchmarks.md.)
         """
         m, d = self.model, self.data
-        targets, self._filter_state = self._filter.run(commands, self._filter_state)
-        ctrl, step = self._d_ctrl, mujoco.mj_step
+        self._filter_state = self._filter.run_into(commands, self._filter_state, self._targets)
+        targets, ctrl, step = self._target_rows, self._d_ctrl, mujoco.mj_step
         frozen = self._frozen_joints
         if frozen is not None:  # a frozen leg: its joints pinned at the nominal pose, velocity zero
             qs, vs, pose = self._qpos.start + frozen.start, self._qvel.start + frozen.start, self._frozen_pose

@@ -19,11 +19,19 @@ copy of the physics state at the block's start, the order alternating from block
 this machine's speed drifts from second to second: a pair is timed within tens of milliseconds, so the
 drift cancels in its ratio. The overhead printed is the median over all blocks of all repeats, with
 its quartiles; the whole-run times are medians over repeats.
+
+``--against TREE`` compares this tree's env with another checkout's ``hexpipe/sim/env.py`` instead, in one
+process: both envs walk the same episode, block by block in alternating order, and the per-block time
+ratio (this / other) is printed with its quartiles. The other file is loaded beside this tree's other
+modules (robot, CPG), so it suits comparing changes to env.py; the script says whether the two envs'
+observations agreed bit for bit.
 """
 
 import argparse
+import importlib.util
 import statistics
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -101,6 +109,41 @@ def paired_run(env, actions, targets, snapshots, block, replay_data):
     return pairs
 
 
+def against(path: str, args) -> None:
+    spec = importlib.util.spec_from_file_location("other_env", path)
+    other = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(other)
+    envs = {
+        "this": HexapodTrajectoryEnv(args.observations, control_dt=args.control_dt),
+        "other": other.HexapodTrajectoryEnv(args.observations, control_dt=args.control_dt),
+    }
+    actions = np.random.default_rng(0).uniform(-0.2, 0.2, (args.steps, 30)).astype(np.float32)
+    ratios, per_step, same = [], {k: [] for k in envs}, True
+    for rep in range(args.repeats + 1):  # the first pass warms up and checks the observations
+        for e in envs.values():
+            episode(e, args.steps)
+        for i in range(args.steps // args.block):
+            block, spent, obs = actions[i * args.block : (i + 1) * args.block], {}, {}
+            for k in ("this", "other") if (i + rep) % 2 == 0 else ("other", "this"):
+                t = time.perf_counter()
+                obs[k] = [envs[k].step(a)[0] for a in block]
+                spent[k] = time.perf_counter() - t
+            if rep == 0:
+                same &= np.array(obs["this"]).tobytes() == np.array(obs["other"]).tobytes()
+                continue
+            ratios.append(spent["this"] / spent["other"])
+            for k in envs:
+                per_step[k].append(spent[k] / args.block)
+    q1, med, q3 = statistics.quantiles(ratios, n=4)
+    print(f"observations={args.observations!r} Ts={args.control_dt} steps={args.steps} block={args.block}")
+    print(
+        f"this env : {statistics.median(per_step['this']) * 1e6:.0f} us/step   other ({path}): "
+        f"{statistics.median(per_step['other']) * 1e6:.0f} us/step"
+    )
+    print(f"this / other per block: median {med:.3f} (quartiles {q1:.3f} to {q3:.3f}, {len(ratios)} blocks)")
+    print(f"observations bit for bit the same: {same}")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=2000)
@@ -108,9 +151,15 @@ def main():
     p.add_argument("--block", type=int, default=100, help="control steps per env/replay pair")
     p.add_argument("--observations", default="ABCDEFG")
     p.add_argument("--control-dt", type=float, default=0.025, help="control step Ts in s (the demo preset: 0.1)")
+    p.add_argument("--against", metavar="TREE", help="compare with TREE/hexpipe/sim/env.py instead (see above)")
     args = p.parse_args()
     if args.steps < args.block or args.block < 1:
         raise SystemExit(f"--block must be in [1, --steps]; got {args.block} with --steps {args.steps}")
+    if args.against:
+        path = Path(args.against) / "hexpipe" / "sim" / "env.py"
+        if not path.is_file():
+            raise SystemExit(f"--against: no {path}")
+        return against(str(path), args)
     env = HexapodTrajectoryEnv(args.observations, control_dt=args.control_dt)
     actions = np.random.default_rng(0).uniform(-0.2, 0.2, (args.steps, 30)).astype(np.float32)
     targets, snapshots, final_qpos = record(env, actions, args.block)

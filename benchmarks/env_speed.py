@@ -153,8 +153,11 @@ def main():
     p.add_argument("--control-dt", type=float, default=0.025, help="control step Ts in s (the demo preset: 0.1)")
     p.add_argument("--against", metavar="TREE", help="compare with TREE/hexpipe/sim/env.py instead (see above)")
     args = p.parse_args()
-    if args.steps < args.block or args.block < 1:
-        raise SystemExit(f"--block must be in [1, --steps]; got {args.block} with --steps {args.steps}")
+    if args.steps < 2 * args.block or args.block < 1 or args.repeats < 1:
+        raise SystemExit(
+            f"need --block >= 1, --steps >= 2 blocks and --repeats >= 1 (quartiles need two blocks); got "
+            f"--block {args.block}, --steps {args.steps}, --repeats {args.repeats}"
+        )
     if args.against:
         path = Path(args.against) / "hexpipe" / "sim" / "env.py"
         if not path.is_file():

@@ -335,6 +335,7 @@ def test_env_commands_match_the_mapping_functions():
         ref = np.clip(cpg.joint_commands(x, y, cpg.actions_to_params(a)), -env._joint_range, env._joint_range)
         got = env._commands(a)
         assert got.shape == (env.substeps, 18) and np.allclose(got, ref, rtol=0, atol=1e-15)
+        assert got.flags.f_contiguous and not got.flags.c_contiguous  # the layout the servo filter has always had
 
 
 def test_set_goal_moves_the_frame_mid_episode():
@@ -515,6 +516,26 @@ def test_contact_latch_is_the_maximum_over_the_control_steps_physics_steps(monke
     assert flips > 0  # the latch mattered: some tip touched during a control step but not at its end
 
 
+def test_a_copied_env_walks_on_as_the_original_with_its_own_state():
+    """copy.deepcopy and pickle mid-episode: the copy makes its own views of its own MjData and buffers."""
+    import copy
+    import pickle
+
+    env = henv.HexapodTrajectoryEnv("ABCDEFG")
+    env.reset(seed=1)
+    actions = np.random.default_rng(0).uniform(-1, 1, (30, 30)).astype(np.float32)
+    for a in actions[:10]:
+        env.step(a)
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    for c in copies:
+        assert np.shares_memory(c._d_qpos, c.data.qpos) and not np.shares_memory(c._d_qpos, env.data.qpos)
+        assert np.shares_memory(c._cmd, c._cmd_t) and np.shares_memory(c._obs_parts["joint_angle"], c._obs)
+    for a in actions[10:]:
+        want = env.step(a)[0]
+        for c in copies:
+            assert c.step(a)[0].tobytes() == want.tobytes()
+
+
 # The env's numbers at the behaviour version in tests/data/env_reference.json: a guard for speed work,
 # which must leave every trajectory as it was. Regenerate the file (python -m tests.test_env) only with a
 # deliberate behaviour change, and bump hexpipe.rl.hyperparameters.BEHAVIOUR_VERSION with it.
@@ -530,15 +551,32 @@ REFERENCE_CASES = {
         },
         {},
     ),
+    "rough_payload_limp_leg_wave": (
+        {
+            "observations": "BDE",
+            "terrain_rms": 0.02,
+            "payload_mass": 0.3,
+            "payload_offset": (0.05, 0.0, 0.02),
+            "damaged_leg": "RF",
+            "damage": "limp",
+        },
+        {"gait_schedule": [(0.4, "wave")]},
+    ),
+    "goal_moved_mid_episode": ({"observations": "ACF"}, {"start_offset": 0.3, "set_goal": (20, (0.2, 0.1), -0.6)}),
 }
 
 
 def reference_summary(kwargs: dict, options: dict, steps: int = 40) -> dict:
-    """Return, summed reward terms, the last observation and the torso's qpos after ``steps`` random actions."""
+    """Return, summed reward terms, the last observation and the torso's qpos after ``steps`` random actions
+    (``options``' ``set_goal``: (step, point, direction) moves the goal line before that step)."""
     env = henv.HexapodTrajectoryEnv(**kwargs)
+    options = dict(options)
+    switch = options.pop("set_goal", None)
     obs, _ = env.reset(seed=3, options=options)
     total, terms = 0.0, {}
-    for a in np.random.default_rng(1).uniform(-1.2, 1.2, (steps, 30)).astype(np.float32):
+    for i, a in enumerate(np.random.default_rng(1).uniform(-1.2, 1.2, (steps, 30)).astype(np.float32)):
+        if switch is not None and i == switch[0]:
+            env.set_goal(switch[1], switch[2])
         obs, r, term, trunc, info = env.step(a)
         total += r
         for k, v in info.items():
@@ -549,10 +587,12 @@ def reference_summary(kwargs: dict, options: dict, steps: int = 40) -> dict:
 
 
 def test_env_trajectories_match_the_reference():
-    """Three configurations (all observations at Ts 25 ms on a turned goal line, Ts 0.1 s, sensor noise and
-    a frozen leg), 40 random control steps each, against the numbers recorded in tests/data. The physics
-    is chaotic, so a change in a last bit grows; the tolerance allows another CPU's BLAS kernels, not a
-    change of behaviour."""
+    """Five configurations (all observations at Ts 25 ms on a turned goal line; Ts 0.1 s; sensor noise and
+    a frozen leg; rough ground, a payload, a limp leg and a gait switch; the goal moved mid-episode), 40
+    random control steps each, against the numbers recorded in tests/data. A change of behaviour fails it
+    (a servo time constant 2e-6 relative off does). Last-bit differences, as another CPU's BLAS or SIMD
+    kernels may give, pass: a one-ulp change of the filter state grew to at most 6e-16 in qpos over
+    these 40 steps (measured in session 10), far inside the tolerance."""
     import json
     from pathlib import Path
 

@@ -388,25 +388,15 @@ class HexapodTrajectoryEnv(gym.Env):
         self._inv_joint_range = 1.0 / self._joint_range
         self._range_col = self._joint_range[:, None]  # (18, 1): the range per joint, as the commands' rows
         self._neg_range_col = -self._range_col
-        # Views into MjData's arrays, made once: the arrays stay put for the data's life (mj_resetData
-        # included), and each attribute lookup and slice is a Python call the step need not make.
-        d, t = self.data, self._torso
-        self._d_qpos, self._d_qvel, self._d_ctrl = d.qpos[self._qpos], d.qvel[self._qvel], d.ctrl
-        self._d_touch, self._d_force = d.sensordata[self._touch], d.actuator_force
-        self._d_linvel, self._d_gyro = d.sensordata[self._linvel], d.sensordata[self._gyro]
-        self._d_xpos, self._d_xquat = d.xpos[t], d.xquat[t]
-        self._d_xmat, self._d_xmat33 = d.xmat[t], d.xmat[t].reshape(3, 3)
-        self._touch_history = self._touch_history_view()
 
         self.cpg = cpg.HopfCPG(hopf, gait)
         self._gait = gait
         self._cpg_x0, self._cpg_y0 = self.cpg.steady_state(robot.timestep)
-        self._cpg_tables: dict[Any, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cpg_tables: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
         steady = self._cpg_table(int(round(2.0 / robot.timestep)), ())[0]
         self.hopf_x_scale = float(np.abs(steady[:, 0]).max())
         self._filter = ServoFilter(filter_tau, robot.timestep, self.substeps)
         self._targets = np.empty((self.substeps, 18))  # the servo targets of a control step's physics steps
-        self._target_rows = list(self._targets)  # their rows as views, made once
 
         self.observation_structure: dict[str, slice] = {}
         start = 0
@@ -415,7 +405,6 @@ class HexapodTrajectoryEnv(gym.Env):
             start += n
         self.obs_size = start
         self._obs = np.zeros(self.obs_size)
-        self._obs_parts = {name: self._obs[s] for name, s in self.observation_structure.items()}  # views
         self._noisy = bool(any(self.sensor_noise.values()) or any(self.bias_drift.values()))
         self._noise_scales = {
             "joint_angle": self._joint_range,
@@ -433,35 +422,79 @@ class HexapodTrajectoryEnv(gym.Env):
         self._factors[30:] = 1.0, -1.0, 0.0
         self._gather = _command_factor_index()
         self._slope_const = np.zeros((2, 18))
-        self._slope_col, self._const_col = self._slope_const[0][:, None], self._slope_const[1][:, None]
-        # The step's joint commands, computed as (18, substeps) and handed on as its transpose, a
-        # (substeps, 18) array in Fortran order: the servo filter's matrix products sum in an order that
-        # depends on their operand's layout, and this is the layout the commands have always had (a
-        # cell's numbers stay bit for bit what they were).
-        self._cmd_t = np.empty((18, self.substeps))
-        self._cmd = self._cmd_t.T
+        self._cmd_t = np.empty((18, self.substeps))  # the step's joint commands, per joint column
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (self.obs_size,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (30,), np.float32)
         self._renderer = None
         self._set_goal((0.0, 0.0), 0.0)
+        self._bind_views()
+
+    # Views into the env's own buffers and MjData's arrays, made once (``_bind_views``): MjData's arrays
+    # stay put for the data's life (mj_resetData included), and each attribute lookup and slice is a
+    # Python call the step need not make. A copy of the env (pickle, copy.deepcopy) makes its own.
+    _VIEWS = (
+        "_d_qpos", "_d_qvel", "_d_ctrl", "_d_touch", "_d_force", "_d_linvel", "_d_gyro", "_d_xpos", "_d_xquat",
+        "_d_xmat", "_d_xmat33", "_touch_history", "_target_rows", "_obs_parts", "_slope_col", "_const_col", "_cmd",
+    )  # fmt: skip
+
+    def _bind_views(self) -> None:
+        d, t = self.data, self._torso
+        self._d_qpos, self._d_qvel, self._d_ctrl = d.qpos[self._qpos], d.qvel[self._qvel], d.ctrl
+        self._d_touch, self._d_force = d.sensordata[self._touch], d.actuator_force
+        self._d_linvel, self._d_gyro = d.sensordata[self._linvel], d.sensordata[self._gyro]
+        self._d_xpos, self._d_xquat = d.xpos[t], d.xquat[t]
+        self._d_xmat, self._d_xmat33 = d.xmat[t], d.xmat[t].reshape(3, 3)
+        self._touch_history = self._touch_history_view()
+        self._target_rows = list(self._targets)  # the servo targets' rows
+        self._obs_parts = {name: self._obs[s] for name, s in self.observation_structure.items()}
+        self._slope_col, self._const_col = self._slope_const[0][:, None], self._slope_const[1][:, None]
+        # The commands are handed on as the transpose of _cmd_t, a (substeps, 18) array in Fortran
+        # order: the servo filter's matrix products sum in an order that depends on their operand's
+        # layout, and this is the layout the commands have always had (a cell's numbers stay bit for bit
+        # what they were).
+        self._cmd = self._cmd_t.T
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     def _touch_history_view(self) -> np.ndarray:
         """A view (6, substeps) of the tip touch sensors' values at each physics step of the last control
-        step, in MuJoCo's history buffer (``build_mjcf``'s ``touch_samples``). MuJoCo 4.0 lays out a
-        one-dimensional sensor's history as [user slot, cursor, nsample times, nsample values]; the slot
-        order of the ring does not matter for a maximum. Checked here against the model."""
+        step, in MuJoCo's history buffer (``build_mjcf``'s ``touch_samples``).
+
+        MuJoCo 4.0 lays out a one-dimensional sensor's history as [user slot, cursor, nsample times,
+        nsample values] (``mju_historyInit`` in its engine_util_misc.c); the slot order of the ring does
+        not matter for a maximum. The layout is checked here, on the model and on a scratch MjData: after
+        a reset the times are −n·dt … −dt, and after one physics step the cursor's slot holds time 0 and
+        the touch values of that step."""
         m, n = self.model, self.substeps
         ids = [m.sensor(f"{leg}_touch").id for leg in LEG_NAMES]
         adr, block = m.sensor_historyadr[ids], 2 + 2 * n
-        if not (
+        ok = (
             (m.sensor_history[ids, 0] == n).all()
             and (m.sensor_dim[ids] == 1).all()
+            and (m.sensor_delay[ids] == 0).all()
+            and (m.sensor_interval[ids, 0] == 0).all()
             and np.array_equal(adr, adr[0] + block * np.arange(6))
             and adr[0] + 6 * block <= m.nhistory
-        ):
+        )
+        if ok:
+            scratch = mujoco.MjData(m)
+            blocks = scratch.history[adr[0] : adr[0] + 6 * block].reshape(6, block)
+            dt = m.opt.timestep
+            ok = np.allclose(blocks[:, 2 : 2 + n], -dt * np.arange(n, 0, -1), rtol=0, atol=1e-12 * dt)
+            mujoco.mj_step(m, scratch)
+            slot = 2 + blocks[:, 1].astype(int)
+            ok = ok and (blocks[np.arange(6), slot] == 0.0).all()
+            ok = ok and np.array_equal(blocks[np.arange(6), slot + n], scratch.sensordata[self._touch])
+        if not ok:
             raise RuntimeError(
-                f"the touch sensors' history is not laid out as expected (nsample {m.sensor_history[ids, 0]}, "
-                f"addresses {adr}, {m.nhistory} in all): has MuJoCo's history buffer changed?"
+                f"the touch sensors' history is not laid out as this env reads it (nsample "
+                f"{m.sensor_history[ids, 0]}, addresses {adr}, {m.nhistory} in all): has MuJoCo's history "
+                f"buffer changed? (MuJoCo {mujoco.__version__}; the env was written for 4.0)"
             )
         return self.data.history[adr[0] : adr[0] + 6 * block].reshape(6, block)[:, 2 + n :]
 
@@ -704,7 +737,7 @@ class HexapodTrajectoryEnv(gym.Env):
         d.ctrl[:] = u0
         mujoco.mj_forward(self.model, d)
 
-        self._touch_max = d.sensordata[self._touch].copy()
+        self._touch_max = self._d_touch.copy()
         self._k = 0  # physics steps into the CPG table
         self._steps = 0
         self._prev_action = np.zeros(30)
@@ -715,6 +748,7 @@ class HexapodTrajectoryEnv(gym.Env):
         return self._observation(), self._info(0.0, {})
 
     def step(self, action):
+        action = np.asarray(action)
         if not np.isfinite(action).all():
             raise ValueError(f"non-finite action at step {self._steps}: {action}")
         # saturated in float64 (np.clip's result, without its Python wrapper)
@@ -796,6 +830,8 @@ class HexapodTrajectoryEnv(gym.Env):
             for target in targets:
                 ctrl[:] = target
                 step(m, d)
+        # (should MuJoCo reset a diverged simulation mid-step, the history restarts and the latch keeps only
+        # the steps after it; the observation's finiteness check stops such an episode anyway)
         np.maximum.reduce(self._touch_history, axis=1, out=self._touch_max, initial=0.0)
 
     # ------------------------------------------------------------------ observations

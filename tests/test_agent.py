@@ -35,6 +35,16 @@ def test_critic_split_equals_forward():
     assert torch.equal(c(obs, u), c.head(c.obs_features(obs), u))
 
 
+def test_actor_equals_its_layers_as_modules():
+    """preact calls the layers' F.linear directly (issue 15): the same numbers as the modules' calls,
+    for one observation (the trainer's act) and for a batch."""
+    torch.manual_seed(2)
+    a = Actor(69, 30)
+    for obs in (torch.randn(69), torch.randn(64, 69)):
+        modules = a.out(torch.relu(a.fc2(torch.relu(a.fc1(obs)))))
+        assert torch.equal(a.preact(obs), modules) and torch.equal(a(obs), torch.tanh(modules))
+
+
 def test_load_actor_round_trip(tmp_path):
     torch.manual_seed(1)
     a = Actor(76, 30)

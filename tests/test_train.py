@@ -590,8 +590,8 @@ def test_fast_sample_reads_what_rb_sample_returns():
 def test_transition_writer_leaves_the_buffer_as_rb_add_does():
     """transition_writer writes TorchRL's private bookkeeping fields itself: through a wrap of the ring,
     the storage's tensors, its length and last cursor, the writer's cursor and write count, the mutation
-    revision and what the sampler then draws all equal ``rb.add``'s — and so a torchrl upgrade that
-    changes these fields fails here. A buffer the direct path does not know falls back to ``rb.add``."""
+    revision (after ``sync()``) and what the sampler then draws all equal ``rb.add``'s — and so a torchrl
+    upgrade that changes these fields fails here. A buffer the direct path does not know falls back to ``rb.add``."""
     from tensordict import TensorDict
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
@@ -625,6 +625,12 @@ def test_transition_writer_leaves_the_buffer_as_rb_add_does():
         assert len(fast) == len(ref) == len(other) == min(i + 1, 7)
         assert fast._writer._cursor == ref._writer._cursor == (i + 1) % 7
         assert fast._writer._write_count == ref._writer._write_count == i + 1
+        if i % 4 != 3:  # the last cursor and the revision wait for sync(): here after 1 to 4 writes
+            continue
+        assert fast.storage._mutation_revision < ref.storage._mutation_revision
+        write.sync()
+        write.sync()  # a second sync changes nothing
+        write_other.sync()  # rb.add's path has nothing to bring up to date
         assert fast.storage._last_cursor == ref.storage._last_cursor == i % 7
         assert fast.storage._last_cursor_index == ref.storage._last_cursor_index == i % 7
         assert fast.storage._mutation_revision == ref.storage._mutation_revision
@@ -632,9 +638,12 @@ def test_transition_writer_leaves_the_buffer_as_rb_add_does():
         assert want.dtype == fast.storage._storage.get(key).dtype
         assert torch.equal(want, fast.storage._storage.get(key)), key
         assert torch.equal(want, other.storage._storage.get(key)), key
-    for _ in range(3):
+    for _ in range(3):  # the last write (i = 16) still waits for sync(): the sampler draws the same
         a, b = ref.sample(), fast.sample()
         assert all(torch.equal(a.get(k), b.get(k)) for k in a.keys(include_nested=True, leaves_only=True))
+    write.sync()
+    assert fast.storage._last_cursor == ref.storage._last_cursor == 16 % 7
+    assert fast.storage._mutation_revision == ref.storage._mutation_revision
 
 
 def test_the_default_critic_stays_alive_and_coupled_l2_would_kill_it(tmp_path):
@@ -735,3 +744,23 @@ def test_network_widths_are_a_hyperparameter(tmp_path):
     assert meta["hidden"] == [24, 12] and actor.fc2.out_features == 12
     with pytest.raises(ValueError, match="hidden"):
         train_cell(tiny_hp(hidden=[24]), tmp_path / "bad", quiet=True)
+
+
+@pytest.mark.parametrize("bias, share", [(2.7, 1.0), (-2.7, 1.0), (2.6, 0.0)])
+def test_actor_saturation_counts_every_step_of_the_episode(tmp_path, monkeypatch, bias, share):
+    """actor_saturation is the share of all the episode's actor outputs beyond ±0.99 (tanh(2.7) = 0.991,
+    tanh(2.6) = 0.989), counted once at the episode's end: an actor with a constant output and no
+    updates gives exactly 1 or 0 in every episode."""
+    import hexpipe.rl.train as train
+
+    def constant_actor_loss(*args, **kwargs):
+        loss = build_loss(*args, **kwargs)
+        with torch.no_grad():
+            loss.actor.out.weight.zero_()
+            loss.actor.out.bias.fill_(bias)
+        return loss
+
+    monkeypatch.setattr(train, "build_loss", constant_actor_loss)
+    result = train_cell(tiny_hp(episodes=2, warmup_steps=10**6), tmp_path / "c", quiet=True)
+    assert (result.episodes["updates"] == 0).all()
+    assert result.episodes["actor_saturation"].tolist() == [share, share]

@@ -22,6 +22,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 HIDDEN = (400, 300)
 FINAL_INIT = 3e-3
@@ -48,7 +49,11 @@ class Actor(nn.Module):
         self.out = fan_in_init_(nn.Linear(hidden[1], act_dim), FINAL_INIT)
 
     def preact(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.out(torch.relu(self.fc2(torch.relu(self.fc1(obs)))))
+        # the layers' own F.linear calls, without three nn.Module calls: the trainer acts through this
+        # once per control step, where each call costs ~10 µs after an update has flushed the caches
+        fc1, fc2, out = self.fc1, self.fc2, self.out
+        h = torch.relu(F.linear(obs, fc1.weight, fc1.bias))
+        return F.linear(torch.relu(F.linear(h, fc2.weight, fc2.bias)), out.weight, out.bias)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.preact(obs))

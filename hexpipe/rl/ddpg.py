@@ -279,6 +279,12 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
     the ring) — but by NumPy assignment into the storage's tensors, without TensorDict indexing (~0.2 ms
     per control step: docs/benchmarks.md). Arguments are array-likes and Python scalars.
 
+    The last cursor and the mutation revision (which only trajectory samplers and storage caches read,
+    and this buffer has neither) are brought up to date by ``write.sync()``, not at every write: the two
+    TorchRL calls cost ~25 µs per control step once an update has flushed the caches. The random sampler
+    reads the length and the rows, which every write keeps current. Call ``sync()`` before anything else
+    reads the buffer (the trainer does at each episode's end, before a checkpoint).
+
     The first transition goes through ``rb.add`` (it creates the lazy storage). The direct path needs
     the buffer :func:`make_replay_buffer` builds (round-robin writer, random sampler, no transforms, no
     generation tracking, nothing but the buffer attached to the storage); any other buffer gets ``rb.add`` every time.
@@ -315,6 +321,18 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
             )
         )
 
+    pending = [0, -1]  # direct writes not yet counted in the last cursor and mutation revision; the last slot
+
+    def sync() -> None:
+        """Bring the storage's last cursor and mutation revision up to date."""
+        n, last = pending
+        if n:
+            st = rb.storage
+            st._set_last_cursor(last)
+            for _ in range(n):
+                st._bump_mutation_revision()
+            pending[:] = [0, -1]
+
     def write(obs, action, next_obs, reward, terminated, done) -> None:
         st = rb.storage
         if not columns:
@@ -336,7 +354,6 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
         i = w._cursor  # RoundRobinWriter.add, then LazyTensorStorage.set, in their order
         w._cursor = (i + 1) % st.max_size
         w._write_count += 1
-        st._set_last_cursor(i)  # _last_cursor and the shared last-cursor index
         st._len = min(st._len + 1, st.max_size)
         o, a, no, r, te, do = columns
         o[i] = obs
@@ -345,8 +362,10 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
         r[i, 0] = reward
         te[i, 0] = terminated
         do[i, 0] = done
-        st._bump_mutation_revision()
+        pending[0] += 1  # _set_last_cursor and _bump_mutation_revision wait for sync()
+        pending[1] = i
 
+    write.sync = sync
     return write
 
 

@@ -347,7 +347,8 @@ def train_cell(
         obs_np[:] = np.asarray(obs, dtype=np.float32).reshape(obs_dim)
         terms: dict[str, float] = {}
         ret, t, terminated = 0.0, 0, False
-        n_updates, sum_critic, sum_actor, saturated = 0, 0.0, 0.0, 0
+        n_updates, sum_critic, sum_actor = 0, 0.0, 0.0
+        mus = []  # the actor's outputs, for actor_saturation (counted once, at the episode's end)
         clock = time.perf_counter
         spent = dict.fromkeys(("act", "env", "store", "update"), 0.0)  # seconds per part of a step (profile)
         episode_start = clock()
@@ -355,8 +356,8 @@ def train_cell(
             # act: deterministic actor, then OU noise (reset at each episode start)
             c0 = clock()
             with torch.no_grad():
-                mu = actor(obs_t).numpy()
-            saturated += int(np.count_nonzero(np.abs(mu) > SATURATED))
+                mu = actor(obs_t).numpy()  # a new array each step
+            mus.append(mu)
             if t == 0:
                 exploration.reset()
             action = exploration(mu)
@@ -394,6 +395,7 @@ def train_cell(
             spent["update"] += c4 - c3
             if terminated or truncated:
                 break
+        store.sync()  # the buffer's last cursor and mutation revision, as rb.add leaves them
         rets = [r["return"] for r in rows] + [ret]
         # one reading for both: the episode's profile then never exceeds its share of wall_seconds
         episode_end = clock()
@@ -411,7 +413,7 @@ def train_cell(
                 "updates": n_updates,
                 "critic_loss": sum_critic / n_updates if n_updates else float("nan"),
                 "actor_loss": sum_actor / n_updates if n_updates else float("nan"),
-                "actor_saturation": saturated / (t * act_dim),
+                "actor_saturation": int(np.count_nonzero(np.abs(np.stack(mus)) > SATURATED)) / (t * act_dim),
                 **{f"seconds_{k}": v for k, v in spent.items()},
                 "seconds_other": (episode_end - episode_start) - sum(spent.values()),
                 **dead_unit_shares(loss),

@@ -237,6 +237,54 @@ def test_loss_matches_torchrl_ddpgloss():
         torch.testing.assert_close(x, y, rtol=1e-4, atol=1e-7)
 
 
+def test_losses_equal_the_modules_with_target_parameters_swapped_in():
+    """losses() runs each network layer by layer on explicit (weight, bias) pairs: bit for bit what the
+    modules compute with the target (and detached) parameters swapped in by TorchRL's to_module, the
+    way it was computed before (issue 15), in value and in every gradient, also after soft updates
+    (the target pairs are fetched once and must follow the in-place updates)."""
+    from hexpipe.rl.ddpg import make_target_updater
+
+    torch.manual_seed(1)
+    loss = build_loss(11, 3, tiny_hp(), init_seed=4)
+    updater = make_target_updater(loss, 0.3)
+    actor, critic = loss.actor, loss.critic
+    params = [p for p in loss.parameters() if p.requires_grad]
+
+    def through_modules(obs, act, reward, next_obs, terminated):
+        with torch.no_grad():
+            with loss.target_actor_network_params.to_module(loss.actor_network):
+                next_act = actor(next_obs)
+            with loss.target_value_network_params.to_module(loss.value_network):
+                next_q = critic.head(critic.obs_features(next_obs), next_act).reshape(-1)
+            target = reward.reshape(-1) + loss.gamma * (~terminated).reshape(-1).float() * next_q
+        features = critic.obs_features(obs)
+        q = critic.head(features, act).reshape(-1)
+        with loss._cached_detached_value_params.to_module(loss.value_network):
+            q_pi = critic.head(features.detach(), actor(obs)).reshape(-1)
+        return (q - target).pow(2).mean(), -q_pi.mean()
+
+    def layer_by_layer(*batch):
+        out = loss.losses(*batch)
+        return out["loss_value"], out["loss_actor"]
+
+    for step in range(3):
+        n = 9
+        obs, next_obs = torch.randn(n, 11), torch.randn(n, 11)
+        batch = [obs, torch.rand(n, 3) * 2 - 1, torch.randn(n, 1), next_obs, torch.rand(n, 1) < 0.3]
+        results = []
+        for fn in (layer_by_layer, through_modules):
+            for p in params:
+                p.grad = None
+            value, pi = fn(*batch)
+            (value + pi).backward()
+            results.append([value.detach(), pi.detach()] + [p.grad.clone() for p in params])
+        assert all(torch.equal(x, y) for x, y in zip(*results)), f"differs at step {step}"
+        with torch.no_grad():  # move the online networks away from the targets, then soft-update these
+            for p in params:
+                p.add_(0.05 * torch.randn_like(p))
+        updater.step()
+
+
 # ---------------------------------------------------------------------------------------------- learning
 
 

@@ -37,6 +37,7 @@ def _make_loss_class():
     torch = _lazy_torch()
     from tensordict import TensorDict
     from tensordict.nn import TensorDictModule
+    from torch.nn import functional as F
     from torchrl.objectives import DDPGLoss
 
     class _ThesisDDPGLoss(DDPGLoss):
@@ -44,10 +45,11 @@ def _make_loss_class():
 
         Same losses as :class:`torchrl.objectives.DDPGLoss` (``super().forward`` gives the reference,
         tested equal): critic ``mean((Q(s,a) - y)^2)`` with ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))``
-        and actor ``-mean(Q(s, mu(s)))`` through a detached copy of the critic. Two savings: the critic's
+        and actor ``-mean(Q(s, mu(s)))`` through a detached copy of the critic. Three savings: the critic's
         observation branch (which does not depend on the action) is evaluated once and shared by both
-        losses, and the hidden layers' matmuls can run under bfloat16 autocast (output layers stay
-        float32). Adds the optional pre-tanh penalty
+        losses, the target and detached networks run on their parameters directly rather than swapped
+        into the modules (bit for bit the same; tested), and the hidden layers' matmuls can run under
+        bfloat16 autocast (output layers stay float32). Adds the optional pre-tanh penalty
         ``preact_penalty * mean(mu_pre(s)^2)`` to the actor loss (SPEC §5's prototype evidence).
         """
 
@@ -62,6 +64,7 @@ def _make_loss_class():
             self.gamma = float(gamma)
             self.preact_penalty = float(preact_penalty)
             self.autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None
+            self._layers_of_targets = None  # (actor, critic) target (weight, bias) pairs, at the first losses()
 
         @property
         def actor(self):
@@ -81,36 +84,65 @@ def _make_loss_class():
                 nxt.get("terminated"),
             )
 
+        def _target_layers(self):
+            """The target networks' (weight, bias) per layer, fetched once: the soft update and a resume
+            change them in place (as ``make_target_updater``'s cached pairs assume)."""
+            if self._layers_of_targets is None:
+
+                def layers(params, names):
+                    return [(params.get(("module", n, "weight")), params.get(("module", n, "bias"))) for n in names]
+
+                self._layers_of_targets = (
+                    layers(self.target_actor_network_params, ("fc1", "fc2", "out")),
+                    layers(self.target_value_network_params, ("fc1", "fc2", "act_fc", "out")),
+                )
+            return self._layers_of_targets
+
         def losses(self, obs, act, reward, next_obs, terminated):
-            """The losses from a minibatch's tensors (what ``forward`` reads from a TensorDict)."""
+            """The losses from a minibatch's tensors (what ``forward`` reads from a TensorDict).
+
+            Each network is evaluated layer by layer with ``F.linear`` on explicit (weight, bias) pairs:
+            the online ones' own parameters, the targets' (``_target_layers``) and the critic's detached
+            parameters for the actor loss. These are the operations the modules would run with those
+            parameters swapped in (TorchRL's ``to_module``), without the three swaps' ~0.3 ms per update.
+            """
             reward = reward.reshape(-1)
             not_term = (~terminated).reshape(-1).to(reward.dtype)
             actor, critic = self.actor, self.critic
             amp = self.autocast_dtype is not None
+            linear, relu = F.linear, torch.relu
 
-            def q_head(features, a):  # output layer in float32 (Q needs more than bf16's 3 digits)
-                h = torch.relu(features + critic.act_fc(a))
+            def own(*modules):
+                return [(m.weight, m.bias) for m in modules]
+
+            def features_of(o, fc1, fc2):  # the critic's observation branch (Critic.obs_features)
+                return linear(relu(linear(o, *fc1)), *fc2)
+
+            def q_head(features, a, act_fc, out):  # output layer in float32 (Q needs more than bf16's 3 digits)
+                h = relu(features + linear(a, *act_fc))
                 with torch.autocast("cpu", enabled=False):
-                    return critic.out(h.float()).reshape(-1)
+                    return linear(h.float(), *out).reshape(-1)
 
-            def pre_tanh(o):  # likewise the actor's output layer
-                h = torch.relu(actor.fc2(torch.relu(actor.fc1(o))))
+            def pre_tanh(o, fc1, fc2, out):  # likewise the actor's output layer (Actor.preact)
+                h = relu(linear(relu(linear(o, *fc1)), *fc2))
                 with torch.autocast("cpu", enabled=False):
-                    return actor.out(h.float())
+                    return linear(h.float(), *out)
 
+            target_actor, target_critic = self._target_layers()
+            a1, a2, a3 = own(actor.fc1, actor.fc2, actor.out)
+            c1, c2, c_act, c_out = own(critic.fc1, critic.fc2, critic.act_fc, critic.out)
             with torch.autocast("cpu", dtype=self.autocast_dtype or torch.bfloat16, enabled=amp):
                 with torch.no_grad():
-                    with self.target_actor_network_params.to_module(self.actor_network):
-                        next_act = torch.tanh(pre_tanh(next_obs))
-                    with self.target_value_network_params.to_module(self.value_network):
-                        next_q = q_head(critic.obs_features(next_obs), next_act)
+                    next_act = torch.tanh(pre_tanh(next_obs, *target_actor))
+                    t1, t2, t_act, t_out = target_critic
+                    next_q = q_head(features_of(next_obs, t1, t2), next_act, t_act, t_out)
                     target = reward + self.gamma * not_term * next_q
-                # the online networks' parameters *are* actor_network_params / value_network_params
-                features = critic.obs_features(obs)
-                q = q_head(features, act)
-                preact = pre_tanh(obs)
-                with self._cached_detached_value_params.to_module(self.value_network):
-                    q_pi = q_head(features.detach(), torch.tanh(preact))
+                features = features_of(obs, c1, c2)
+                q = q_head(features, act, c_act, c_out)
+                preact = pre_tanh(obs, a1, a2, a3)
+                # the actor loss through a detached copy of the critic: gradients reach the actor only
+                detached = [(w.detach(), b.detach()) for w, b in (c_act, c_out)]
+                q_pi = q_head(features.detach(), torch.tanh(preact), *detached)
             loss_value = (q - target).pow(2).mean()
             loss_actor = -q_pi.mean()
             if self.preact_penalty:

@@ -237,30 +237,48 @@ def test_loss_matches_torchrl_ddpgloss():
         torch.testing.assert_close(x, y, rtol=1e-4, atol=1e-7)
 
 
-def test_losses_equal_the_modules_with_target_parameters_swapped_in():
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_losses_equal_the_modules_with_target_parameters_swapped_in(precision):
     """losses() runs each network layer by layer on explicit (weight, bias) pairs: bit for bit what the
-    modules compute with the target (and detached) parameters swapped in by TorchRL's to_module, the
-    way it was computed before (issue 15), in value and in every gradient, also after soft updates
-    (the target pairs are fetched once and must follow the in-place updates)."""
+    modules compute with the target (and detached) parameters swapped in by TorchRL's to_module — the
+    reference below is 7af3fff's losses() verbatim — in value and in every gradient, in float32 and under
+    bfloat16 autocast, also after soft updates (the target pairs are fetched once and must follow the
+    in-place updates)."""
     from hexpipe.rl.ddpg import make_target_updater
 
     torch.manual_seed(1)
-    loss = build_loss(11, 3, tiny_hp(), init_seed=4)
+    loss = build_loss(11, 3, tiny_hp(precision=precision), init_seed=4)
     updater = make_target_updater(loss, 0.3)
     actor, critic = loss.actor, loss.critic
     params = [p for p in loss.parameters() if p.requires_grad]
+    amp = loss.autocast_dtype is not None
 
     def through_modules(obs, act, reward, next_obs, terminated):
-        with torch.no_grad():
-            with loss.target_actor_network_params.to_module(loss.actor_network):
-                next_act = actor(next_obs)
-            with loss.target_value_network_params.to_module(loss.value_network):
-                next_q = critic.head(critic.obs_features(next_obs), next_act).reshape(-1)
-            target = reward.reshape(-1) + loss.gamma * (~terminated).reshape(-1).float() * next_q
-        features = critic.obs_features(obs)
-        q = critic.head(features, act).reshape(-1)
-        with loss._cached_detached_value_params.to_module(loss.value_network):
-            q_pi = critic.head(features.detach(), actor(obs)).reshape(-1)
+        reward = reward.reshape(-1)
+        not_term = (~terminated).reshape(-1).to(reward.dtype)
+
+        def q_head(features, a):
+            h = torch.relu(features + critic.act_fc(a))
+            with torch.autocast("cpu", enabled=False):
+                return critic.out(h.float()).reshape(-1)
+
+        def pre_tanh(o):
+            h = torch.relu(actor.fc2(torch.relu(actor.fc1(o))))
+            with torch.autocast("cpu", enabled=False):
+                return actor.out(h.float())
+
+        with torch.autocast("cpu", dtype=loss.autocast_dtype or torch.bfloat16, enabled=amp):
+            with torch.no_grad():
+                with loss.target_actor_network_params.to_module(loss.actor_network):
+                    next_act = torch.tanh(pre_tanh(next_obs))
+                with loss.target_value_network_params.to_module(loss.value_network):
+                    next_q = q_head(critic.obs_features(next_obs), next_act)
+                target = reward + loss.gamma * not_term * next_q
+            features = critic.obs_features(obs)
+            q = q_head(features, act)
+            preact = pre_tanh(obs)
+            with loss._cached_detached_value_params.to_module(loss.value_network):
+                q_pi = q_head(features.detach(), torch.tanh(preact))
         return (q - target).pow(2).mean(), -q_pi.mean()
 
     def layer_by_layer(*batch):
@@ -283,6 +301,8 @@ def test_losses_equal_the_modules_with_target_parameters_swapped_in():
             for p in params:
                 p.add_(0.05 * torch.randn_like(p))
         updater.step()
+    loss.float()  # a module-wide _apply may replace the tensors: the cached target pairs are dropped
+    assert loss._layers_of_targets is None
 
 
 # ---------------------------------------------------------------------------------------------- learning
@@ -673,7 +693,7 @@ def test_transition_writer_leaves_the_buffer_as_rb_add_does():
         assert len(fast) == len(ref) == len(other) == min(i + 1, 7)
         assert fast._writer._cursor == ref._writer._cursor == (i + 1) % 7
         assert fast._writer._write_count == ref._writer._write_count == i + 1
-        if i % 4 != 3:  # the last cursor and the revision wait for sync(): here after 1 to 4 writes
+        if i % 4 != 3:  # the last cursor and the revision wait for sync(): here after 3 writes, then every 4
             continue
         assert fast.storage._mutation_revision < ref.storage._mutation_revision
         write.sync()
@@ -795,10 +815,9 @@ def test_network_widths_are_a_hyperparameter(tmp_path):
 
 
 @pytest.mark.parametrize("bias, share", [(2.7, 1.0), (-2.7, 1.0), (2.6, 0.0)])
-def test_actor_saturation_counts_every_step_of_the_episode(tmp_path, monkeypatch, bias, share):
-    """actor_saturation is the share of all the episode's actor outputs beyond ±0.99 (tanh(2.7) = 0.991,
-    tanh(2.6) = 0.989), counted once at the episode's end: an actor with a constant output and no
-    updates gives exactly 1 or 0 in every episode."""
+def test_actor_saturation_thresholds(tmp_path, monkeypatch, bias, share):
+    """A constant actor output beyond ±0.99 (tanh(2.7) = 0.991) counts as saturated and one inside
+    (tanh(2.6) = 0.989) does not: exactly 1 or 0 in every episode."""
     import hexpipe.rl.train as train
 
     def constant_actor_loss(*args, **kwargs):
@@ -812,3 +831,28 @@ def test_actor_saturation_counts_every_step_of_the_episode(tmp_path, monkeypatch
     result = train_cell(tiny_hp(episodes=2, warmup_steps=10**6), tmp_path / "c", quiet=True)
     assert (result.episodes["updates"] == 0).all()
     assert result.episodes["actor_saturation"].tolist() == [share, share]
+
+
+def test_actor_saturation_counts_every_step_of_the_episode(tmp_path, monkeypatch):
+    """actor_saturation, counted once at each episode's end, is the share of all that episode's actor
+    outputs beyond ±0.99: here against the outputs recorded step by step (a forward hook on the actor),
+    with an actor whose output follows the observation so that the share is strictly between 0 and 1."""
+    import hexpipe.rl.train as train
+
+    recorded = []
+
+    def varying_actor_loss(*args, **kwargs):
+        loss = build_loss(*args, **kwargs)
+        with torch.no_grad():
+            loss.actor.out.weight.mul_(400.0)  # the output swings through ±1 as the pendulum moves
+        loss.actor.register_forward_hook(lambda module, inputs, out: recorded.append(out.detach().numpy().copy()))
+        return loss
+
+    monkeypatch.setattr(train, "build_loss", varying_actor_loss)
+    result = train_cell(tiny_hp(episodes=3, warmup_steps=10**6), tmp_path / "c", quiet=True)
+    ep = result.episodes
+    assert (ep["updates"] == 0).all() and len(recorded) == ep["steps"].sum()
+    bounds = np.cumsum([0, *ep["steps"]])
+    want = [float(np.mean(np.abs(np.stack(recorded[a:b])) > 0.99)) for a, b in zip(bounds[:-1], bounds[1:])]
+    assert ep["actor_saturation"].tolist() == pytest.approx(want, abs=1e-12)
+    assert all(0.0 < w < 1.0 for w in want), want

@@ -84,6 +84,10 @@ def _make_loss_class():
                 nxt.get("terminated"),
             )
 
+        def _apply(self, *args, **kwargs):  # .to(), .double(), ...: the target tensors may be new ones
+            self._layers_of_targets = None
+            return super()._apply(*args, **kwargs)
+
         def _target_layers(self):
             """The target networks' (weight, bias) per layer, fetched once: the soft update and a resume
             change them in place (as ``make_target_updater``'s cached pairs assume)."""
@@ -311,8 +315,9 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
     the ring) — but by NumPy assignment into the storage's tensors, without TensorDict indexing (~0.2 ms
     per control step: docs/benchmarks.md). Arguments are array-likes and Python scalars.
 
-    The last cursor and the mutation revision (which only trajectory samplers and storage caches read,
-    and this buffer has neither) are brought up to date by ``write.sync()``, not at every write: the two
+    The last cursor and the mutation revision (read by trajectory samplers, storage caches and TorchRL's
+    own buffer checkpointers and queries, none of which hexpipe uses) are brought up to date by
+    ``write.sync()``, not at every write: the two
     TorchRL calls cost ~25 µs per control step once an update has flushed the caches. The random sampler
     reads the length and the rows, which every write keeps current. Call ``sync()`` before anything else
     reads the buffer (the trainer does at each episode's end, before a checkpoint).

@@ -317,10 +317,10 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
 
     The last cursor and the mutation revision (read by trajectory samplers, storage caches and TorchRL's
     own buffer checkpointers and queries, none of which hexpipe uses) are brought up to date by
-    ``write.sync()``, not at every write: the two
-    TorchRL calls cost ~25 µs per control step once an update has flushed the caches. The random sampler
-    reads the length and the rows, which every write keeps current. Call ``sync()`` before anything else
-    reads the buffer (the trainer does at each episode's end, before a checkpoint).
+    ``write.sync()``, not at every write: the two TorchRL calls cost ~25 µs per control step once an
+    update has flushed the caches. The random sampler reads the length and the rows, which every write
+    keeps current. Call ``sync()`` before anything else reads the buffer (the trainer does at each
+    episode's end, before a checkpoint).
 
     The first transition goes through ``rb.add`` (it creates the lazy storage). The direct path needs
     the buffer :func:`make_replay_buffer` builds (round-robin writer, random sampler, no transforms, no

@@ -54,6 +54,7 @@ import statsmodels.api as sm
 from scipy import optimize, stats
 
 from hexpipe.doe import robust
+from hexpipe.doe.costs import Rule as CostRule
 from hexpipe.doe.costs import cost_table, costs_from_config
 from hexpipe.doe.costs import summary as cost_summary
 from hexpipe.doe.design import BLOCK, CONSTANT, Design, canonical_observations, design_from_config
@@ -713,6 +714,7 @@ class AnalysisResult:
     costs: pd.DataFrame = field(default_factory=pd.DataFrame)
     iqm_costs: pd.DataFrame = field(default_factory=pd.DataFrame)
     cost_unit: str = ""
+    cost_rule: CostRule = field(default_factory=CostRule)
     fold: dict = field(default_factory=dict)
     stages: pd.DataFrame = field(default_factory=pd.DataFrame)
 
@@ -783,8 +785,8 @@ class AnalysisResult:
             "top_k_reward": self.top_k["reward"].tolist(),
             "fold": self.fold,
             "costs": {
-                "model": cost_summary(self.costs, self.cost_unit),
-                "iqm": cost_summary(self.iqm_costs, self.cost_unit),
+                "model": cost_summary(self.costs, self.cost_unit, self.cost_rule),
+                "iqm": cost_summary(self.iqm_costs, self.cost_unit, self.cost_rule),
             },
             "iqm": {
                 "terms": iqm_fit.terms,
@@ -894,8 +896,9 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     if design.fold:
         result.fold = fold_document(design, raw, cfg, order, result.final.terms)
     costs, result.cost_unit = costs_from_config(cfg, list(design.factors))
-    result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, a)
-    result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, a)
+    result.cost_rule = rule = CostRule.from_config(cfg, a, settings.seed)
+    result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, rule, scale)
+    result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, rule, None)
     return result
 
 
@@ -934,11 +937,14 @@ def fold_document(design: Design, cells: pd.DataFrame, cfg: Mapping[str, Any], o
     }
 
 
-def fit_cost_table(fit: Fit, predictions: pd.DataFrame, costs: Mapping[str, float], alpha: float) -> pd.DataFrame:
-    """Every set's prediction from ``fit`` against its cost, the Pareto front and the test against the
-    best set (:func:`hexpipe.doe.costs.cost_table`)."""
+def fit_cost_table(
+    fit: Fit, predictions: pd.DataFrame, costs: Mapping[str, float], rule: CostRule, scale: float | None
+) -> pd.DataFrame:
+    """Every set's prediction from ``fit`` against its cost, the Pareto front, which sets were trained,
+    and the simultaneous comparison with the best (MCB) judged against ``rule.margin`` in reward units
+    (:func:`hexpipe.doe.costs.cost_table`); ``scale`` is the s of the fit's Y' = exp(Y/s) (None: Y)."""
     return cost_table(
-        predictions, lambda lv: model_matrix(lv, fit.terms).to_numpy(), fit.cov, fit.test_df, costs, alpha
+        predictions, lambda lv: model_matrix(lv, fit.terms).to_numpy(), fit.cov, fit.test_df, costs, rule, scale
     )
 
 
@@ -1137,10 +1143,13 @@ def add_predict_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--costs",
         default=None,
-        help="YAML/JSON with a costs: block (unit, groups), e.g. config/design.yaml: add each set's cost, "
-        "the Pareto front and the cheapest set not significantly below the best",
+        help="YAML/JSON with a costs: block (unit, groups, margin), e.g. config/design.yaml: add each set's "
+        "cost, the Pareto front and the cheapest set within the margin of the best (simultaneous MCB)",
     )
-    parser.add_argument("--alpha", type=float, default=0.05, help="level of the test against the best (0.05)")
+    parser.add_argument("--alpha", type=float, default=0.05, help="simultaneous level of the MCB bounds (0.05)")
+    parser.add_argument(
+        "--margin", type=float, default=None, help="reward units a set may lie below the best (default: the file's)"
+    )
 
 
 def run_predict(args: argparse.Namespace) -> int:
@@ -1168,14 +1177,25 @@ def run_predict(args: argparse.Namespace) -> int:
     cols = ["rank", "observations", "fit", "reward"] + [c for c in ("reward_ci_lower", "reward_ci_upper") if c in shown]
     print(shown[cols].assign(observations=shown.observations.replace("", "(none)")).to_string(index=False))
     if args.costs:
-        ranking = _predict_costs(ranking, Path(args.costs), factors or ranking.attrs["factors"], args.alpha)
+        ranking = _predict_costs(
+            ranking, Path(args.costs), factors or ranking.attrs["factors"], args.alpha, args.margin, scale
+        )
     if args.out:
         _write_table(ranking, Path(args.out))
     return 0
 
 
-def _predict_costs(ranking: pd.DataFrame, path: Path, factors: list[str], alpha: float) -> pd.DataFrame:
-    """``hexpipe predict --costs``: print the Pareto front and the cheapest set as good as the best."""
+def _predict_costs(
+    ranking: pd.DataFrame,
+    path: Path,
+    factors: list[str],
+    alpha: float,
+    margin: float | None = None,
+    scale: float | None = None,
+) -> pd.DataFrame:
+    """``hexpipe predict --costs``: print the Pareto front and the cheapest set within the margin of the
+    best. The file's ``design:`` block, when it has one, says which sets were trained (design runs); its
+    ``base_seed`` seeds the Monte Carlo of the critical values."""
     import yaml
 
     if not path.is_file():
@@ -1186,29 +1206,59 @@ def _predict_costs(ranking: pd.DataFrame, path: Path, factors: list[str], alpha:
     block = doc.get("costs", doc) if isinstance(doc, dict) else None
     if not isinstance(block, dict) or "groups" not in block:
         raise ValueError(f"{path}: needs a costs: block with groups: {{letter: cost}} (and optionally unit:)")
+    if margin is not None:
+        block = {**block, "margin": margin}
     costs, unit = costs_from_config({"costs": block}, list(factors))
+    rule = CostRule.from_config({"costs": block}, alpha, int(doc.get("base_seed", 0)) if "costs" in doc else 0)
     cov = ranking.attrs.get("cov")
     if cov is None:
         raise ValueError("--costs needs the model's uncertainty: cov_params, or residual_std, df_resid and n_obs")
     terms = ranking.attrs["terms"]
+    if isinstance(doc.get("design"), dict) and "design_run" not in ranking:
+        design = design_from_config(doc["design"])
+        if list(design.factors) == list(factors):
+            run_of = dict(zip(design.table()["observations"], design.table()["run"], strict=True))
+            ranking = ranking.assign(design_run=pd.array([run_of.get(o) for o in ranking["observations"]], "Int64"))
     table = cost_table(
-        ranking, lambda lv: model_matrix(lv, terms).to_numpy(), cov, ranking.attrs["test_df"], costs, alpha
+        ranking, lambda lv: model_matrix(lv, terms).to_numpy(), cov, ranking.attrs["test_df"], costs, rule, scale
     )
-    summ = cost_summary(table, unit)
+    summ = cost_summary(table, unit, rule)
     front = table[table["pareto"]].sort_values("cost")
+    cols = ["observations", "cost", "reward", "mcb_lower", "as_good"] + (["trained"] if "trained" in table else [])
     print(f"\nPareto front (cost in {unit or 'the given unit'}; no cheaper set predicts more):")
-    print(
-        front[["observations", "cost", "reward", "p_vs_best"]]
-        .assign(observations=front.observations.replace("", "(none)"))
-        .to_string(index=False)
-    )
-    print(
-        f"\nbest: {summ['best'] or '(none)'} (cost {summ['best_cost']:g}, reward {summ['best_reward']:.0f}); "
-        f"cheapest not significantly below it (one-sided, alpha {alpha:g}): {summ['cheapest_as_good'] or '(none)'} "
-        f"(cost {summ['cheapest_cost']:g}, reward {summ['cheapest_reward']:.0f}, p = {summ['cheapest_p']:.3f}); "
-        f"{summ['n_as_good']} of {len(table)} sets are not significantly below the best"
-    )
+    print(front[cols].assign(observations=front.observations.replace("", "(none)")).to_string(index=False))
+    print("\n" + cost_sentence(summ, len(table)))
     return table
+
+
+def cost_sentence(summ: Mapping[str, Any], n_sets: int) -> str:
+    """The cost answer of a :func:`hexpipe.doe.costs.summary` in one sentence (predict, report)."""
+
+    def name(o: str | None) -> str:
+        return "(none)" if o == "" else str(o)
+
+    conf, margin = 100 * summ["confidence"], summ["margin"]
+    head = (
+        f"best: {name(summ['best'])} (cost {summ['best_cost']:g}, reward {summ['best_reward']:.0f}); "
+        f"as good (within {margin:g} of the best, simultaneous {conf:.0f} % MCB over all {n_sets} sets): "
+    )
+    if summ["cheapest_as_good"] is None:
+        return head + "none: the experiment cannot place any set within the margin of the best"
+    label = {True: "trained", False: "predicted only, never trained", None: "trained or not: unknown"}
+    text = (
+        f"{summ['n_as_good']} sets; the cheapest {name(summ['cheapest_as_good'])} "
+        f"({label[summ['cheapest_is_trained']]}; cost {summ['cheapest_cost']:g}, reward "
+        f"{summ['cheapest_reward']:.0f}, MCB lower bound {summ['cheapest_lower']:.0f})"
+    )
+    if summ["cheapest_is_trained"] is False:
+        trained = summ["cheapest_trained"]
+        text += (
+            f"; the cheapest trained one {name(trained)} (cost {summ['cheapest_trained_cost']:g}, reward "
+            f"{summ['cheapest_trained_reward']:.0f}, MCB lower bound {summ['cheapest_trained_lower']:.0f})"
+            if trained is not None
+            else "; no trained set is as good"
+        )
+    return head + text
 
 
 def _write_table(table: pd.DataFrame, path: Path) -> None:

@@ -106,8 +106,10 @@ def main() -> None:
     c = model.get("costs", {}).get("model")
     if c:
         print(
-            f"\ncosts: best {c['best']} ({c['best_cost']:g} {c['unit']}), cheapest as good {c['cheapest_as_good']} "
-            f"({c['cheapest_cost']:g}, p {c['cheapest_p']:.3f}); front {', '.join(o or 'none' for o in c['front'])}"
+            f"\ncosts: best {c['best']} ({c['best_cost']:g} {c['unit']}), cheapest within {c['margin']:g} of it "
+            f"(MCB): {c['cheapest_as_good']} ({c['cheapest_cost']:g}, trained {c['cheapest_is_trained']}, lower bound "
+            f"{c['cheapest_lower']}); cheapest trained {c['cheapest_trained']}; "
+            f"front {', '.join(o or 'none' for o in c['front'])}"
         )
 
 

@@ -56,6 +56,9 @@ costs:                    # (adopted) what each observation group's sensors cost
     E: 15                 # body height: a time-of-flight range sensor
     F: 12                 # ground contact: 6 micro switches, ~$2 each
     G: 900                # ground contact forces: 6 three-axis force sensors, ~$150 each
+  margin: 1000            # (adopted) reward per episode a set may lie below the best and still be "as good"
+                          # (issue 26; ~6 % of the 16 500 between the nominal gait and walking on the line)
+  mcb_draws: 10000        # Monte-Carlo draws of the simultaneous (MCB) critical values, seeded from base_seed
 
 analysis:
   trim_worst: 3           # replicants dropped per run ("best 7" of 10)

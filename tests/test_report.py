@@ -149,7 +149,13 @@ def test_report_content_comes_from_the_data(report):
     cost = text[text.index('id="cost"') :]
     cost = cost[: cost.index("</section>")]
     m = model["costs"]["model"]
-    assert f"the cheapest set not significantly below it is <b>{m['cheapest_as_good'] or 'none'}</b>" in cost
+    if m["cheapest_as_good"] is None:
+        assert "<b>no set</b> is certified within the margin" in cost
+    else:
+        assert f"sets are as good, the cheapest <b>{m['cheapest_as_good'] or 'none'}</b>" in cost
+        if not m["cheapest_is_trained"]:
+            assert "<b>predicted only, never trained</b>" in cost
+    assert f"<b>{m['margin']:g}</b> reward units per episode" in cost and f"≥ −{m['margin']:g}" in cost
     front = pd.read_parquet(root / "analysis/costs.parquet").query("pareto")
     assert all(f">{o or 'none'}<" in cost for o in front["observations"])
 

@@ -56,6 +56,7 @@ from scipy import optimize, stats
 from hexpipe.doe import robust
 from hexpipe.doe.costs import Rule as CostRule
 from hexpipe.doe.costs import cost_table, costs_from_config
+from hexpipe.doe.costs import sentence as cost_sentence
 from hexpipe.doe.costs import summary as cost_summary
 from hexpipe.doe.design import BLOCK, CONSTANT, Design, canonical_observations, design_from_config
 
@@ -1229,36 +1230,6 @@ def _predict_costs(
     print(front[cols].assign(observations=front.observations.replace("", "(none)")).to_string(index=False))
     print("\n" + cost_sentence(summ, len(table)))
     return table
-
-
-def cost_sentence(summ: Mapping[str, Any], n_sets: int) -> str:
-    """The cost answer of a :func:`hexpipe.doe.costs.summary` in one sentence (predict, report)."""
-
-    def name(o: str | None) -> str:
-        return "(none)" if o == "" else str(o)
-
-    conf, margin = 100 * summ["confidence"], summ["margin"]
-    head = (
-        f"best: {name(summ['best'])} (cost {summ['best_cost']:g}, reward {summ['best_reward']:.0f}); "
-        f"as good (within {margin:g} of the best, simultaneous {conf:.0f} % MCB over all {n_sets} sets): "
-    )
-    if summ["cheapest_as_good"] is None:
-        return head + "none: the experiment cannot place any set within the margin of the best"
-    label = {True: "trained", False: "predicted only, never trained", None: "trained or not: unknown"}
-    text = (
-        f"{summ['n_as_good']} sets; the cheapest {name(summ['cheapest_as_good'])} "
-        f"({label[summ['cheapest_is_trained']]}; cost {summ['cheapest_cost']:g}, reward "
-        f"{summ['cheapest_reward']:.0f}, MCB lower bound {summ['cheapest_lower']:.0f})"
-    )
-    if summ["cheapest_is_trained"] is False:
-        trained = summ["cheapest_trained"]
-        text += (
-            f"; the cheapest trained one {name(trained)} (cost {summ['cheapest_trained_cost']:g}, reward "
-            f"{summ['cheapest_trained_reward']:.0f}, MCB lower bound {summ['cheapest_trained_lower']:.0f})"
-            if trained is not None
-            else "; no trained set is as good"
-        )
-    return head + text
 
 
 def _write_table(table: pd.DataFrame, path: Path) -> None:

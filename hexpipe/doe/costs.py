@@ -277,3 +277,33 @@ def summary(table: pd.DataFrame, unit: str, rule: Rule | None = None) -> dict[st
         "n_as_good_trained": int((table["as_good"] & table["trained"]).sum()) if has_label else None,
         "front": front["observations"].tolist(),
     }
+
+
+def sentence(summ: Mapping[str, Any], n_sets: int) -> str:
+    """The cost answer of a :func:`summary` in one plain-text sentence (``hexpipe predict --costs``)."""
+
+    def name(o: str | None) -> str:
+        return "(none)" if o == "" else str(o)
+
+    conf, margin = 100 * summ["confidence"], summ["margin"]
+    head = (
+        f"best: {name(summ['best'])} (cost {summ['best_cost']:g}, reward {summ['best_reward']:.0f}); "
+        f"as good (within {margin:g} of the best, simultaneous {conf:.0f} % MCB over all {n_sets} sets): "
+    )
+    if summ["cheapest_as_good"] is None:
+        return head + "none: the experiment cannot place any set within the margin of the best"
+    label = {True: "trained", False: "predicted only, never trained", None: "trained or not: unknown"}
+    text = (
+        f"{summ['n_as_good']} sets; the cheapest {name(summ['cheapest_as_good'])} "
+        f"({label[summ['cheapest_is_trained']]}; cost {summ['cheapest_cost']:g}, reward "
+        f"{summ['cheapest_reward']:.0f}, MCB lower bound {summ['cheapest_lower']:.0f})"
+    )
+    if summ["cheapest_is_trained"] is False:
+        trained = summ["cheapest_trained"]
+        text += (
+            f"; the cheapest trained one {name(trained)} (cost {summ['cheapest_trained_cost']:g}, reward "
+            f"{summ['cheapest_trained_reward']:.0f}, MCB lower bound {summ['cheapest_trained_lower']:.0f})"
+            if trained is not None
+            else "; no trained set is as good"
+        )
+    return head + text

@@ -1448,14 +1448,21 @@ def _cost_panel(ax, t: pd.DataFrame, title: str, unit: str) -> None:
 
     has_ci = "reward_ci_lower" in t
     good, bad = t[t["as_good"]], t[~t["as_good"]]
-    for d, colour, name in ((bad, GREY, "significantly below the best"), (good, BLUE, "not significantly below")):
+    for d, colour, name in (
+        (bad, GREY, "not shown within the margin"),
+        (good, BLUE, "as good (MCB within the margin)"),
+    ):
         yerr = [d["reward"] - d["reward_ci_lower"], d["reward_ci_upper"] - d["reward"]] if has_ci else None
         ax.errorbar(d["cost"], d["reward"], yerr=yerr, fmt="o", ms=3, color=colour, alpha=0.6, lw=0.6, label=name)
     front = t[t["pareto"]].sort_values("cost")
     ax.step(front["cost"], front["reward"], where="post", color=RED, lw=1.2, label="Pareto front")
     ax.plot(front["cost"], front["reward"], "s", color=RED, ms=4, mfc="none")
     best, cheap = t.loc[t["fit"].idxmax()], cheapest_as_good(t)
-    for row, what in ((best, "best"), (cheap, "cheapest as good")):
+    marks = [(best, "best")] + ([(cheap, "cheapest as good")] if cheap is not None else [])
+    if "trained" in t:
+        ax.plot(t.loc[~t["trained"], "cost"], t.loc[~t["trained"], "reward"], "x", color=GREY, ms=3, lw=0.5,
+                label="predicted only (never trained)")  # fmt: skip
+    for row, what in marks:
         ax.annotate(
             f"{label(row['observations'])} ({what})",
             (row["cost"], row["reward"]),
@@ -1482,26 +1489,34 @@ def fig_costs(res: Results) -> Drawn:
     axes[0].legend(loc="lower right", fontsize=7)
     fig.tight_layout()
     m, q = doc.get("model", {}), doc.get("iqm", {})
-    alpha, conf = float(res.model.get("alpha", 0.05)), float(res.model.get("confidence", 0.9))
+    conf = float(res.model.get("confidence", 0.9))
+
+    def named(s: dict, model: str) -> str:
+        if "margin" not in s:
+            return ""
+        if s["cheapest_as_good"] is None:
+            return f"{model}: best {label(s['best'])}; no set is certified within the margin. "
+        kind = "trained" if s["cheapest_is_trained"] else "predicted only"
+        return (
+            f"{model}: best {label(s['best'])} ({s['best_cost']:g} {unit}, {s['best_reward']:.0f}); cheapest as good "
+            f"{label(s['cheapest_as_good'])} ({kind}; {s['cheapest_cost']:g} {unit}, {s['cheapest_reward']:.0f}, "
+            f"MCB lower bound {s['cheapest_lower']:.0f}). "
+        )
+
+    rule = (
+        f"Blue: sets whose simultaneous {100 * m['confidence']:.0f} % MCB lower bound for their mean minus the best "
+        f"other set's is at least −{m['margin']:g} (costs.margin): as good as the best. "
+        if "margin" in m
+        else ""
+    )
     caption = (
         f"All {len(t)} observation sets: predicted final average reward against the cost of their sensors "
         f"(sum of the groups' costs in config costs:), with the model's {100 * conf:.0f} % "
-        "confidence interval. Red: the Pareto front (no set costs less and predicts more). Blue: sets the "
-        f"one-sided test at α = {alpha:g} does not show below the best set (contrast of the two predictions "
-        "with the model's covariance). "
-        + (
-            f"Final model: best {label(m['best'])} ({m['best_cost']:g} {unit}, {m['best_reward']:.0f}); cheapest "
-            f"as good {label(m['cheapest_as_good'])} ({m['cheapest_cost']:g} {unit}, {m['cheapest_reward']:.0f}, "
-            f"p = {m['cheapest_p']:.3f}). "
-            if m
-            else ""
-        )
-        + (
-            f"IQM model: best {label(q['best'])}, cheapest as good {label(q['cheapest_as_good'])} "
-            f"({q['cheapest_cost']:g} {unit})."
-            if q
-            else ""
-        )
+        "confidence interval. Red: the Pareto front (no set costs less and predicts more). "
+        + rule
+        + "Crosses: sets that are not design runs (never trained). "
+        + named(m, "Final model")
+        + named(q, "IQM model")
     )
     return Drawn(
         fig, "Predicted reward against sensor cost: the Pareto front and the cheapest set as good as the best", caption

@@ -799,25 +799,61 @@ class Report:
             return
         m, q = doc["model"], doc["iqm"]
         unit = m.get("unit", "")
+        if "margin" not in m:  # a model.json from before issue 26
+            self.add(
+                "cost",
+                "Sensor cost (beyond the thesis)",
+                "<p>This analysis predates the simultaneous cost answer (issue 26): rerun the analysis.</p>",
+            )
+            return
+        margin, conf = float(m["margin"]), 100 * float(m["confidence"])
+
+        def answer(s: dict, model: str) -> str:
+            head = (
+                f"{model}: the best set is <b>{obs_label(s['best'])}</b> ({s['best_cost']:g} {esc(unit)}, "
+                f"predicted {s['best_reward']:.0f}"
+            )
+            head += ", a design run)" if s.get("best_trained") else ", never trained: predicted only)"
+            if s["cheapest_as_good"] is None:
+                return (
+                    head + "; <b>no set</b> is certified within the margin of the best: the experiment is too noisy "
+                    "to name one."
+                )
+            kind = "a design run" if s["cheapest_is_trained"] else "<b>predicted only, never trained</b>"
+            text = (
+                f"{head}; {s['n_as_good']} of {len(t)} sets are as good, the cheapest "
+                f"<b>{obs_label(s['cheapest_as_good'])}</b> "
+                f"({kind}; {s['cheapest_cost']:g} {esc(unit)}, predicted {s['cheapest_reward']:.0f}, MCB lower bound "
+                f"{s['cheapest_lower']:.0f})"
+            )
+            if not s["cheapest_is_trained"]:
+                text += (
+                    f"; the cheapest trained set as good is <b>{obs_label(s['cheapest_trained'])}</b> "
+                    f"({s['cheapest_trained_cost']:g} {esc(unit)}, predicted {s['cheapest_trained_reward']:.0f}, "
+                    f"MCB lower bound {s['cheapest_trained_lower']:.0f})"
+                    if s["cheapest_trained"] is not None
+                    else "; no trained set is as good"
+                )
+            return text + "."
+
         body = [
-            "<p>Beyond the thesis (issue 18): the thesis's motivation is to avoid paying for sensors the robot does "
-            "not need. Each observation group has a cost (config <code>costs:</code>, in "
+            "<p>Beyond the thesis (issues 18, 26): the thesis's motivation is to avoid paying for sensors the robot "
+            "does not need. Each observation group has a cost (config <code>costs:</code>, in "
             f"<b>{esc(unit)}</b>); a set costs the sum of its groups'. The question a designer asks is which "
-            "cheaper set is statistically as good as the best. The test: for each set, H0 “its mean response "
-            "is at least the best set's” against “it is below”, one-sided at "
-            f"α = {float(r.model.get('alpha', 0.05)):g}, on the contrast of the two predictions with the "
-            "model's covariance. Not rejecting H0 means the experiment cannot tell the set from the best; it is "
-            "not proof that they are equal.</p>",
-            f"<p>Final model: the best set is <b>{obs_label(m['best'])}</b> ({m['best_cost']:g} {esc(unit)}, "
-            f"predicted {m['best_reward']:.0f}); the cheapest set not significantly below it is "
-            f"<b>{obs_label(m['cheapest_as_good'])}</b> ({m['cheapest_cost']:g} {esc(unit)}, predicted "
-            f"{m['cheapest_reward']:.0f}, p = {m['cheapest_p']:.3f}); {m['n_as_good']} of {len(t)} sets are not "
-            f"significantly below the best. IQM model: best <b>{obs_label(q['best'])}</b>, cheapest as good "
-            f"<b>{obs_label(q['cheapest_as_good'])}</b> ({q['cheapest_cost']:g} {esc(unit)}).</p>",
+            "cheaper set is as good as the best. Here a set is <i>as good</i> when the experiment shows, with "
+            f"{conf:.0f} % confidence simultaneously for all {len(t)} sets, that its mean reward is at most the margin "
+            f"<b>{margin:g}</b> reward units per episode (config <code>costs.margin</code>) below the best of all "
+            "the other sets: Hsu's multiple comparisons with the best (MCB), its lower bound for "
+            "μ<sub>i</sub> − max<sub>j≠i</sub> μ<sub>j</sub> at least −margin, on the reward scale with the "
+            "model's covariance of the predictions. This is non-inferiority, not “not shown worse”: a noisier "
+            "experiment certifies fewer sets. A set that is not a design run was never trained; its prediction "
+            "rests on the model alone, and it is labelled so.</p>",
+            f"<p>{answer(m, 'Final model')} {answer(q, 'IQM model')}</p>",
             self.figure("costs_pareto"),
         ]
         front = t[t["pareto"]].sort_values("cost").copy()
         front["observations"] = [label(o) for o in front["observations"]]
+        front["trained"] = np.where(front["trained"], "design run", "predicted only")
         body.append(
             table(
                 front,
@@ -825,12 +861,13 @@ class Report:
                     "observations": "observations",
                     "cost": f"cost ({unit})",
                     "reward": "predicted reward",
-                    "p_vs_best": "p (below the best)",
+                    "mcb_lower": "MCB lower bound",
                     "as_good": "as good",
+                    "trained": "trained",
                 },
-                formats={"p_vs_best": lambda v: f"{v:.3g}", "cost": lambda v: f"{v:g}"},
-                text_cols=["observations", "as_good"],
-                caption="The Pareto front of the final model, cheapest first",
+                formats={"mcb_lower": lambda v: fmt_num(v, 0), "cost": lambda v: f"{v:g}"},
+                text_cols=["observations", "as_good", "trained"],
+                caption=f"The Pareto front of the final model, cheapest first (as good: MCB lower bound ≥ −{margin:g})",
             )
         )
         body.append(self.rest_of("cost"))

@@ -83,6 +83,8 @@ properties:
         type: object
         propertyNames: {pattern: "^[A-Z]$"}
         additionalProperties: {type: number, minimum: 0}
+      margin: {type: number, minimum: 0, description: "non-inferiority margin in reward units per episode: a set is as good when its simultaneous MCB lower bound for its mean minus the best other set's is at least -margin (issue 26)"}
+      mcb_draws: {type: integer, minimum: 1000, description: "Monte-Carlo draws of the MCB critical values (one-sided multivariate t), seeded from base_seed"}
   analysis:
     description: "the Minitab-equivalent analysis (SPEC §7, docs/analysis.md)"
     type: object

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -281,6 +282,15 @@ def test_cli_predict_costs_on_eq26(tmp_path, capsys):
     trained = cheapest_as_good(table, trained_only=True)
     assert not cheap["trained"] and f"the cheapest trained one {trained['observations']} " in text
     assert table.set_index("observations").loc["BCDE", "pareto"]
+    # README and docs/analysis.md state this answer: it must be the one computed
+    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
+    n_good, lower = int(table["as_good"].sum()), f"{cheap['mcb_lower']:.0f}".replace("-", "−")
+    assert (
+        f"{n_good} sets as good, the cheapest {cheap['observations']} at ${cheap['cost']:g}, predicted only, "
+        f"MCB lower bound {lower}; the cheapest trained one {trained['observations']}, run 31, at "
+        f"${trained['cost']:g}" in readme
+    )
+    assert not table.set_index("observations").loc["BC", "as_good"]
     # a wider margin certifies more sets; a zero margin only those that could be the best
     assert main(["predict", "--coefficients", str(path), "--costs", "config/design.yaml", "--margin", "2000"]) == 0
     wide = int(capsys.readouterr().out.split("MCB over all 128 sets): ")[1].split(" sets")[0])

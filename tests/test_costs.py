@@ -205,10 +205,11 @@ def _simulate(truth: dict[str, float], sigma: float, reps: int, seed: int, scale
 
 
 MARGIN = 1000.0
-# on Y' = exp(Y/7500): the best set has A, B and C (Y' 1.32, reward 2 083); without A it is 231 below
-# (within the margin), without B 1 233 below (beyond it), without C thousands below
-PLANTED = {"1": 1.0, "C": 0.2, "B": 0.1, "A": 0.02}
-# the Y' residual SD of a cell: 0.05 is ~370 reward units per kept replicant at the best's level
+# on Y' = exp(Y/7500): the best set has A, B and C on; without A it is 234 below (within the margin);
+# without B exactly the margin below (the least favourable case of "beyond"), without C thousands below
+_EDGE = 1.22 * (1 - np.exp(-MARGIN / 7500)) / (1 + np.exp(-MARGIN / 7500))  # B's coefficient on Y'
+PLANTED = {"1": 1.0, "C": 0.2, "B": float(_EDGE), "A": 0.02}
+# the Y' residual SD of a cell: 0.05 is ~290 reward units per kept replicant at the best's level
 PLANTED_SIGMA = 0.05
 
 
@@ -246,19 +247,20 @@ def test_mcb_holds_its_simultaneous_level_untransformed():
 
 
 def test_the_margin_on_the_transformed_model_finds_the_near_sets_and_not_the_far():
-    """Y' = exp(Y/7500) at the study's shape: a set within the margin of the best (A off: 231 below) is
-    found as good in most studies; a set beyond it (B off: 1 233 below) almost never, and the rate at which
-    *any* set beyond the margin is called as good stays at most α (familywise); the simultaneous coverage
-    of the delta-method bounds holds too."""
+    """Y' = exp(Y/7500) at the study's shape: a set within the margin of the best (A off: 234 below) is
+    found as good in most studies; the sets exactly the margin below (B off) or further are called as good
+    — any of them — in at most α of the studies (familywise, at the boundary where the level is tight);
+    the simultaneous coverage of the delta-method bounds holds too."""
     runs = list(_simulate(PLANTED, PLANTED_SIGMA, 60, seed=5, scale=7500.0, draws=2000))
     theta = runs[0][0]
     best = theta.max()
-    beyond = theta < best - MARGIN
+    not_within = theta <= best - MARGIN + 1e-6
     obs = runs[0][1]["observations"]
-    near = obs == "BC"  # A off, B and C on: 231 below the best
-    assert best - theta[near.to_numpy()][0] == pytest.approx(7500 * np.log(1.32 / 1.28))
+    near, edge = (obs == "BC").to_numpy(), (obs == "AC").to_numpy()
+    assert best - theta[near][0] == pytest.approx(7500 * np.log((1.22 + _EDGE) / (1.18 + _EDGE)))
+    assert best - theta[edge][0] == pytest.approx(MARGIN)
     found = np.mean([bool(t.loc[near, "as_good"].iloc[0]) for _, t in runs])
-    false_claim = np.mean([bool(t.loc[beyond, "as_good"].any()) for _, t in runs])
+    false_claim = np.mean([bool(t.loc[not_within, "as_good"].any()) for _, t in runs])
     cover = np.mean([_covered(th, t) for th, t in runs])
     assert found >= 0.8, found
     assert false_claim <= 0.05 + 2.5 * np.sqrt(0.05 * 0.95 / len(runs)), false_claim

@@ -297,6 +297,8 @@ def test_cli_predict_costs_on_eq26(tmp_path, capsys):
     assert main(["predict", "--coefficients", str(path), "--costs", "config/design.yaml", "--margin", "2000"]) == 0
     wide = int(capsys.readouterr().out.split("MCB over all 128 sets): ")[1].split(" sets")[0])
     assert wide > int(table["as_good"].sum())
+    assert main(["predict", "--coefficients", str(path), "--costs", "config/design.yaml", "--margin", "-5"]) == 2
+    assert "costs.margin must be a reward difference >= 0" in capsys.readouterr().err
     bad = copy.deepcopy(doc)
     del bad["residual_std"]
     path.write_text(json.dumps(bad))

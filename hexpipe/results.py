@@ -8,6 +8,8 @@ changing one line::
     R/design/design.parquet            the design (runs in standard order) and its alias table
     R/cells/<set>/rep<k>/              one training cell: cell.json (written last), episodes.parquet,
                                        agent.pt, paths.parquet (its test paths); <set> "none" = empty
+    R/validation/<set>/rep<k>/         one validation cell (a fresh replicant of a predicted top set, its own
+                                       seed stream; validation.mode fresh, the default), files as a cell's
     R/tables/                          cells, curves, paths (all design cells), validation cells, validation
     R/analysis/                        model.json and the analysis tables (:func:`analysis_tables`)
     R/follow/                          path following with the best validated agent
@@ -96,6 +98,17 @@ def set_dirname(observations: str) -> str:
 #: ``obs`` = :func:`set_dirname` of the set, ``rep`` = replicant
 CELL_IN_CELLS = "{obs}/rep{rep}"
 CELL = CELLS + "/" + CELL_IN_CELLS
+#: the validation cells' root (issue 25): fresh replicants of the top sets, never the design's own cells
+VALIDATION_ROOT = "validation"
+VALIDATION_CELL = VALIDATION_ROOT + "/" + CELL_IN_CELLS
+
+
+def cells_root(stream: str = "design") -> str:
+    """The root of a cell stream's directories, relative to R: ``cells`` or ``validation``."""
+    roots = {"design": CELLS, "validation": VALIDATION_ROOT}
+    if stream not in roots:
+        raise ValueError(f"unknown cell stream {stream!r}; known: {', '.join(roots)}")
+    return roots[stream]
 
 
 def cell_dir(observations: str, replicant: int) -> str:

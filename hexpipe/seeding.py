@@ -31,6 +31,14 @@ cancel that noise instead of averaging it (docs/decisions.md, "Common starts").
 
 Changing a budget (e.g. warm-up steps) therefore leaves the initial networks and the start states of
 the episodes unchanged.
+
+**Validation stream (issue 25).** A validation cell (``stream="validation"``: a fresh replicant of a
+predicted top set, trained to test the model out of sample) appends :data:`VALIDATION_KEY` to both
+spawn keys: its cell seed and its common starts are independent of every design cell's, including the
+design cell of the same set and replicant, while design cells (``stream="design"``, the default) keep
+exactly the seeds they had before the stream existed. The tag is above 2**32, so it can never equal a
+scenario's 32-bit :func:`scenario_key`; the validation starts' key has four entries, the design's three.
+Validation replicants of different top sets still share their starts (common random numbers among them).
 """
 
 from __future__ import annotations
@@ -41,6 +49,9 @@ from hexpipe.observations import parse
 
 STREAMS = {"init": 0, "noise": 1, "replay": 2, "env": 3, "numpy": 4, "terrain": 5}
 FLAT = "flat"  # the thesis's scenario: its cells keep the seeds they had before scenarios existed
+#: the cell streams: design cells (the experiment's own) and validation cells (fresh replicants of a top set)
+CELL_STREAMS = ("design", "validation")
+VALIDATION_KEY = 1 << 33  # spawn-key tag of the validation stream (above any 32-bit scenario key)
 _MASK63 = (1 << 63) - 1
 
 
@@ -67,16 +78,25 @@ def scenario_key(scenario: str) -> int:
     return int.from_bytes(hashlib.sha256(scenario.encode()).digest()[:4], "little")
 
 
-def cell_seed(base_seed: int, observations: str, replicant: int, scenario: str = FLAT) -> int:
+def _check_stream(stream: str) -> None:
+    if stream not in CELL_STREAMS:
+        raise ValueError(f"unknown cell stream {stream!r}; known: {', '.join(CELL_STREAMS)}")
+
+
+def cell_seed(base_seed: int, observations: str, replicant: int, scenario: str = FLAT, stream: str = "design") -> int:
     """The seed of one training cell, a non-negative integer below 2**63 (see the module docstring). A
     scenario other than ``flat`` (issue 17) adds its :func:`scenario_key` to the spawn key, so its cells
-    draw independent networks, noise and minibatches; the start offsets (common starts) stay shared."""
+    draw independent networks, noise and minibatches; the start offsets (common starts) stay shared.
+    ``stream="validation"`` adds :data:`VALIDATION_KEY` (a validation cell, issue 25)."""
     obs = canonical_observations(observations)
+    _check_stream(stream)
     if int(replicant) < 0 or int(base_seed) < 0:
         raise ValueError("base seed and replicant must be non-negative")
     key = (observation_mask(obs), int(replicant))
     if scenario != FLAT:
         key += (scenario_key(scenario),)
+    if stream == "validation":
+        key += (VALIDATION_KEY,)
     ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=key)
     return _seed_from(ss)
 
@@ -92,11 +112,14 @@ def stream_seed(seed: int, stream: str, *extra: int) -> int:
 _STARTS_KEY = 1 << 20  # spawn-key tag of the common-starts stream (cell seeds use (mask < 128, replicant))
 
 
-def start_seed(base_seed: int, replicant: int, episode: int) -> int:
-    """Reset seed of ``episode`` for replicant ``replicant`` of every set (common starts); 32-bit."""
+def start_seed(base_seed: int, replicant: int, episode: int, stream: str = "design") -> int:
+    """Reset seed of ``episode`` for replicant ``replicant`` of every set (common starts); 32-bit. The
+    validation stream's starts carry :data:`VALIDATION_KEY` as a fourth spawn-key entry."""
+    _check_stream(stream)
     if int(replicant) < 0 or int(base_seed) < 0 or int(episode) < 0:
         raise ValueError("base seed, replicant and episode must be non-negative")
-    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=(_STARTS_KEY, int(replicant), int(episode)))
+    key = (_STARTS_KEY, int(replicant), int(episode)) + ((VALIDATION_KEY,) if stream == "validation" else ())
+    ss = np.random.SeedSequence(entropy=int(base_seed), spawn_key=key)
     return _seed_from(ss) & 0xFFFFFFFF
 
 
@@ -106,9 +129,15 @@ def env_reset_seed(seed: int, episode: int) -> int:
 
 
 def training_reset_seed(
-    base_seed: int, observations: str, replicant: int, episode: int, *, common_starts: bool = True
+    base_seed: int,
+    observations: str,
+    replicant: int,
+    episode: int,
+    *,
+    common_starts: bool = True,
+    stream: str = "design",
 ) -> int:
     """The seed a training cell resets ``episode`` with: common starts, or the cell's own env stream."""
     if common_starts:
-        return start_seed(base_seed, replicant, episode)
-    return env_reset_seed(cell_seed(base_seed, observations, replicant), episode)
+        return start_seed(base_seed, replicant, episode, stream)
+    return env_reset_seed(cell_seed(base_seed, observations, replicant, stream=stream), episode)

@@ -513,11 +513,15 @@ def test_validation_ranks_solutions_among_runs(pipeline, tmp_path, capsys):
     assert runs.loc[1, "label"] == "run 1"
     row = table.set_index("observations").loc[top[0]]
     assert row["predicted"] == pytest.approx(result.top_k.loc[0, "reward"])
-    assert row["within_ci"] == (row["predicted_lower"] <= row["best_mean"] <= row["predicted_upper"])
+    # issue 25: every comparison on the model's scale, s·ln(mean exp(Y/s)) of the kept replicants
+    kept = np.r_[best_run + 50.0 + np.linspace(-1, 1, 7)]
+    assert row["mean_model_scale"] == pytest.approx(model["s"] * np.log(np.mean(np.exp(kept / model["s"]))))
+    assert row["within_ci"] == (row["predicted_lower"] <= row["mean_model_scale"] <= row["predicted_upper"])
     # issue 18: the run-mean PI contains the CI and decides within_pi
     assert row["predicted_pi_lower"] < row["predicted_lower"] and row["predicted_upper"] < row["predicted_pi_upper"]
-    assert row["within_pi"] == (row["predicted_pi_lower"] <= row["best_mean"] <= row["predicted_pi_upper"])
-    assert any(line.endswith("below the run-mean PI") for line in va.summary_lines(table))
+    assert row["within_pi"] == (row["predicted_pi_lower"] <= row["mean_model_scale"] <= row["predicted_pi_upper"])
+    assert not row["in_sample"] and 0 < row["shortfall_p"] < 1 and row["rejected"] == (row["shortfall_p"] < 0.05)
+    assert any(line.endswith("outside the run-mean PI") for line in va.summary_lines(table))
     assert va.summary_lines(table)[-1].startswith("model validated")
     # the workflow reuses a design run's cells for a top-k set that is a run: shown once, as the run
     run_set = TABLE["observations"][30]

@@ -4,7 +4,8 @@ A cell lives at ``ROOT/<observations>/rep<k>/`` (``none`` for the empty observat
 ``cell.json``, ``episodes.parquet`` and, once evaluated, ``paths.parquet``. This stage writes
 
 - ``cells.parquet``: one row per cell — observations, replicant, final_average_reward, successes
-  (test paths that succeeded), n_paths, seed, steps, episodes, wall_seconds;
+  (test paths that succeeded), n_paths, seed, steps, episodes, wall_seconds, stream (``design`` or
+  ``validation``: the cell's seed stream, hexpipe.seeding);
 - ``curves.parquet`` (``--curves``): every cell's episodes (episode, return, running_average, reward
   terms), keyed by observations and replicant — the learning curves;
 - ``paths.parquet`` (``--paths``): every cell's test paths, keyed likewise.
@@ -62,6 +63,7 @@ def collect(root: str | Path, sets: list[str], replicants: int) -> tuple[pd.Data
                 "steps": int(meta["steps"]),
                 "episodes": int(meta["episodes"]),
                 "wall_seconds": float(meta["wall_seconds"]),
+                "stream": str(meta.get("stream", "design")),  # cells trained before issue 25 are design cells
             }
             ep = pd.read_parquet(d / "episodes.parquet")
             ep.insert(0, "replicant", rep)

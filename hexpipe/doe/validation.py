@@ -1,48 +1,222 @@
-"""Validation of the predicted best observation sets (SPEC §7 step 7, thesis Table 26).
+"""Validation of the predicted best observation sets (SPEC §7 step 7, thesis Table 26; issue 25).
 
 The analysis (``hexpipe analyze``) ranks all 2^k combinations and writes the top ``k`` to
-``model.json`` (``top_k``). Each of those that is not already a design run is trained again (thesis:
-10 replicants) and scored exactly as the design runs were: the mean of the best replicants after
-dropping the ``trim_worst`` lowest (thesis: best 7 of 10; the settings are read back from
-``model.json``). A top-k set that *is* a design run (thesis: solution 3 = run 31) is scored from the
-design cells. All design runs and the validation sets are then ranked together by that score.
+``model.json`` (``top_k``). The workflow then trains validation cells for them (``validation:`` in the
+config, :class:`Settings`):
 
-``hexpipe validate --cells CELLS.parquet --validation VCELLS.parquet --analysis DIR --out FILE``
-writes one Parquet table, best first, with columns:
+- ``mode: fresh`` (the default): fresh replicants of *every* top set, a design run included, from the
+  validation seed stream (:mod:`hexpipe.seeding`, ``VALIDATION_KEY``) under ``R/validation/<set>/rep<k>``,
+  so every prediction is tested out of sample;
+- ``mode: reuse`` (the thesis's protocol, the ``thesis`` preset): a top set that is a design run (thesis:
+  solution 3 = run 31) is scored from its design cells; the others train the design's replicant count.
 
-- ``rank`` (1 = highest best-k mean), ``label`` ("run 15", "solution 2"), ``source`` ("design" or
-  "validation"), ``run`` (design run number, NA for a validation-only set), ``observations``;
-- ``solution`` (1..k when the set is one of the predicted top k, else NA);
+``replicants`` is an integer or ``auto``: the fewest blocks of the design's replicant count whose
+shortfall test (below) has ``power`` against a true mean ``shortfall`` reward units below the prediction,
+at every top set's prediction, capped at ``max_replicants`` (:func:`plan_replicants`; the DAG reads it
+after the analysis checkpoint). Validation cells are trimmed *per block* of the design's replicant count
+exactly as a design run (thesis: best 7 of 10), so their kept mean estimates what the model predicts.
+
+``hexpipe validate --cells CELLS.parquet --validation VCELLS.parquet --analysis DIR [--config CFG] --out
+FILE`` writes one Parquet table, best first, with columns:
+
+- ``rank`` (1 = highest best-k mean: the thesis's ranking of Table 26, kept), ``label`` ("run 15",
+  "solution 2"), ``source`` ("design" or "validation"), ``run`` (design run number, NA for a set that is
+  not a design run), ``observations``;
+- ``solution`` (1..k on the row that scores that predicted set: its validation row, or its design row
+  when the design cells are reused), ``in_sample`` (the row scores a prediction from the cells the model
+  was fitted to: no test is possible, ``shortfall_p`` etc. are NA);
 - ``n``, ``n_best``, ``mean_all``, ``best_mean``, ``best_se`` (SE = SD/√n of the kept replicants);
+- ``mean_model_scale``: the kept replicants' mean on the model's scale, s·ln(mean exp(Y/s)) with
+  ``transform: exp`` (= ``best_mean`` with ``none``). The model predicts the mean of Y' = exp(Y/s), so
+  ``predicted`` = s·ln ŷ' estimates s·ln E[exp(Y/s)] ≥ E[Y] (Jensen): comparing it with the arithmetic
+  ``best_mean`` biases every validation toward "below". Every comparison below uses this column;
 - ``predicted``, ``predicted_lower``, ``predicted_upper``: the final model's back-transformed
-  prediction and confidence interval for that set (from ``predictions.parquet``);
-- ``within_ci``: whether ``best_mean`` lies in that interval;
-- ``predicted_pi_lower``, ``predicted_pi_upper``, ``within_pi``: the prediction interval for the mean of a
-  new run of kept replicants (issue 18), the interval a validation run's ``best_mean`` should fall in. The
-  CI above is Minitab's "CI" of the thesis's Table 25: it bounds the model's mean response only, so a
-  new run's mean falls outside it more often than its nominal level says.
+  prediction and confidence interval (Minitab's "CI", thesis Table 25); ``within_ci``;
+- ``predicted_pi_lower``, ``predicted_pi_upper``, ``within_pi``: the prediction interval for the mean
+  of ``n_best`` new kept replicants (this row's own count), on the Y' scale and back-transformed, with
+  the variance of :func:`run_mean_variance`;
+- ``shortfall_t``, ``shortfall_df``, ``shortfall_p``, ``rejected``: the one-sided test of "this set's
+  mean is below the prediction", t = (mean Y' − ŷ') / √V, p = P(T_df ≤ t), rejected when p < ``alpha``;
+- ``power``: the test's power against the configured ``shortfall`` at this set's prediction;
+  ``detectable_shortfall``: the smallest shortfall (reward units, from the prediction) it detects with
+  probability ``power`` (inf: none — with exp, Y' > 0 bounds the shortfall a Y' mean can show);
+- ``alpha``, ``target_power``, ``stated_shortfall``: the settings the test and power used.
 
-The printed summary states the thesis's success criterion: a predicted set scores at least as high as
-every design run (its ``rank`` is 1 among all rows).
+The printed summary gives each solution's test and the thesis's success criterion: a predicted set
+scores at least as high as every design run (its ``rank`` is 1 among all rows).
 
-Validation cells for a set that is also a design run are the design run's own cells when the
-workflow reuses them (cells are keyed by observation set): identical rewards are then shown once, as
-the design run. Different rewards (a genuine re-run) form a separate ``validation`` row. Validation
-cells for a set that is not among the top k are ranked too (labelled by their set). A top-k set that
-is neither a design run nor in the validation cells is an error.
+Validation cells whose rewards are exactly a design run's (reused cells) are shown once, as the design
+run; different rewards (a genuine re-run) form a separate ``validation`` row. A top-k set that is
+neither a design run nor in the validation cells is an error.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
+from scipy import optimize, stats
 
 from hexpipe.doe.analysis import RESPONSE, n_dropped
 from hexpipe.doe.design import canonical_observations
+
+MODES = ("fresh", "reuse")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The ``validation:`` section of the config (a preset's own ``validation:`` overrides it)."""
+
+    mode: str = "fresh"
+    replicants: int | str = "auto"
+    shortfall: float = 2000.0
+    power: float = 0.8
+    alpha: float = 0.05
+    max_replicants: int = 30
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], preset_name: str | None = None) -> "Settings":
+        values = dict(cfg.get("validation") or {})
+        name = preset_name or cfg.get("preset")
+        values.update((cfg.get("presets") or {}).get(name, {}).get("validation") or {})
+        s = cls(**values)
+        if s.mode not in MODES:
+            raise ValueError(f"validation.mode must be one of {', '.join(MODES)}, got {s.mode!r}")
+        if s.replicants != "auto" and (isinstance(s.replicants, bool) or not isinstance(s.replicants, int)):
+            raise ValueError(f"validation.replicants must be an integer or 'auto', got {s.replicants!r}")
+        if s.replicants != "auto" and s.replicants < 1:
+            raise ValueError(f"validation.replicants must be >= 1, got {s.replicants}")
+        if not (0 < s.alpha < 0.5 and s.alpha < s.power < 1):
+            raise ValueError(f"validation: need 0 < alpha < 0.5 and alpha < power < 1, got {s.alpha}, {s.power}")
+        if s.shortfall <= 0 or s.max_replicants < 1:
+            raise ValueError("validation.shortfall must be > 0 and validation.max_replicants >= 1")
+        return s
+
+
+# ----------------------------------------------------------------------------------------------------
+# The run-mean variance, the shortfall test and its power
+# ----------------------------------------------------------------------------------------------------
+
+
+def run_mean_variance(model: Mapping[str, Any], se_fit: float, m: int) -> tuple[float, float]:
+    """(V, df) of a new run's mean of ``m`` kept replicants minus the prediction, on the model's scale.
+
+    V = σ²_lof + σ²_pe/m + SE_fit². With ``pure_error_var`` and ``lack_of_fit_var`` in model.json
+    (the analysis's pure-error split, with ``df_pure_error`` and ``df_lack_of_fit``), df is
+    Welch–Satterthwaite's over the three parts (SE_fit² with ``df_resid``); without them σ²_pe =
+    ``residual_std``², σ²_lof = 0 and df = ``df_resid`` (then T is exactly Student's t).
+    """
+    if m < 1:
+        raise ValueError(f"a run mean needs at least one kept replicant, got {m}")
+    se2 = float(se_fit) ** 2
+    df_resid = float(model["df_resid"])
+    if model.get("pure_error_var") is not None:
+        pe, lof = float(model["pure_error_var"]), float(model.get("lack_of_fit_var") or 0.0)
+        parts = [(pe / m, float(model.get("df_pure_error") or df_resid)), (se2, df_resid)]
+        if lof > 0:
+            parts.append((lof, float(model.get("df_lack_of_fit") or df_resid)))
+        v = sum(p for p, _ in parts)
+        df = v**2 / sum(p**2 / d for p, d in parts if p > 0) if v > 0 else df_resid
+        return v, float(df)
+    return float(model["residual_std"]) ** 2 / m + se2, df_resid
+
+
+def shortfall_on_model_scale(fit: float, shortfall: float, model: Mapping[str, Any]) -> float:
+    """A shortfall of ``shortfall`` reward units below the back-transformed prediction s·ln ŷ', on the Y'
+    scale: ŷ'(1 − exp(−Δ/s)) with exp, Δ itself with ``transform: none``."""
+    if model.get("transform", "exp") == "none" or model.get("s") is None:
+        return float(shortfall)
+    return float(fit) * -math.expm1(-float(shortfall) / float(model["s"]))
+
+
+def shortfall_in_reward(fit: float, delta_prime: float, model: Mapping[str, Any]) -> float:
+    """Inverse of :func:`shortfall_on_model_scale` (inf where the Y' shortfall reaches ŷ' itself)."""
+    if model.get("transform", "exp") == "none" or model.get("s") is None:
+        return float(delta_prime)
+    if not fit > 0 or delta_prime >= fit:
+        return math.inf
+    return -float(model["s"]) * math.log1p(-float(delta_prime) / float(fit))
+
+
+def power(model: Mapping[str, Any], fit: float, se_fit: float, m: int, shortfall: float, alpha: float) -> float:
+    """Probability that the one-sided shortfall test at level ``alpha`` rejects when the set's true mean is
+    ``shortfall`` reward units below its prediction (noncentral t)."""
+    v, df = run_mean_variance(model, se_fit, m)
+    ncp = shortfall_on_model_scale(fit, shortfall, model) / math.sqrt(v)
+    return float(stats.nct.cdf(stats.t.ppf(alpha, df), df, -ncp))
+
+
+def detectable_shortfall(
+    model: Mapping[str, Any], fit: float, se_fit: float, m: int, alpha: float, target: float
+) -> float:
+    """The smallest shortfall (reward units below the prediction) the test detects with probability
+    ``target``."""
+    v, df = run_mean_variance(model, se_fit, m)
+    crit = stats.t.ppf(alpha, df)
+    ncp = optimize.brentq(lambda c: stats.nct.cdf(crit, df, -c) - target, 0.0, 200.0)
+    return shortfall_in_reward(fit, ncp * math.sqrt(v), model)
+
+
+def kept_per_block(block: int, model: Mapping[str, Any]) -> int:
+    """Replicants kept of a block of ``block`` after the analysis's trimming."""
+    trim, keep = int(model.get("trim_worst", 3)), int(model.get("trim_min_keep", 2))
+    return block - n_dropped(block, trim, keep)
+
+
+def plan_replicants(model: Mapping[str, Any], top: pd.DataFrame, settings: Settings, block: int) -> int:
+    """The number of validation replicants per top set (a multiple of ``block``, the design's replicants).
+
+    ``reuse``: ``block`` (the thesis's protocol). An integer: itself (it must be a multiple of
+    ``block``). ``auto``: the fewest blocks whose shortfall test has ``settings.power`` against
+    ``settings.shortfall`` at every top set's prediction (``top``: ``fit`` and ``se_fit`` on the Y' scale,
+    as analysis/top_k.parquet), at most ``max_replicants`` (rounded down to a multiple of ``block``, at
+    least one block)."""
+    if block < 1:
+        raise ValueError(f"the design's replicants per run must be >= 1, got {block}")
+    if settings.mode == "reuse":
+        return block
+    if settings.replicants != "auto":
+        n = int(settings.replicants)
+        if n % block:
+            raise ValueError(
+                f"validation.replicants {n} must be a multiple of the design's {block} replicants per run "
+                "(validation cells are trimmed in blocks of that size, as the design runs are)"
+            )
+        return n
+    k = kept_per_block(block, model)
+    most = max(1, settings.max_replicants // block)
+    for b in range(1, most + 1):
+        worst = min(
+            power(model, f, se, b * k, settings.shortfall, settings.alpha)
+            for f, se in zip(top["fit"], top["se_fit"], strict=True)
+        )
+        if worst >= settings.power:
+            return b * block
+    return most * block
+
+
+def validation_replicants(cfg: Mapping[str, Any], analysis_dir: str | Path) -> int:
+    """:func:`plan_replicants` for a config and an analysis directory (what the workflow asks for)."""
+    from hexpipe.config import preset
+
+    settings = Settings.from_config(cfg)
+    block = int(preset(dict(cfg))["replicants"])
+    if settings.mode == "reuse" or settings.replicants != "auto":
+        return plan_replicants({}, pd.DataFrame(), settings, block)
+    model = json.loads((Path(analysis_dir) / "model.json").read_text())
+    top = pd.read_parquet(Path(analysis_dir) / "top_k.parquet")
+    return plan_replicants(model, top, settings, block)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Scoring and the table
+# ----------------------------------------------------------------------------------------------------
 
 
 def load_analysis(directory: str | Path) -> tuple[dict, pd.DataFrame]:
@@ -55,48 +229,97 @@ def load_analysis(directory: str | Path) -> tuple[dict, pd.DataFrame]:
     return json.loads(model_path.read_text()), pd.read_parquet(pred_path)
 
 
-def score_sets(cells: pd.DataFrame, factors: list[str], trim: int, min_keep: int) -> pd.DataFrame:
-    """Per observation set: n, n_best, mean of all, and mean/SE of the best after dropping the worst."""
+def to_model_scale(y: np.ndarray, model: Mapping[str, Any]) -> np.ndarray:
+    """Y' of the model: exp(Y/s), or Y with ``transform: none``."""
+    if model.get("transform", "exp") == "none" or model.get("s") is None:
+        return np.asarray(y, dtype=float)
+    return np.exp(np.asarray(y, dtype=float) / float(model["s"]))
+
+
+def from_model_scale(y_prime, model: Mapping[str, Any]) -> np.ndarray:
+    """s·ln(Y') (NaN where Y' ≤ 0), or Y' with ``transform: none``."""
+    y_prime = np.asarray(y_prime, dtype=float)
+    if model.get("transform", "exp") == "none" or model.get("s") is None:
+        return y_prime
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(y_prime > 0, float(model["s"]) * np.log(np.where(y_prime > 0, y_prime, 1.0)), np.nan)
+
+
+def score_sets(
+    cells: pd.DataFrame,
+    factors: list[str],
+    trim: int,
+    min_keep: int,
+    model: Mapping[str, Any] | None = None,
+    block: int | None = None,
+) -> pd.DataFrame:
+    """Per observation set: n, n_best, mean of all, mean/SE of the best after dropping the worst, and (with
+    ``model``) the kept replicants' mean on the model's scale (``prime_mean``, ``mean_model_scale``).
+
+    With ``block`` the replicants of a set are trimmed in blocks of that many (in the order of the
+    ``replicant`` column), each as a design run of ``block`` replicants is."""
     missing = [c for c in ("observations", RESPONSE) if c not in cells.columns]
     if missing:
         raise ValueError(f"cells table lacks column(s) {missing}")
+    reps = cells["replicant"].to_numpy() if "replicant" in cells.columns else np.arange(len(cells))
     df = pd.DataFrame(
         {
             "observations": [canonical_observations(o, factors) for o in cells["observations"]],
             "y": pd.to_numeric(cells[RESPONSE], errors="coerce").to_numpy(dtype=float),
+            "replicant": np.asarray(reps),
         }
     )
+    # block b of a set = its replicants b*block ... (b+1)*block - 1 in replicant order
+    order = df.groupby("observations", sort=False)["replicant"].rank(method="first").astype(int) - 1
+    df["block"] = order // block if block else 0
     if not np.isfinite(df["y"]).all():
         raise ValueError(f"{RESPONSE} missing or not finite in the cells table")
     rows = []
     for obs, g in df.groupby("observations", sort=False):
-        y = np.sort(g["y"].to_numpy())
-        best = y[n_dropped(len(y), trim, min_keep) :]
-        se = best.std(ddof=1) / np.sqrt(len(best)) if len(best) > 1 else np.nan
-        rows.append(
-            {
-                "observations": obs,
-                "n": len(y),
-                "n_best": len(best),
-                "mean_all": y.mean(),
-                "best_mean": best.mean(),
-                "best_se": se,
-            }
+        y = g["y"].to_numpy()
+        best = np.concatenate(
+            [np.sort(b["y"].to_numpy())[n_dropped(len(b), trim, min_keep) :] for _, b in g.groupby("block")]
         )
+        se = best.std(ddof=1) / np.sqrt(len(best)) if len(best) > 1 else np.nan
+        row = {
+            "observations": obs,
+            "n": len(y),
+            "n_best": len(best),
+            "mean_all": y.mean(),
+            "best_mean": best.mean(),
+            "best_se": se,
+        }
+        if model is not None:
+            row["prime_mean"] = float(to_model_scale(best, model).mean())
+            row["mean_model_scale"] = float(from_model_scale(row["prime_mean"], model))
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
+def design_block(cells: pd.DataFrame, factors: list[str]) -> int:
+    """The design's replicants per run (the most any design set has): a validation block's size."""
+    obs = [canonical_observations(o, factors) for o in cells["observations"]]
+    return int(pd.Series(obs).value_counts().max())
+
+
 def validation_table(
-    cells: pd.DataFrame, validation: pd.DataFrame, model: dict, predictions: pd.DataFrame
+    cells: pd.DataFrame,
+    validation: pd.DataFrame,
+    model: dict,
+    predictions: pd.DataFrame,
+    settings: Settings | None = None,
 ) -> pd.DataFrame:
-    """Rank the design runs and the validation sets by their best-k mean (thesis Table 26)."""
+    """Rank the design runs and the validation sets by their best-k mean (thesis Table 26), and test each
+    predicted set out of sample on the model's scale (module docstring)."""
+    settings = settings or Settings()
     factors = list(model["factors"])
     trim, keep = int(model.get("trim_worst", 3)), int(model.get("trim_min_keep", 2))
     top = [canonical_observations(o, factors) for o in model["top_k"]]
     solution_of = {o: i + 1 for i, o in enumerate(top)}
+    block = design_block(cells, factors)
 
-    design = score_sets(cells, factors, trim, keep).assign(source="design")
-    valid = score_sets(validation, factors, trim, keep).assign(source="validation")
+    design = score_sets(cells, factors, trim, keep, model).assign(source="design")
+    valid = score_sets(validation, factors, trim, keep, model, block=block).assign(source="validation")
     valid = valid[~valid["observations"].isin(_reused_sets(cells, validation, factors))]
     pred = predictions.set_index("observations")
     run_of = pred["design_run"].dropna().astype(int).to_dict() if "design_run" in pred else {}
@@ -107,29 +330,72 @@ def validation_table(
 
     table = pd.concat([design, valid], ignore_index=True)
     table["run"] = pd.array([run_of.get(o) for o in table["observations"]], dtype="Int64")
-    table["solution"] = pd.array([solution_of.get(o) for o in table["observations"]], dtype="Int64")
+    # a predicted set is scored by its validation row where it has one, else (reused cells) its design row
+    validated = set(valid["observations"])
+    table["solution"] = pd.array(
+        [
+            solution_of.get(o) if (src == "validation" or o not in validated) else None
+            for o, src in zip(table["observations"], table["source"], strict=True)
+        ],
+        dtype="Int64",
+    )
+    table["in_sample"] = table["source"].eq("design")
     table["label"] = [_label(r) for r in table.itertuples()]
     hi = "reward_ci_upper" if "reward_ci_upper" in pred else "reward"
     lo = "reward_ci_lower" if "reward_ci_lower" in pred else "reward"
     table["predicted"] = table["observations"].map(pred["reward"])
     table["predicted_lower"] = table["observations"].map(pred[lo])
     table["predicted_upper"] = table["observations"].map(pred[hi])
-    table["within_ci"] = (table["best_mean"] >= table["predicted_lower"]) & (
-        table["best_mean"] <= table["predicted_upper"]
-    )
-    # the interval a new run's mean should fall in (issue 18): the CI is for the model's mean only
-    has_pi = "reward_pi_mean_lower" in pred
-    table["predicted_pi_lower"] = table["observations"].map(pred["reward_pi_mean_lower"]) if has_pi else np.nan
-    table["predicted_pi_upper"] = table["observations"].map(pred["reward_pi_mean_upper"]) if has_pi else np.nan
-    table["within_pi"] = (table["best_mean"] >= table["predicted_pi_lower"]) & (
-        table["best_mean"] <= table["predicted_pi_upper"]
-    )
+    table["within_ci"] = table["mean_model_scale"].between(table["predicted_lower"], table["predicted_upper"])
+    _test(table, pred, model, settings)
     table = table.sort_values("best_mean", ascending=False, kind="stable").reset_index(drop=True)
     table.insert(0, "rank", np.arange(1, len(table) + 1))
-    cols = ["rank", "label", "source", "run", "observations", "solution", "n", "n_best", "mean_all"]
-    cols += ["best_mean", "best_se", "predicted", "predicted_lower", "predicted_upper", "within_ci"]
-    cols += ["predicted_pi_lower", "predicted_pi_upper", "within_pi"]
+    cols = ["rank", "label", "source", "run", "observations", "solution", "in_sample", "n", "n_best"]
+    cols += ["mean_all", "best_mean", "best_se", "mean_model_scale", "predicted", "predicted_lower"]
+    cols += ["predicted_upper", "within_ci", "predicted_pi_lower", "predicted_pi_upper", "within_pi"]
+    cols += ["shortfall_t", "shortfall_df", "shortfall_p", "rejected", "power", "detectable_shortfall"]
+    cols += ["alpha", "target_power", "stated_shortfall"]
     return table[cols]
+
+
+def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], settings: Settings) -> None:
+    """The run-mean PI of each row's own kept count, and for out-of-sample rows the shortfall test."""
+    conf = float(model.get("confidence", 0.9))
+    has_fit = "fit" in pred and "se_fit" in pred
+    out: dict[str, list] = {k: [] for k in ("pi_lo", "pi_hi", "t", "df", "p", "rej", "power", "detect")}
+    for row in table.itertuples():
+        nan = [np.nan] * 8
+        if not has_fit or row.observations not in pred.index:
+            for k, v in zip(out, nan, strict=True):
+                out[k].append(v)
+            continue
+        fit, se = float(pred.at[row.observations, "fit"]), float(pred.at[row.observations, "se_fit"])
+        v, df = run_mean_variance(model, se, int(row.n_best))
+        q = stats.t.ppf((1 + conf) / 2, df)
+        out["pi_lo"].append(float(from_model_scale(fit - q * math.sqrt(v), model)))
+        out["pi_hi"].append(float(from_model_scale(fit + q * math.sqrt(v), model)))
+        if row.in_sample:  # the model was fitted to these cells: no test
+            for k in ("t", "df", "p", "rej", "power", "detect"):
+                out[k].append(np.nan if k != "rej" else pd.NA)
+            continue
+        t = (row.prime_mean - fit) / math.sqrt(v)
+        p = float(stats.t.cdf(t, df))
+        out["t"].append(t)
+        out["df"].append(df)
+        out["p"].append(p)
+        out["rej"].append(p < settings.alpha)
+        out["power"].append(power(model, fit, se, int(row.n_best), settings.shortfall, settings.alpha))
+        out["detect"].append(detectable_shortfall(model, fit, se, int(row.n_best), settings.alpha, settings.power))
+    table["predicted_pi_lower"], table["predicted_pi_upper"] = out["pi_lo"], out["pi_hi"]
+    table["within_pi"] = table["mean_model_scale"].between(table["predicted_pi_lower"], table["predicted_pi_upper"])
+    table["shortfall_t"], table["shortfall_df"], table["shortfall_p"] = out["t"], out["df"], out["p"]
+    table["rejected"] = pd.array(out["rej"], dtype="boolean")
+    table["power"], table["detectable_shortfall"] = out["power"], out["detect"]
+    table["alpha"], table["target_power"], table["stated_shortfall"] = (
+        settings.alpha,
+        settings.power,
+        settings.shortfall,
+    )
 
 
 def _reused_sets(cells: pd.DataFrame, validation: pd.DataFrame, factors: list[str]) -> set[str]:
@@ -152,27 +418,45 @@ def _label(row) -> str:
     return f"set {row.observations or '(none)'}"
 
 
-def summary_lines(table: pd.DataFrame) -> list[str]:
-    """Human-readable outcome: each solution's rank, and whether the best one beat every design run."""
+def _num(x: float) -> str:
+    return "none" if not np.isfinite(x) else f"{x:.0f}"
+
+
+def summary_lines(table: pd.DataFrame, alpha: float | None = None, target: float | None = None) -> list[str]:
+    """Human-readable outcome: each solution's test and rank, and whether the best one beat every design run."""
+    first = table.iloc[0] if len(table) else {}
+    alpha = float(first.get("alpha", 0.05)) if alpha is None else alpha
+    target = float(first.get("target_power", 0.8)) if target is None else target
     lines = []
     sol = table[table["solution"].notna()]
     for row in sol.sort_values("solution").itertuples():
-        lines.append(
-            f"solution {row.solution} ({row.observations or '(none)'}, {row.source}): best-k mean "
-            f"{row.best_mean:.1f}, rank {row.rank} of {len(table)}, predicted {row.predicted:.1f} "
+        head = (
+            f"solution {row.solution} ({row.observations or '(none)'}, {row.source}, {row.n} replicants, "
+            f"{row.n_best} kept): best-k mean {row.best_mean:.1f}, rank {row.rank} of {len(table)}; "
+            f"on the model's scale {row.mean_model_scale:.1f} vs predicted {row.predicted:.1f} "
             f"CI [{row.predicted_lower:.1f}, {row.predicted_upper:.1f}]"
-            + (
-                f", run-mean PI [{row.predicted_pi_lower:.1f}, {row.predicted_pi_upper:.1f}]"
-                if pd.notna(row.predicted_pi_lower)
-                else ""
+        )
+        if pd.notna(row.predicted_pi_lower):
+            head += f", run-mean PI [{row.predicted_pi_lower:.1f}, {row.predicted_pi_upper:.1f}]"
+        if bool(row.in_sample):
+            head += "; scored from its design cells (in sample): not a test of the prediction"
+        elif pd.notna(row.shortfall_p):
+            verdict = "below the prediction" if bool(row.rejected) else "not significantly below"
+            head += (
+                f"; shortfall test p = {row.shortfall_p:.3g}: {verdict} (one-sided, alpha {alpha:g}); "
+                f"detects a shortfall of {_num(row.detectable_shortfall)} at {100 * target:.0f} % power"
             )
-        )
-    if len(sol) and "within_pi" in sol:
-        below_ci = int((sol["best_mean"] < sol["predicted_lower"]).sum())
-        below_pi = int((sol["best_mean"] < sol["predicted_pi_lower"]).sum())
+        lines.append(head)
+    tested = sol[~sol["in_sample"].astype(bool) & sol["shortfall_p"].notna()]
+    if len(tested):
+        n_rej = int(tested["rejected"].astype(bool).sum())
         lines.append(
-            f"{below_ci} of {len(sol)} predicted sets below their CI of the mean, {below_pi} below the run-mean PI"
+            f"{n_rej} of {len(tested)} predicted sets tested out of sample significantly below their prediction"
+            f" (alpha {alpha:g}); {int((~tested['within_pi'].astype(bool)).sum())} outside the run-mean PI"
         )
+    n_in = int(sol["in_sample"].astype(bool).sum())
+    if n_in:
+        lines.append(f"{n_in} of {len(sol)} predicted sets scored in sample (validation.mode reuse)")
     success = bool(len(sol)) and int(sol["rank"].min()) == 1
     lines.append(
         "model validated: a predicted set scores highest of all" if success
@@ -185,6 +469,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cells", required=True, help="design cells (Parquet)")
     parser.add_argument("--validation", required=True, help="validation cells for the top-k sets (Parquet)")
     parser.add_argument("--analysis", required=True, help="directory written by `hexpipe analyze`")
+    parser.add_argument("--config", default=None, help="study config for the validation: settings (default: defaults)")
     parser.add_argument("--out", required=True, help="output table (.parquet)")
 
 
@@ -194,8 +479,15 @@ def run(args: argparse.Namespace) -> int:
     for p in (args.cells, args.validation):
         if not Path(p).is_file():
             raise FileNotFoundError(f"cells table not found: {p}")
+    settings = Settings()
+    if args.config is not None:
+        from hexpipe.config import load_config
+
+        settings = Settings.from_config(load_config(args.config))
     model, predictions = load_analysis(args.analysis)
-    table = validation_table(pd.read_parquet(args.cells), pd.read_parquet(args.validation), model, predictions)
+    table = validation_table(
+        pd.read_parquet(args.cells), pd.read_parquet(args.validation), model, predictions, settings
+    )
     write_parquet(table, args.out)
     print("\n".join(summary_lines(table)))
     return 0

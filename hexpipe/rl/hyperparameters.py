@@ -48,6 +48,9 @@ class Hyperparameters:
     """the scenario's env arguments (sensor noise, heading range, terrain, damage, payload; {} = flat)"""
     common_starts: bool = True
     """episode k of replicant r starts from the same offset in every observation set (seeding.start_seed)"""
+    stream: str = "design"
+    """``design`` (a cell of the experiment) or ``validation`` (a fresh replicant of a predicted top set,
+    issue 25): enters the cell seed and the common starts (seeding.VALIDATION_KEY) unless ``design``"""
     # --- budget (presets)
     episodes: int = 60
     """number of training episodes"""
@@ -136,6 +139,8 @@ class Hyperparameters:
         if self.scenario == "flat" and not self.scenario_env:  # cells trained before scenarios existed
             d.pop("scenario")
             d.pop("scenario_env")
+        if self.stream == "design":  # design cells keep the fingerprint they had before validation cells
+            d.pop("stream")
         if self.env_id.startswith("hexpipe/") and "C" not in self.observations:
             d.pop("tilt_scale")
         d["reward_weights"] = [float(c) for c in d["reward_weights"]]
@@ -168,6 +173,7 @@ def hyperparameters_from_config(
     preset_name: str | None = None,
     env_id: str = ENV_ID,
     threads: int | None = None,
+    stream: str = "design",
 ) -> Hyperparameters:
     """Build the hyperparameters of one cell from a loaded config (``hexpipe.config.load_config``)."""
     from hexpipe.config import preset as get_preset
@@ -197,6 +203,7 @@ def hyperparameters_from_config(
         replicant=int(replicant),
         base_seed=int(cfg["base_seed"]),
         common_starts=bool(cfg.get("common_starts", Hyperparameters.common_starts)),
+        stream=str(stream),
         tilt_scale=float(cfg.get("tilt_scale", Hyperparameters.tilt_scale)),
         preset=budget["name"],
         **budget_keys,
@@ -275,15 +282,21 @@ REWARD_KEYS = {
 
 
 def training_params(
-    cfg: dict[str, Any], observations: str, replicant: int, preset_name: str | None = None
+    cfg: dict[str, Any],
+    observations: str,
+    replicant: int,
+    preset_name: str | None = None,
+    stream: str = "design",
 ) -> dict[str, Any]:
     """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
     return hyperparameters_from_config(
-        cfg, observations=observations, replicant=replicant, preset_name=preset_name
+        cfg, observations=observations, replicant=replicant, preset_name=preset_name, stream=stream
     ).fingerprint()
 
 
 def check_hyperparameters(hp: Hyperparameters) -> None:
+    if hp.stream not in seeding.CELL_STREAMS:
+        raise ValueError(f"--stream must be one of {', '.join(seeding.CELL_STREAMS)}, got {hp.stream!r}")
     if hp.rates not in RATES:
         raise ValueError(f"ddpg.rates must be one of {sorted(RATES)}, got {hp.rates!r}")
     if hp.precision not in ("float32", "bfloat16"):

@@ -125,7 +125,7 @@ def scenario_env_kwargs(hp: Hyperparameters) -> dict[str, Any]:
     """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
     kw = dict(hp.scenario_env)
     if terrain_requested(kw):
-        cell = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario)
+        cell = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario, hp.stream)
         kw.setdefault("terrain_seed", seeding.stream_seed(cell, "terrain"))
     return kw
 
@@ -195,7 +195,7 @@ def train_cell(
     from hexpipe.rl.agent import flush_denormals
 
     flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
-    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario)
+    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario, hp.stream)
 
     env = make_env(hp)
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -340,7 +340,7 @@ def train_cell(
             return None
         obs, _ = env.reset(
             seed=seeding.training_reset_seed(
-                hp.base_seed, hp.observations, hp.replicant, ep, common_starts=hp.common_starts
+                hp.base_seed, hp.observations, hp.replicant, ep, common_starts=hp.common_starts, stream=hp.stream
             )
         )
         check_finite(obs, "observation", ep, 0)
@@ -480,6 +480,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
             "base_seed": hp.base_seed,
             "preset": hp.preset,
             "scenario": hp.scenario,
+            "stream": hp.stream,
             "env_id": hp.env_id,
             "final_average_reward": result.final_average_reward,
             "window": hp.window,
@@ -519,6 +520,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: config, else 1)")
     parser.add_argument("--env", default=ENV_ID, help=f"gymnasium env id (default {ENV_ID})")
     parser.add_argument("--force", action="store_true", help="retrain even if --out holds a complete cell")
+    parser.add_argument(
+        "--stream",
+        choices=seeding.CELL_STREAMS,
+        default="design",
+        help="seed stream: design (a cell of the experiment, default) or validation (a fresh replicant of a "
+        "predicted top set, with its own seeds and start offsets)",
+    )
 
 
 def check_out_path(out: Path, force: bool) -> None:
@@ -548,6 +556,7 @@ def run(args: argparse.Namespace) -> int:
         preset_name=args.preset,
         env_id=args.env,
         threads=threads,
+        stream=args.stream,
     )
     out = Path(args.out)
     check_out_path(out, args.force)

@@ -69,6 +69,16 @@ analysis:
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
 
+validation:               # SPEC §7 step 7 (issue 25): how the predicted top sets are tested; docs/decisions.md, "Validation"
+  mode: fresh             # fresh: new replicants of every top set from the validation seed stream (R/validation/);
+                          # reuse: the thesis's protocol, a top set that is a design run is scored from its design cells
+  replicants: auto        # per top set: an integer (a multiple of the preset's replicants), or auto = the fewest
+                          # blocks of the preset's replicants whose shortfall test has `power` against `shortfall`
+  shortfall: 2000.0       # (adopted) reward units below the prediction the validation must detect
+  power: 0.8              # ...with this probability (at every top set's prediction)
+  alpha: 0.05             # one-sided level of the shortfall test ("the set's mean is below its prediction")
+  max_replicants: 30      # cap on auto (per top set)
+
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]
   seconds: 30.0
@@ -86,6 +96,7 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     update_every: 1
     checkpoint_every: 2
     test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
+    validation: {replicants: 2}   # one block of fresh replicants: plumbing, not power
   demo:                   # the default (issue 14): 32 runs x 3 replicants x 60 episodes; trimming drops 1 per run
     replicants: 3
     episodes: 60          # body tilt and all-observation sets learn by 40-60 episodes (docs/demo-results.md)
@@ -105,3 +116,4 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     warmup_steps: 250
     update_every: 1
     checkpoint_every: 25
+    validation: {mode: reuse}     # the thesis's protocol (SPEC §7.7): its run 31 = solution 3 scored from the design cells

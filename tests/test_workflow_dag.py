@@ -112,3 +112,74 @@ def test_changing_a_training_setting_retrains_exactly_the_cells_it_changes(tmp_p
     ]
     for overlay, expected in cases:
         assert _dry_run_trains(tmp_path, overlay) == expected, overlay
+
+
+# ------------------------------------------------------------------- validation cells (issue 25)
+def _finished_analysis(work: Path, overlay: dict, top_k: list[str]) -> None:
+    """A smoke study of the 8-run design whose every stage up to the analysis checkpoint looks finished
+    (files newer than their inputs), with ``top_k`` as the analysis's predicted top sets."""
+    import json
+    import os
+
+    import yaml
+
+    from hexpipe import results as L
+    from hexpipe.config import load_config
+    from hexpipe.doe.design import design_from_config
+
+    (work / "overlay.yaml").write_text(yaml.safe_dump({"preset": "smoke", **overlay}))
+    files = [*CONFIG, str(work / "overlay.yaml")]
+    r = snakemake(work, "-n", "--", "results/smoke/tables/cells.parquet", configfiles=files)  # writes config.yaml
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    cfg = load_config(CONFIG[0])
+    cfg["design"].update(generators="minitab", runs=8)
+    sets = list(design_from_config(cfg["design"]).table()["observations"])
+    res = work / "results" / "smoke"
+    rels = [L.DESIGN, L.ALIASES]
+    rels += [
+        f"{L.cell_dir(o, k)}/{f}" for o in sets for k in range(2) for f in (L.CELL_META, L.CELL_EPISODES, L.CELL_AGENT)
+    ]
+    rels += [f"{L.cell_dir(o, k)}/{L.CELL_PATHS}" for o in sets for k in range(2)]
+    rels += [L.CELLS_TABLE, L.CURVES_TABLE, L.PATHS_TABLE, *L.analysis_tables("exp"), L.MODEL]
+    t = os.stat(res / L.CONFIG).st_mtime + 10
+    for i, rel in enumerate(rels):
+        p = res / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"top_k": top_k}) if rel == L.MODEL else "")
+        os.utime(p, (t + i, t + i))
+    return sets
+
+
+def _validation_jobs(work: Path) -> tuple[set[str], set[str]]:
+    """(design cells, validation cells) a dry run of the validation cells table would train."""
+    files = [*CONFIG, str(work / "overlay.yaml")]
+    r = snakemake(work, "-n", "--", "results/smoke/tables/validation_cells.parquet", configfiles=files)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    design = set(re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout))
+    valid = set(re.findall(r"output: results/smoke/validation/([^/]+/rep\d+)/cell.json", r.stdout))
+    assert "train_validation_cell" in r.stdout or not valid
+    return design, valid
+
+
+@pytest.mark.timeout(900)
+def test_fresh_validation_trains_new_cells_and_reuse_the_thesis_ones(tmp_path):
+    """Issue 25: by default every top set, a design run included, trains fresh replicants under
+    validation/ (never the design's cells); validation.mode reuse (the thesis's protocol) trains only the
+    top sets that are not design runs, under cells/, and scores a design run from its own cells."""
+    fresh, reuse, counted = tmp_path / "fresh", tmp_path / "reuse", tmp_path / "counted"
+    for d in (fresh, reuse, counted):
+        d.mkdir()
+    sets = _finished_analysis(fresh, {}, [])
+    top = [sets[3], "ABCDEF", "BC"]
+    assert top[0] in sets and not set(top[1:]) & set(sets)
+    _finished_analysis(fresh, {}, top)
+    design, valid = _validation_jobs(fresh)
+    assert design == set() and valid == {f"{o}/rep{k}" for o in top for k in range(2)}  # smoke: 2 replicants
+
+    _finished_analysis(reuse, {"validation": {"mode": "reuse"}}, top)
+    design, valid = _validation_jobs(reuse)
+    assert valid == set() and design == {f"{o}/rep{k}" for o in top[1:] for k in range(2)}
+
+    # an integer number of replicants (a multiple of the design's 2) overrides the preset's
+    _finished_analysis(counted, {"presets": {"smoke": {"validation": {"replicants": 4}}}}, top)
+    assert _validation_jobs(counted)[1] == {f"{o}/rep{k}" for o in top for k in range(4)}

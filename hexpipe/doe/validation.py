@@ -214,6 +214,20 @@ def validation_replicants(cfg: Mapping[str, Any], analysis_dir: str | Path) -> i
     return plan_replicants(model, top, settings, block)
 
 
+def validation_cells_of(results_dir: str | Path) -> dict[tuple[str, int], str]:
+    """A finished study's validation cells, from its ``tables/validation_cells.parquet``: (set directory
+    name, replicant) -> the cell's directory relative to ``results_dir`` (under ``validation/`` for a
+    validation-stream cell, ``cells/`` for a reused or pre-issue-25 one)."""
+    from hexpipe import results as L
+
+    v = pd.read_parquet(Path(results_dir) / L.VALIDATION_CELLS)
+    streams = v["stream"] if "stream" in v else ["design"] * len(v)
+    return {
+        (L.set_dirname(o), int(r)): f"{L.cells_root(s)}/{L.CELL_IN_CELLS.format(obs=L.set_dirname(o), rep=int(r))}"
+        for o, r, s in zip(v["observations"], v["replicant"], streams, strict=True)
+    }
+
+
 # ----------------------------------------------------------------------------------------------------
 # Scoring and the table
 # ----------------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
 # Configuration, validation and the names every rule shares.
+import functools
 import json
 import os
 
@@ -8,6 +9,7 @@ from snakemake.utils import validate
 from hexpipe import results as L
 from hexpipe.config import fill_defaults, preset as preset_budget, validate_config
 from hexpipe.doe.design import design_from_config
+from hexpipe.doe.validation import Settings as ValidationSettings, validation_cells_of, validation_replicants as plan_validation
 from hexpipe.atomic import write_text
 from hexpipe.rl.hyperparameters import training_params
 
@@ -40,12 +42,13 @@ DESIGN = design_from_config(config["design"]).table()
 DESIGN_SETS = [L.set_dirname(o) for o in DESIGN["observations"]]
 
 
-def train_params(wildcards):
+def train_params(wildcards, stream="design"):
     """The cell's fingerprint (hexpipe.rl.hyperparameters.Hyperparameters.fingerprint): every setting that changes what
     the cell trains, the behaviour version included, and nothing else. Changing one retrains exactly the
-    cells it changes; changing an analysis setting retrains nothing."""
+    cells it changes; changing an analysis setting retrains nothing. A validation cell's includes its
+    stream; a design cell's does not (design cells keep the fingerprint they had before issue 25)."""
     obs = "" if wildcards.obs == "none" else wildcards.obs
-    return training_params(config, obs, int(wildcards.rep))
+    return training_params(config, obs, int(wildcards.rep), stream=stream)
 
 
 wildcard_constraints:
@@ -55,10 +58,15 @@ wildcard_constraints:
 
 # a cell's directory, with Snakemake wildcards {obs} (the set's directory name) and {rep}
 CELL = P(L.CELL)
+# a validation cell's (issue 25): fresh replicants of a top set from the validation seed stream
+VCELL = P(L.VALIDATION_CELL)
+VALIDATION_CFG = ValidationSettings.from_config(config)  # validation: with the preset's override; errors at start
 
 
-def cell_files(sets, name):
-    """File ``name`` of every replicant of each set (directory names, as DESIGN_SETS)."""
-    return [f"{CELL.format(obs=o, rep=k)}/{name}" for o in sets for k in range(REPLICANTS)]
+def cell_files(sets, name, replicants=None, cell=None):
+    """File ``name`` of every replicant of each set (directory names, as DESIGN_SETS); ``cell`` = CELL
+    (default) or VCELL, ``replicants`` default REPLICANTS."""
+    cell = cell or CELL
+    return [f"{cell.format(obs=o, rep=k)}/{name}" for o in sets for k in range(replicants or REPLICANTS)]
 
 ANALYSIS_TABLES = [P(t) for t in L.analysis_tables(config["analysis"].get("transform", "exp"))]

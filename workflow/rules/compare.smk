@@ -7,14 +7,16 @@ ROBUSTNESS = f"{L.compare_root(PRESET)}/{L.ROBUSTNESS}"
 ROBUSTNESS_FILE = f"{ROBUSTNESS}/{L.ROBUSTNESS_IN}"  # one agent's test paths in one scenario
 
 
-def top_sets(results_dir):
-    """A finished study's top predicted sets (directory names), from its model.json."""
-    return [L.set_dirname(o) for o in json.loads(open(f"{results_dir}/{L.MODEL}").read())["top_k"]]
+@functools.lru_cache(maxsize=None)
+def study_validation_cells(results_dir):
+    """A finished study's validation cells: (set, replicant) -> cell directory (read once per study)."""
+    return validation_cells_of(results_dir)
 
 
 def robustness_paths(wildcards=None):
-    """Every replicant of each compared study's top sets, run on the test paths in every scenario (an
-    error naming what is missing when fewer than two studies have finished)."""
+    """Every validation cell of each compared study's top sets (its tables/validation_cells.parquet), run
+    on the test paths in every scenario (an error naming what is missing when fewer than two studies have
+    finished)."""
     if len(COMPARED) < 2:
         raise ValueError(
             f"compare needs two finished studies of preset {PRESET}, found {sorted(COMPARED) or 'none'}: "
@@ -23,14 +25,15 @@ def robustness_paths(wildcards=None):
     return [
         ROBUSTNESS_FILE.format(trained=s, obs=o, rep=k, scenario=t)
         for s, d in COMPARED.items()
-        for o in top_sets(d)
-        for k in range(REPLICANTS)
+        for (o, k) in study_validation_cells(d)
         for t in SCENARIO_NAMES
     ]
 
 
 def trained_cell(wc):
-    return f"{L.root(PRESET, wc.trained)}/{L.CELL.format(obs=wc.obs, rep=wc.rep)}"
+    """The study's validation cell (issue 25: under validation/ when it validated fresh, else cells/)."""
+    d = L.root(PRESET, wc.trained)
+    return f"{d}/{study_validation_cells(d)[(wc.obs, int(wc.rep))]}"
 
 
 # A trained agent in another scenario (robustness): the top sets' cells are the studies' validation cells.

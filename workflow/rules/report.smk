@@ -13,7 +13,7 @@ rule report:
         validation_cells=P(L.VALIDATION_CELLS),
         follow=P(L.FOLLOW_META),
         meta=cell_files(DESIGN_SETS, L.CELL_META),
-        validation_meta=lambda wc: cell_files(validation_sets(), L.CELL_META),
+        validation_meta=validation_files(L.CELL_META),
     output:
         report(P(L.REPORT), category="Report"),
     log:

@@ -1,5 +1,12 @@
-# Validation (SPEC §7 item 7): train the top-k predicted sets; a set that is already a design run
-# reuses its cells, because cells are keyed by observation set, not by run number.
+# Validation (SPEC §7 item 7, issue 25). validation.mode fresh (the default): every top-k set trains
+# fresh replicants from the validation seed stream under R/validation/, so no prediction is scored from
+# the cells it was fitted to; their number (validation.replicants, `auto` = sized by the shortfall
+# test's power on the study's own variance) is read after the analysis checkpoint. validation.mode
+# reuse (the thesis's protocol, the thesis preset): the design's cells R/cells/, so a top set that is a
+# design run reuses its cells (cells are keyed by observation set, not by run number).
+FRESH = VALIDATION_CFG.mode == "fresh"
+VALIDATION_CELL = VCELL if FRESH else CELL
+VALIDATION_ROOT = P(L.cells_root("validation" if FRESH else "design"))
 
 
 def validation_sets(wildcards=None):
@@ -7,11 +14,65 @@ def validation_sets(wildcards=None):
     return [L.set_dirname(o) for o in model["top_k"]]
 
 
+def validation_replicants(wildcards=None):
+    """Validation replicants per top set (hexpipe.doe.validation.validation_replicants), after the analysis."""
+    checkpoints.analyze.get()
+    return plan_validation(config, P(L.ANALYSIS))
+
+
+def validation_files(name):
+    return lambda wc: cell_files(validation_sets(), name, validation_replicants(), VALIDATION_CELL)
+
+
+# A validation cell: as train_cell, from the validation seed stream (its fingerprint names the stream).
+rule train_validation_cell:
+    output:
+        meta=f"{VCELL}/{L.CELL_META}",
+        episodes=f"{VCELL}/{L.CELL_EPISODES}",
+        agent=f"{VCELL}/{L.CELL_AGENT}",
+    log:
+        P(f"{L.LOGS}/train_validation/{{obs}}_rep{{rep}}.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),
+    params:
+        cfg=CFG,
+        preset=PRESET,
+        out=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
+        train=lambda wc: train_params(wc, "validation"),
+    threads: 1
+    resources:
+        runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
+        mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
+    shell:
+        "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
+        " --stream validation --config {params.cfg} --threads {threads} --out {params.out} > {log} 2>&1"
+
+
+rule evaluate_validation_cell:
+    input:
+        meta=f"{VCELL}/{L.CELL_META}",
+        agent=f"{VCELL}/{L.CELL_AGENT}",
+    output:
+        f"{VCELL}/{L.CELL_PATHS}",
+    log:
+        P(f"{L.LOGS}/evaluate_validation/{{obs}}_rep{{rep}}.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/evaluate_validation/{{obs}}_rep{{rep}}.tsv"),
+    params:
+        cfg=CFG,
+        cell=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
+        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
+    threads: 1
+    shell:
+        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --seconds {params.seconds}"
+        " --out {output} > {log} 2>&1"
+
+
 rule collect_validation:
     input:
-        meta=lambda wc: cell_files(validation_sets(), L.CELL_META),
-        episodes=lambda wc: cell_files(validation_sets(), L.CELL_EPISODES),
-        paths=lambda wc: cell_files(validation_sets(), L.CELL_PATHS),
+        meta=validation_files(L.CELL_META),
+        episodes=validation_files(L.CELL_EPISODES),
+        paths=validation_files(L.CELL_PATHS),
     output:
         P(L.VALIDATION_CELLS),
     log:
@@ -20,10 +81,10 @@ rule collect_validation:
         P(f"{L.BENCHMARKS}/collect_validation.tsv"),
     params:
         sets=lambda wc: ",".join(validation_sets()),
-        replicants=REPLICANTS,
+        replicants=validation_replicants,
     threads: 1
     shell:
-        "hexpipe collect --root {CELLS} --sets {params.sets} --replicants {params.replicants}"
+        "hexpipe collect --root {VALIDATION_ROOT} --sets {params.sets} --replicants {params.replicants}"
         " --out {output} > {log} 2>&1"
 
 
@@ -33,6 +94,7 @@ rule validate:
         validation=P(L.VALIDATION_CELLS),
         model=P(L.MODEL),
         predictions=P(L.analysis_table("predictions")),
+        cfg=CFG,
     output:
         report(P(L.VALIDATION), category="Validation"),
     log:
@@ -44,14 +106,14 @@ rule validate:
     threads: 1
     shell:
         "hexpipe validate --cells {input.cells} --validation {input.validation} --analysis {params.analysis}"
-        " --out {output} > {log} 2>&1"
+        " --config {input.cfg} --out {output} > {log} 2>&1"
 
 
-# Path following (thesis §5.5) with the best validated agent.
+# Path following (thesis §5.5) with the best validation agent.
 rule follow:
     input:
         validation=P(L.VALIDATION_CELLS),
-        agents=lambda wc: cell_files(validation_sets(), L.CELL_AGENT),
+        agents=validation_files(L.CELL_AGENT),
     output:
         paths=P(L.FOLLOW_PATHS),
         goals=P(L.FOLLOW_GOALS),
@@ -64,4 +126,4 @@ rule follow:
         out=P(L.FOLLOW),
     threads: 1
     shell:
-        "hexpipe follow --best-of {input.validation} --root {CELLS} --out {params.out} > {log} 2>&1"
+        "hexpipe follow --best-of {input.validation} --root {VALIDATION_ROOT} --out {params.out} > {log} 2>&1"

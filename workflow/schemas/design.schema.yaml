@@ -117,6 +117,19 @@ properties:
       weight_decay: {enum: [coupled, decoupled], description: "L2 added to the gradient before Adam (coupled, MATLAB's) or AdamW-style (decoupled)"}
       precision: {enum: [float32, bfloat16], description: "matmul precision of the update (bfloat16: CPU autocast; weights and Adam stay float32)"}
       hidden: {type: array, items: {type: integer, minimum: 1}, minItems: 2, maxItems: 2, description: "widths of the two hidden layers of actor and critic (SPEC: 400, 300)"}
+  validation:
+    description: "how the predicted top sets are validated (SPEC §7 step 7, issue 25; docs/decisions.md, Validation)"
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [fresh, reuse], description: "fresh: new replicants of every top set from the validation seed stream under validation/; reuse: the thesis's protocol, a top set that is a design run is scored from its design cells"}
+      replicants:
+        description: "validation replicants per top set: an integer (a multiple of the preset's replicants), or auto = the fewest blocks of the preset's replicants whose shortfall test has power against shortfall (fresh mode; reuse trains the preset's replicants)"
+        oneOf: [{type: integer, minimum: 1}, {const: auto}]
+      shortfall: {type: number, exclusiveMinimum: 0, description: "(adopted) reward units below a top set's prediction that the validation must detect (replicants: auto)"}
+      power: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "probability of detecting that shortfall, at every top set's prediction"}
+      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 0.5, description: "one-sided level of the shortfall test (the set's mean is below its prediction)"}
+      max_replicants: {type: integer, minimum: 1, description: "cap on replicants: auto, per top set"}
   test_paths:
     description: "the test paths every trained cell is run on (SPEC §7 item 8)"
     type: object
@@ -146,3 +159,16 @@ properties:
         checkpoint_every: {type: integer, minimum: 1, description: "episodes between checkpoints"}
         test_seconds: {type: number, exclusiveMinimum: 0, description: "test-path length for this preset (default test_paths.seconds)"}
         control_dt: {type: number, exclusiveMinimum: 0, description: "control sample time Ts (s) for this preset (default 0.025, the thesis's)"}
+        validation:
+          description: "this preset's own validation settings: any key of validation, overriding it"
+          type: object
+          additionalProperties: false
+          properties:
+            mode: {enum: [fresh, reuse], description: "as validation.mode, for this preset"}
+            replicants:
+              description: "as validation.replicants, for this preset"
+              oneOf: [{type: integer, minimum: 1}, {const: auto}]
+            shortfall: {type: number, exclusiveMinimum: 0, description: "as validation.shortfall, for this preset"}
+            power: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "as validation.power, for this preset"}
+            alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 0.5, description: "as validation.alpha, for this preset"}
+            max_replicants: {type: integer, minimum: 1, description: "as validation.max_replicants, for this preset"}

@@ -155,8 +155,9 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7, fold: str |
     result = analyze(cells, cfg)
     write_outputs(result, root / "analysis")
     model = result.model_document()
-    new_sets = [o for o in model["top_k"] if o not in set(table["observations"])]
-    vcells, _, _ = _cells(new_sets, cfg, seed + 1) if new_sets else (cells.iloc[:0], None, None)
+    # validation.mode fresh (the default, issue 25): fresh replicants of every top set, design runs included
+    vcells, _, _ = _cells(list(model["top_k"]), cfg, seed + 1)
+    vcells["stream"] = "validation"
     atomic.write_parquet(vcells, root / "tables/validation_cells.parquet")
     atomic.write_parquet(validation_table(cells, vcells, model, result.predictions), root / "tables/validation.parquet")
 

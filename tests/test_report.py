@@ -134,6 +134,11 @@ def test_report_content_comes_from_the_data(report):
     assert bold_terms == expected and len(expected) > 0
     val = pd.read_parquet(root / "tables/validation.parquet")
     assert "Validation ranking (thesis Table 26)" in text
+    # issue 25: fresh validation, compared on the model's scale, with its power stated per solution
+    assert "trained afresh from the validation seed stream" in text and "one-sided test" in text
+    sol = val[val["solution"].notna()]
+    assert len(sol) == 3 and (sol["source"] == "validation").all() and sol["power"].between(0, 1).all()
+    assert "detects with 80 % probability" in text
     for label in val["label"]:
         assert f">{label}<" in text
     stages = pd.read_parquet(root / "analysis/stages.parquet")

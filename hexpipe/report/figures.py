@@ -1316,14 +1316,23 @@ def fig_validation(res: Results) -> Drawn:
         se = 0.0 if pd.isna(row["best_se"]) else row["best_se"]
         ax.errorbar(row["best_mean"], yi, xerr=se, fmt="o", color=c, ms=5 if is_sol else 4, capsize=2)
         if is_sol and np.isfinite(row["predicted_lower"]):
+            pi = [row.get("predicted_pi_lower", np.nan), row.get("predicted_pi_upper", np.nan)]
+            if np.isfinite(pi).all():  # the run-mean PI for this row's kept count (issue 25)
+                ax.plot(pi, [yi + 0.3, yi + 0.3], color="0.6", lw=0.8)
             ax.plot([row["predicted_lower"], row["predicted_upper"]], [yi + 0.3, yi + 0.3], color="k", lw=1.2)
             ax.plot(row["predicted"], yi + 0.3, "D", color="k", ms=3.5)
+            if np.isfinite(row.get("mean_model_scale", np.nan)):  # the validation mean on the model's scale
+                ax.plot(row["mean_model_scale"], yi + 0.3, "o", mfc="none", color=RED, ms=5)
     labels = [
         f"{int(r)}. {lab} ({res.label(o)})" for r, lab, o in zip(v["rank"], v["label"], v["observations"], strict=True)
     ]
     ax.set_yticks(y, labels, fontsize=7)
     ax.set_xlabel("mean final average reward of the best replicants (–)")
     ax.plot([], [], color="k", marker="D", ms=4, label="model prediction with confidence interval")
+    if "predicted_pi_lower" in v:
+        ax.plot([], [], color="0.6", lw=0.8, label="run-mean prediction interval")
+    if "mean_model_scale" in v:
+        ax.plot([], [], "o", mfc="none", color=RED, label="solution's mean on the model's scale, s·ln mean exp(Y/s)")
     ax.plot([], [], "o", color=RED, label="predicted top sets (solutions), ±1 SE")
     ax.plot([], [], "o", color=BLUE, label="other runs, ±1 SE")
     ax.legend(loc="lower right", fontsize=7)
@@ -1332,9 +1341,10 @@ def fig_validation(res: Results) -> Drawn:
     best_rank = int(s["rank"].min()) if len(s) else None
     caption = (
         "Every design run and validation set ranked by the mean final average reward of its best replicants "
-        "(±1 SE); red: the predicted top sets, with the model's prediction and confidence interval in black "
-        f"(thesis Table 26). The best predicted set ranks {best_rank} of {len(v)}"
-        + (" — the model's prediction is validated." if best_rank == 1 else ".")
+        "(±1 SE); red: the predicted top sets, with the model's prediction and confidence interval in black, "
+        "the run-mean prediction interval in grey and the set's mean on the model's scale (open red circle: "
+        "what the prediction is compared with) (thesis Table 26). The best predicted set ranks "
+        f"{best_rank} of {len(v)}" + (" — the model's prediction is validated." if best_rank == 1 else ".")
     )
     return Drawn(fig, "Validation: ranking of all runs and the predicted sets (thesis Table 26)", caption)
 

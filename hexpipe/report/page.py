@@ -693,18 +693,56 @@ class Report:
                 "mean_all": "mean (all)",
                 "best_mean": "mean (best)",
                 "best_se": "SE (best)",
-                "predicted": "predicted",
-                "predicted_lower": "CI low",
-                "predicted_upper": "CI high",
-                "within_ci": "within CI",
             }
+            if "mean_model_scale" in v:
+                cols["mean_model_scale"] = "mean, model's scale"
+            cols.update(
+                predicted="predicted", predicted_lower="CI low", predicted_upper="CI high", within_ci="within CI"
+            )
             if "within_pi" in v:
                 cols.update(predicted_pi_lower="run-mean PI low", predicted_pi_upper="PI high", within_pi="within PI")
+            if "shortfall_p" in v:
+                cols.update(shortfall_p="shortfall p", rejected="below", detectable_shortfall="detectable at power")
             body.append(
                 "<p>The model's CI (Minitab's \u201c90 % CI\u201d of the thesis's Table 25) bounds the mean "
                 "response the model predicts; a validation run's mean of new replicants carries their own noise "
                 "as well, which only the run-mean prediction interval (PI) covers.</p>"
             )
+            if "shortfall_p" in v:
+                first = v.iloc[0]
+                alpha, target = float(first.get("alpha", 0.05)), float(first.get("target_power", 0.8))
+                stated = float(first.get("stated_shortfall", np.nan))
+                sol = v[v["solution"].notna()]
+                fresh = not sol["in_sample"].astype(bool).any() if len(sol) else True
+                how = (
+                    "Every predicted set was trained afresh from the validation seed stream "
+                    "(<code>validation.mode: fresh</code>): no prediction is scored from the cells it was fitted to."
+                    if fresh
+                    else "A predicted set that is a design run is scored from its design cells, as in the thesis "
+                    "(<code>validation.mode: reuse</code>): in sample, so it is not tested."
+                )
+                tested = sol[sol["shortfall_p"].notna()]
+                power_txt = (
+                    "; ".join(
+                        f"{esc(label(o))}: {fmt_num(d)} (power {100 * p:.0f} % against {fmt_num(stated)})"
+                        if np.isfinite(d)
+                        else f"{esc(label(o))}: no shortfall (power {100 * p:.0f} % against {fmt_num(stated)})"
+                        for o, d, p in zip(
+                            tested["observations"], tested["detectable_shortfall"], tested["power"], strict=True
+                        )
+                    )
+                    or "none tested"
+                )
+                body.append(
+                    f"<p>{how} The prediction and a validation run's mean are compared on one scale, the model's: "
+                    "the mean of Y′ = exp(Y/s) over the kept replicants against ŷ′ and its intervals, shown "
+                    "back-transformed as s·ln (\u201cmean, model's scale\u201d; the arithmetic best-k mean would "
+                    "sit below s·ln ŷ′ even for a perfect prediction, since s·ln E[exp(Y/s)] ≥ E[Y]). The verdict is a "
+                    f"one-sided test of \u201cthe set's mean is below its prediction\u201d at α = {alpha:g} with the "
+                    "run-mean PI's variance (σ²_lof + σ²_pe/m + SE_fit²). Its power: the smallest shortfall from the "
+                    f"prediction (reward units) each validation detects with {100 * target:.0f} % probability — "
+                    f"{power_txt}. The ranking by the arithmetic best-k mean is the thesis's Table 26.</p>"
+                )
             body.append(
                 "<p>Every design run and validation set ranked by the mean of its best replicants (thesis Table 26). "
                 "The thesis counts the model validated when a predicted set scores at least as high as every "

@@ -109,6 +109,30 @@ def test_the_report_names_the_top_three_sets(smoke):
         assert (s or "none") in html
 
 
+def test_every_top_set_is_validated_by_fresh_cells(smoke):
+    """Issue 25: validation.mode fresh (the default) trains every top set afresh, a design run included,
+    under validation/ from the validation seed stream; the validation table tests each out of sample."""
+    from hexpipe import seeding
+    from hexpipe.results import set_dirname
+
+    work, _ = smoke
+    res = work / "results" / "smoke"
+    model = json.loads((res / "analysis" / "model.json").read_text())
+    vcells = pd.read_parquet(res / "tables" / "validation_cells.parquet")
+    assert len(vcells) == 3 * 2 and (vcells["stream"] == "validation").all()  # smoke: 2 replicants per set
+    for obs, rep in zip(vcells["observations"], vcells["replicant"], strict=True):
+        meta = json.loads((res / "validation" / set_dirname(obs) / f"rep{rep}" / "cell.json").read_text())
+        assert meta["stream"] == "validation" and meta["seed"] == seeding.cell_seed(1234, obs, rep, stream="validation")
+        assert (res / "validation" / set_dirname(obs) / f"rep{rep}" / "paths.parquet").is_file()
+    assert set(vcells["observations"]) == set(model["top_k"])
+    val = pd.read_parquet(res / "tables" / "validation.parquet")
+    sol = val[val["solution"].notna()]
+    assert len(sol) == 3 and (sol["source"] == "validation").all() and not sol["in_sample"].any()
+    assert sol["shortfall_p"].between(0, 1).all() and sol["power"].between(0, 1).all()
+    follow = json.loads((res / "follow" / "follow.json").read_text())
+    assert "/validation/" in follow["cell"]  # path following uses the best validation agent
+
+
 def test_killed_run_resumes_without_retraining_finished_cells(smoke):
     work, finished = smoke
     changed = [f for f, m in finished.items() if (work / f).stat().st_mtime_ns != m]

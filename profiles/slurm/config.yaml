@@ -56,6 +56,12 @@ set-resources:
     runtime: 30
     mem_mb: 2000 * attempt    # an evaluation killed for memory gets more on its retry
     cpus_per_task: 1
+  train_validation_cell:      # a validation cell (issue 25): as train_cell
+    cpus_per_task: 1
+  evaluate_validation_cell:
+    runtime: 30
+    mem_mb: 2000 * attempt
+    cpus_per_task: 1
   # light: design tables, analysis, figures, report
   design:
     runtime: 10
@@ -96,5 +102,7 @@ set-resources:
 groups:
   train_cell: cells
   evaluate_cell: cells
+  train_validation_cell: cells
+  evaluate_validation_cell: cells
 group-components:
   cells: ?cells_per_job

@@ -127,21 +127,25 @@ def _finished_study(path: Path, scenario: str, seed: int) -> list[str]:
     cfg["scenario"] = scenario
     atomic.write_text(yaml.safe_dump(cfg), path / "config.yaml")
     top = json.loads((path / "analysis/model.json").read_text())["top_k"]
-    for o in top:
-        for k in range(cfg["presets"]["smoke"]["replicants"]):
-            cell = path / "cells" / label(o) / f"rep{k}"
-            cell.mkdir(parents=True, exist_ok=True)
-            (cell / "cell.json").write_text("{}")
-            (cell / "agent.pt").write_bytes(b"")
+    from hexpipe.doe.validation import validation_cells_of
+
+    cells = validation_cells_of(path)  # the study's validation cells (issue 25: under validation/)
+    assert {o for o, _ in cells} == {label(o) for o in top}
+    for rel in cells.values():
+        cell = path / rel
+        cell.mkdir(parents=True, exist_ok=True)
+        (cell / "cell.json").write_text("{}")
+        (cell / "agent.pt").write_bytes(b"")
     return top
 
 
 def test_robustness_runs_every_top_set_in_every_scenario_and_counts_its_paths(tmp_path):
     """Issue 17 items 2-3 on two synthetic finished studies. The workflow's compare target (a dry run)
-    runs each one's top sets, every replicant, in each configured scenario: 2 studies x 3 sets x 2
-    replicants x 7 scenarios. `hexpipe compare` gives the main effects (as computed directly), top sets,
-    changes against the flat and, with --robustness, each set's successes and falls per scenario; the
-    page has the figure and the tables; two results of one scenario, or a missing one, are errors."""
+    runs each one's top sets, every validation replicant, in each configured scenario: 2 studies x 3
+    sets x their validation replicants x 7 scenarios. `hexpipe compare` gives the main effects (as
+    computed directly), top sets, changes against the flat and, with --robustness, each set's
+    successes and falls per scenario; the page has the figure and the tables; two results of one
+    scenario, or a missing one, are errors."""
     import re
     import subprocess
     import sys
@@ -158,7 +162,10 @@ def test_robustness_runs_every_top_set_in_every_scenario_and_counts_its_paths(tm
     )  # fmt: skip
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     jobs = set(re.findall(r"output: (results/smoke-compare/robustness/\S+)", r.stdout))
-    assert len(jobs) == 2 * 3 * 2 * 7, sorted(jobs)[:5]
+    from hexpipe.doe.validation import validation_cells_of
+
+    n_cells = len(validation_cells_of(flat)) + len(validation_cells_of(rough))  # 3 sets x their replicants each
+    assert n_cells >= 2 * 3 * 2 and len(jobs) == n_cells * 7, sorted(jobs)[:5]
     assert "rule train_cell" not in r.stdout  # finished studies are read, never retrained
     assert {p.split("/")[3] for p in jobs} == {"flat", "rough"}
     assert {p.rsplit("in-", 1)[1] for p in jobs} == {f"{s}.parquet" for s in ["flat", *load_config()["scenarios"]]}

@@ -753,6 +753,7 @@ class Report:
                 table(
                     v,
                     cols,
+                    formats={"shortfall_p": lambda x: "" if pd.isna(x) else f"{x:.3g}"},
                     highlight=v["solution"].notna().tolist(),
                     text_cols=["label", "observations", "source"],
                     caption="Validation ranking (thesis Table 26); highlighted: the predicted sets",

@@ -61,6 +61,7 @@ rule evaluate_validation_cell:
     params:
         cfg=CFG,
         cell=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
+        test_paths=config["test_paths"],
         seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
     threads: 1
     shell:

@@ -268,6 +268,7 @@ def test_the_comparison_is_on_the_models_scale():
     assert row["mean_model_scale"] == pytest.approx(row["predicted"])
     assert row["within_ci"] and row["within_pi"] and not row["rejected"] and row["shortfall_p"] == pytest.approx(0.5)
     assert row["solution"] == 1 and not row["in_sample"] and np.isfinite(row["detectable_shortfall"])
+    assert row["variance_from"].startswith("residual_std")  # this model.json has no pure-error split
 
     worse = [v - 800.0 for v in y]
     row = va.validation_table(cells, _study(worse)[1], model, pred).set_index("observations").loc["BC"]
@@ -305,3 +306,19 @@ def test_validation_cells_are_trimmed_in_blocks_of_the_designs_replicants():
     table = va.validation_table(cells3, _study(y)[1], model, pred)
     row = table.set_index("observations").loc["BC"]
     assert row["n_best"] == 4 and row["best_mean"] == pytest.approx(np.mean([100.0, 100.0, 200.0, 300.0]))
+
+
+def test_run_mean_variance_uses_the_pure_error_keys_only_when_usable():
+    base = {"residual_std": 0.1, "df_resid": 50}
+    assert va.run_mean_variance(base, 0.02, 4) == pytest.approx((0.01 / 4 + 0.0004, 50))
+    keys = {**base, "pure_error_var": 0.008, "df_pure_error": 30, "lack_of_fit_var": 0.001, "df_lack_of_fit": 20}
+    v, df = va.run_mean_variance(keys, 0.02, 4)
+    parts = [(0.002, 30), (0.0004, 50), (0.001, 20)]
+    assert v == pytest.approx(0.0034) and df == pytest.approx(0.0034**2 / sum(p**2 / d for p, d in parts))
+    # a missing or unusable split (NaN, no pure-error df) falls back to residual_std², no lack of fit
+    for bad in ({"pure_error_var": float("nan")}, {"pure_error_var": 0.008, "df_pure_error": 0}):
+        assert va.run_mean_variance({**base, **bad}, 0.02, 4) == va.run_mean_variance(base, 0.02, 4)
+    # no variance at all: no test and no power, but no crash
+    zero = {"residual_std": 0.0, "df_resid": 50}
+    assert math.isnan(va.power(zero, 1.0, 0.0, 4, 100.0, 0.05))
+    assert math.isnan(va.detectable_shortfall(zero, 1.0, 0.0, 4, 0.05, 0.8))

@@ -40,7 +40,8 @@ FILE`` writes one Parquet table, best first, with columns:
 - ``power``: the test's power against the configured ``shortfall`` at this set's prediction;
   ``detectable_shortfall``: the smallest shortfall (reward units, from the prediction) it detects with
   probability ``power`` (inf: none — with exp, Y' > 0 bounds the shortfall a Y' mean can show);
-- ``alpha``, ``target_power``, ``stated_shortfall``: the settings the test and power used.
+- ``alpha``, ``target_power``, ``stated_shortfall``: the settings the test and power used;
+  ``variance_from``: which variance V used (:func:`variance_source`).
 
 The printed summary gives each solution's test and the thesis's success criterion: a predicted set
 scores at least as high as every design run (its ``rank`` is 1 among all rows).
@@ -116,15 +117,31 @@ def run_mean_variance(model: Mapping[str, Any], se_fit: float, m: int) -> tuple[
         raise ValueError(f"a run mean needs at least one kept replicant, got {m}")
     se2 = float(se_fit) ** 2
     df_resid = float(model["df_resid"])
-    if model.get("pure_error_var") is not None:
-        pe, lof = float(model["pure_error_var"]), float(model.get("lack_of_fit_var") or 0.0)
+    if _usable(model.get("pure_error_var"), model.get("df_pure_error", df_resid)):
+        pe = float(model["pure_error_var"])
         parts = [(pe / m, float(model.get("df_pure_error") or df_resid)), (se2, df_resid)]
-        if lof > 0:
-            parts.append((lof, float(model.get("df_lack_of_fit") or df_resid)))
+        lof, df_lof = model.get("lack_of_fit_var"), model.get("df_lack_of_fit", df_resid)
+        if _usable(lof, df_lof) and float(lof) > 0:
+            parts.append((float(lof), float(df_lof or df_resid)))
         v = sum(p for p, _ in parts)
         df = v**2 / sum(p**2 / d for p, d in parts if p > 0) if v > 0 else df_resid
         return v, float(df)
     return float(model["residual_std"]) ** 2 / m + se2, df_resid
+
+
+def variance_source(model: Mapping[str, Any]) -> str:
+    """Which variance :func:`run_mean_variance` uses for this model.json, in words."""
+    if _usable(model.get("pure_error_var"), model.get("df_pure_error", model.get("df_resid"))):
+        return "pure error + lack of fit (model.json pure_error_var, lack_of_fit_var)"
+    return "residual_std² as pure error, lack of fit 0 (model.json has no pure-error split)"
+
+
+def _usable(var: Any, df: Any) -> bool:
+    """A variance key of model.json that can be used: present, finite, >= 0, with positive df."""
+    try:
+        return var is not None and math.isfinite(float(var)) and float(var) >= 0 and float(df or 0) > 0
+    except (TypeError, ValueError):
+        return False
 
 
 def shortfall_on_model_scale(fit: float, shortfall: float, model: Mapping[str, Any]) -> float:
@@ -148,6 +165,8 @@ def power(model: Mapping[str, Any], fit: float, se_fit: float, m: int, shortfall
     """Probability that the one-sided shortfall test at level ``alpha`` rejects when the set's true mean is
     ``shortfall`` reward units below its prediction (noncentral t)."""
     v, df = run_mean_variance(model, se_fit, m)
+    if not (v > 0 and df > 0):
+        return math.nan
     ncp = shortfall_on_model_scale(fit, shortfall, model) / math.sqrt(v)
     return float(stats.nct.cdf(stats.t.ppf(alpha, df), df, -ncp))
 
@@ -158,8 +177,13 @@ def detectable_shortfall(
     """The smallest shortfall (reward units below the prediction) the test detects with probability
     ``target``."""
     v, df = run_mean_variance(model, se_fit, m)
+    if not (v > 0 and df > 0):
+        return math.nan
     crit = stats.t.ppf(alpha, df)
-    ncp = optimize.brentq(lambda c: stats.nct.cdf(crit, df, -c) - target, 0.0, 200.0)
+    gap = lambda c: stats.nct.cdf(crit, df, -c) - target  # noqa: E731
+    if gap(200.0) < 0:  # not reached even 200 standard deviations below
+        return math.inf
+    ncp = optimize.brentq(gap, 0.0, 200.0)
     return shortfall_in_reward(fit, ncp * math.sqrt(v), model)
 
 
@@ -368,7 +392,7 @@ def validation_table(
     cols += ["mean_all", "best_mean", "best_se", "mean_model_scale", "predicted", "predicted_lower"]
     cols += ["predicted_upper", "within_ci", "predicted_pi_lower", "predicted_pi_upper", "within_pi"]
     cols += ["shortfall_t", "shortfall_df", "shortfall_p", "rejected", "power", "detectable_shortfall"]
-    cols += ["alpha", "target_power", "stated_shortfall"]
+    cols += ["alpha", "target_power", "stated_shortfall", "variance_from"]
     return table[cols]
 
 
@@ -385,6 +409,10 @@ def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], set
             continue
         fit, se = float(pred.at[row.observations, "fit"]), float(pred.at[row.observations, "se_fit"])
         v, df = run_mean_variance(model, se, int(row.n_best))
+        if not (v > 0 and df > 0 and np.isfinite(fit)):  # no variance to judge by (e.g. a perfect fit)
+            for k, val in zip(out, nan, strict=True):
+                out[k].append(pd.NA if k == "rej" else val)
+            continue
         q = stats.t.ppf((1 + conf) / 2, df)
         out["pi_lo"].append(float(from_model_scale(fit - q * math.sqrt(v), model)))
         out["pi_hi"].append(float(from_model_scale(fit + q * math.sqrt(v), model)))
@@ -405,11 +433,8 @@ def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], set
     table["shortfall_t"], table["shortfall_df"], table["shortfall_p"] = out["t"], out["df"], out["p"]
     table["rejected"] = pd.array(out["rej"], dtype="boolean")
     table["power"], table["detectable_shortfall"] = out["power"], out["detect"]
-    table["alpha"], table["target_power"], table["stated_shortfall"] = (
-        settings.alpha,
-        settings.power,
-        settings.shortfall,
-    )
+    table["alpha"], table["target_power"] = settings.alpha, settings.power
+    table["stated_shortfall"], table["variance_from"] = settings.shortfall, variance_source(model)
 
 
 def _reused_sets(cells: pd.DataFrame, validation: pd.DataFrame, factors: list[str]) -> set[str]:

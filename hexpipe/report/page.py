@@ -741,7 +741,8 @@ class Report:
                     f"one-sided test of \u201cthe set's mean is below its prediction\u201d at α = {alpha:g} with the "
                     "run-mean PI's variance (σ²_lof + σ²_pe/m + SE_fit²). Its power: the smallest shortfall from the "
                     f"prediction (reward units) each validation detects with {100 * target:.0f} % probability — "
-                    f"{power_txt}. The ranking by the arithmetic best-k mean is the thesis's Table 26.</p>"
+                    f"{power_txt}. Variance used: {esc(first.get('variance_from', 'residual'))}. The ranking by "
+                    "the arithmetic best-k mean is the thesis's Table 26.</p>"
                 )
             body.append(
                 "<p>Every design run and validation set ranked by the mean of its best replicants (thesis Table 26). "

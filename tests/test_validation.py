@@ -210,6 +210,8 @@ def test_settings_from_config_take_the_presets_override():
     assert va.Settings.from_config(cfg, "smoke").replicants == 2
     with pytest.raises(ValueError, match="validation.mode"):
         va.Settings.from_config({"validation": {"mode": "sometimes"}})
+    with pytest.raises(ValueError, match="unknown key"):
+        va.Settings.from_config({"validation": {"replicant": 3}})
 
 
 # ------------------------------------------------------------------------------- one-scale comparison

@@ -56,7 +56,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -86,6 +86,9 @@ class Settings:
         values = dict(cfg.get("validation") or {})
         name = preset_name or cfg.get("preset")
         values.update((cfg.get("presets") or {}).get(name, {}).get("validation") or {})
+        unknown = set(values) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"validation: unknown key(s) {sorted(unknown)}")
         s = cls(**values)
         if s.mode not in MODES:
             raise ValueError(f"validation.mode must be one of {', '.join(MODES)}, got {s.mode!r}")

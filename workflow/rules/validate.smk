@@ -81,11 +81,12 @@ rule collect_validation:
     benchmark:
         P(f"{L.BENCHMARKS}/collect_validation.tsv"),
     params:
+        root=VALIDATION_ROOT,
         sets=lambda wc: ",".join(validation_sets()),
         replicants=validation_replicants,
     threads: 1
     shell:
-        "hexpipe collect --root {VALIDATION_ROOT} --sets {params.sets} --replicants {params.replicants}"
+        "hexpipe collect --root {params.root} --sets {params.sets} --replicants {params.replicants}"
         " --out {output} > {log} 2>&1"
 
 
@@ -125,6 +126,7 @@ rule follow:
         P(f"{L.BENCHMARKS}/follow.tsv"),
     params:
         out=P(L.FOLLOW),
+        root=VALIDATION_ROOT,
     threads: 1
     shell:
-        "hexpipe follow --best-of {input.validation} --root {VALIDATION_ROOT} --out {params.out} > {log} 2>&1"
+        "hexpipe follow --best-of {input.validation} --root {params.root} --out {params.out} > {log} 2>&1"

@@ -68,6 +68,8 @@ analysis:
   top_k: 3                # validation sets
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
+  budgets: auto           # anytime analysis (hexpipe budgets): episode counts to re-analyse the study at, from its
+                          # curves; auto = multiples of the preset's window up to its episodes (demo 20, 40, 60)
 
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]

@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "design": ("hexpipe.doe.design", "write the fractional-factorial design and alias table"),
     "collect": ("hexpipe.doe.collect", "collect finished cells into one table"),
     "analyze": ("hexpipe.doe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
+    "budgets": ("hexpipe.doe.budgets", "analyse the study at several training budgets from its learning curves"),
     "predict": ("hexpipe.doe.analysis", "rank all factor combinations from a published coefficient table"),
     "validate": ("hexpipe.doe.validation", "rank the validation sets among the design runs"),
     "follow": ("hexpipe.rl.follow", "path following with the best agent (alternating lines, sweeping turn)"),

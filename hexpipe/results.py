@@ -10,6 +10,7 @@ changing one line::
                                        agent.pt, paths.parquet (its test paths); <set> "none" = empty
     R/tables/                          cells, curves, paths (all design cells), validation cells, validation
     R/analysis/                        model.json and the analysis tables (:func:`analysis_tables`)
+    R/analysis/budgets/                the analysis at several training budgets (:func:`budget_tables`)
     R/follow/                          path following with the best validated agent
     R/figures/figures.json             the figure manifest (PNG + SVG beside it)
     R/report.html                      the report
@@ -110,6 +111,20 @@ def cell_in(cells_root: str | Path, observations: str, replicant: int) -> Path:
 
 def analysis_table(name: str) -> str:
     return f"{ANALYSIS}/{name}.parquet"
+
+
+#: the anytime analysis (``hexpipe budgets``): the study analysed at several training budgets
+BUDGETS = "analysis/budgets"
+BUDGET_TABLES = ("responses", "effects", "terms", "top_k", "summary", "changes")
+
+
+def budget_table(name: str) -> str:
+    return f"{BUDGETS}/{name}.parquet"
+
+
+def budget_tables() -> list[str]:
+    """Every table ``hexpipe budgets`` writes, relative to R."""
+    return [budget_table(n) for n in BUDGET_TABLES]
 
 
 def analysis_tables(transform: str = "exp") -> list[str]:

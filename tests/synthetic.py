@@ -40,8 +40,8 @@ def _reward(levels: dict[str, int], rng: np.random.Generator) -> float:
 def _cell_tables(obs: str, rep: int, y: float, rng: np.random.Generator, tp: dict, window: int):
     ep = np.arange(EPISODES)
     ret = y * (1 - np.exp(-ep / 8)) + rng.normal(0, 150, EPISODES) - 300 * np.exp(-ep / 8)
-    run_avg = pd.Series(ret).rolling(window, min_periods=1).mean().to_numpy().copy()
-    run_avg[-1] = y  # the cell's response is the last running average
+    ret[-window:] += y - ret[-window:].mean()  # the cell's response is the mean of its last window's returns
+    run_avg = pd.Series(ret).rolling(window, min_periods=1).mean().to_numpy()
     curve = pd.DataFrame(
         {
             "observations": obs,
@@ -87,7 +87,7 @@ def _cell_tables(obs: str, rep: int, y: float, rng: np.random.Generator, tp: dic
 
 def _cells(sets: list[str], cfg: dict, seed: int):
     rng = np.random.default_rng(seed)
-    tp, window = cfg["test_paths"], 10
+    tp, window = cfg["test_paths"], int(cfg["presets"][cfg["preset"]]["window"])
     rows, curves, paths = [], [], []
     for obs in sets:
         levels = {f: (1 if f in obs else -1) for f in "ABCDEFG"}

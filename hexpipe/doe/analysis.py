@@ -86,6 +86,7 @@ class Settings:
     top_k: int = 3
     bootstrap_reps: int = 2000
     iqm_confidence: float = 0.95
+    budgets: Any = "auto"  # read by hexpipe.doe.budgets (the anytime analysis), not by analyze
     seed: int = 0
 
     @classmethod

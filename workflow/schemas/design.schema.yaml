@@ -98,6 +98,7 @@ properties:
       top_k: {type: integer, minimum: 1, description: "number of predicted sets validated"}
       bootstrap_reps: {type: integer, minimum: 10, description: "stratified bootstrap replicates of the IQM intervals"}
       iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the IQM bootstrap intervals (rliable's default 0.95)"}
+      budgets: {oneOf: [{const: auto}, {type: array, items: {type: integer, minimum: 1}, minItems: 2, uniqueItems: true}], description: "anytime analysis (hexpipe budgets): episode counts at which the study is re-analysed from its curves; auto = multiples of the preset's window up to its episodes, at most 6 (demo 20, 40, 60)"}
   ddpg:
     description: "DDPG (SPEC §5), identical for every preset; a key left out takes its default from hexpipe/rl/hyperparameters.py"
     type: object

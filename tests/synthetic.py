@@ -18,6 +18,7 @@ import yaml
 from hexpipe import atomic
 from hexpipe.config import load_config
 from hexpipe.doe.analysis import analyze, write_outputs
+from hexpipe.doe.budgets import analyze_budgets, write_tables
 from hexpipe.doe.design import design_from_config
 from hexpipe.doe.validation import validation_table
 from hexpipe.rl.evaluate import path_success
@@ -154,6 +155,7 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7, fold: str |
 
     result = analyze(cells, cfg)
     write_outputs(result, root / "analysis")
+    write_tables(analyze_budgets(cells, curves, cfg), root / "analysis/budgets")
     model = result.model_document()
     new_sets = [o for o in model["top_k"] if o not in set(table["observations"])]
     vcells, _, _ = _cells(new_sets, cfg, seed + 1) if new_sets else (cells.iloc[:0], None, None)

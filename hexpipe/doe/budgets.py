@@ -360,6 +360,45 @@ def _effects(res: AnalysisResult, budget: int, factors: list[str]) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
+def findings(summary: pd.DataFrame, terms: pd.DataFrame, top: pd.DataFrame, changes: pd.DataFrame) -> dict[str, Any]:
+    """What the report and benchmarks/budget_answer.py say, from the tables alone.
+
+    ``always``/``sometimes``: final-model terms in every / only some budgets' models (in the first
+    order they appear); ``top_same``: the top sets (as a set) equal at every budget; ``top1``: the best
+    set per budget; ``top_since``/``cost_since``: the first budget from which the top sets / the cost
+    answer no longer change up to the last budget (the last budget when they changed there);
+    ``changing``: factors whose effect changes with the budget (p_holm < α)."""
+    budgets = [int(b) for b in summary["budget"]]
+    per = {b: list(g["term"]) for b, g in terms.groupby("budget", sort=True)}
+    seen: list[str] = []
+    for b in budgets:
+        seen += [t for t in per.get(b, []) if t not in seen]
+    always = [t for t in seen if all(t in per.get(b, []) for b in budgets)]
+    sets = {b: frozenset(g["observations"]) for b, g in top.groupby("budget", sort=True)}
+    top1 = {b: str(g.sort_values("solution")["observations"].iloc[0]) for b, g in top.groupby("budget", sort=True)}
+
+    def since(values: list) -> int:
+        i = len(values) - 1
+        while i > 0 and values[i - 1] == values[-1]:
+            i -= 1
+        return budgets[i]
+
+    cost = list(summary["cost_cheapest_as_good"]) if "cost_cheapest_as_good" in summary else []
+    return {
+        "budgets": budgets,
+        "always": always,
+        "sometimes": [t for t in seen if t not in always],
+        "top_same": len({sets[b] for b in budgets}) == 1,
+        "top1": top1,
+        "top1_same": len(set(top1.values())) == 1,
+        "top_since": since([sets[b] for b in budgets]),
+        "cost": dict(zip(budgets, cost, strict=True)) if cost else {},
+        "cost_since": since(cost) if cost else None,
+        "changing": changes.loc[changes["significant"], "factor"].tolist(),
+        "below_window": [int(b) for b, full in zip(summary["budget"], summary["full_window"], strict=True) if not full],
+    }
+
+
 def write_tables(analysis: BudgetAnalysis, out: str | Path) -> list[Path]:
     """Write every table as ``OUT/<name>.parquet`` (atomically); the names are the results layout's."""
     from hexpipe.atomic import write_parquet

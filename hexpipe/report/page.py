@@ -186,6 +186,7 @@ class Report:
         self.sec_validation()
         self.sec_robust()
         self.sec_cost()
+        self.sec_budget()
         self.sec_deployment()
         self.sec_cpg()
         leftover = [m["id"] for m in self.manifest if m["id"] not in self.used]
@@ -835,6 +836,115 @@ class Report:
         )
         body.append(self.rest_of("cost"))
         self.add("cost", "Sensor cost (beyond the thesis)", "\n".join(body))
+
+    def sec_budget(self) -> None:
+        """How the answer moves with training (issue 25): the anytime analysis of hexpipe.doe.budgets."""
+        from hexpipe.doe.budgets import findings
+
+        r = self.res
+        t = {n: r.table(L.budget_table(n)) for n in L.BUDGET_TABLES}
+        if any(v is None for v in t.values()):
+            return
+        s, ch = t["summary"], t["changes"]
+        fd = findings(s, t["terms"], t["top_k"], ch)
+        b = fd["budgets"]
+        window = int(s["averaged"].max())
+        alpha = float(ch["alpha"].iloc[0])
+        terms = lambda xs: ", ".join(f"<b>{esc(x)}</b>" for x in xs) or "none"  # noqa: E731
+        sets = lambda xs: ", ".join(f"<b>{obs_label(o)}</b>" for o in xs)  # noqa: E731
+        top_of = {e: g.sort_values("solution")["observations"].tolist() for e, g in t["top_k"].groupby("budget")}
+        body = [
+            "<p>Beyond the thesis (issue 25): a cell's first <i>e</i> episodes are exactly a cell trained for "
+            f"<i>e</i> episodes, so this one study also holds the studies of {', '.join(map(str, b[:-1]))} episodes. "
+            "At each budget a cell's response is the mean return of the window ending there (the preset's "
+            f"window, {window} episodes; fewer when <i>e</i> is shorter than the window, as a cell trained that long "
+            "would report), and the whole analysis above runs again unchanged: trimming, its own s, elimination, "
+            "predictions and the cost answer.</p>",
+        ]
+        if fd["below_window"]:
+            body.append(
+                f"<p>Budgets {', '.join(map(str, fd['below_window']))} are shorter than the window: their responses "
+                "average fewer episodes.</p>"
+            )
+        body.append(
+            f"<p>Terms in the final model at every budget: {terms(fd['always'])}; at only some: "
+            f"{terms(fd['sometimes'])}. "
+            + (
+                f"The top {len(top_of[b[-1]])} sets are the same at every budget ({sets(top_of[b[-1]])})"
+                if fd["top_same"]
+                else f"The top sets changed with the budget; they have been {sets(top_of[b[-1]])} since "
+                f"{fd['top_since']} episodes"
+            )
+            + (
+                f", and the best set is {obs_label(fd['top1'][b[-1]])} throughout. "
+                if fd["top1_same"]
+                else "; the best set was " + ", ".join(f"{obs_label(fd['top1'][e])} at {e}" for e in b) + ". "
+            )
+            + (
+                (
+                    f"The cheapest set not significantly below the best is {obs_label(fd['cost'][b[-1]])} at "
+                    "every budget."
+                    if fd["cost_since"] == b[0]
+                    else f"The cheapest set not significantly below the best settled on "
+                    f"{obs_label(fd['cost'][b[-1]])} at {fd['cost_since']} episodes (before: "
+                    + ", ".join(f"{obs_label(fd['cost'][e])} at {e}" for e in b if e < fd["cost_since"])
+                    + ")."
+                    if fd["cost_since"] < b[-1]
+                    else f"The cheapest set not significantly below the best changed at the last budget, to "
+                    f"{obs_label(fd['cost'][b[-1]])}: the cost answer has not settled."
+                )
+                if fd["cost"]
+                else ""
+            )
+            + "</p>"
+        )
+        body.append(
+            "<p>Does a factor's effect change with the budget? The budgets are repeated measures of the same cells, "
+            "so the test works on each cell's own changes between consecutive budgets (all replicants, raw reward), "
+            "regressed on the coded factors; Hotelling's T² of a factor's row (an exact F test; with two budgets the "
+            f"paired t test), Holm over the {len(ch)} factors at α = {alpha:g}. Whatever a cell carries through all "
+            "budgets cancels. Factors whose effect changes: "
+            f"{terms(fd['changing'])}. Not rejecting is not evidence that an effect is stable, and the test says "
+            f"nothing about budgets beyond {b[-1]} episodes.</p>"
+        )
+        body.append(self.figure("budget_effects"))
+        body.append(
+            table(
+                ch,
+                {
+                    "factor": "factor",
+                    "effect_first": f"effect at {b[0]}",
+                    "effect_last": f"effect at {b[-1]}",
+                    "change": "change",
+                    "se": "SE",
+                    "F": "F",
+                    "p": "p",
+                    "p_holm": "p (Holm)",
+                    "significant": "changes",
+                },
+                formats={"p": lambda v: f"{v:.3g}", "p_holm": lambda v: f"{v:.3g}", "F": lambda v: f"{v:.2f}"},
+                text_cols=["factor", "significant"],
+                caption=f"Budget × factor test (effects in reward units; change from {b[0]} to {b[-1]} episodes)",
+            )
+        )
+        body.append(self.figure("budget_terms"))
+        shown = s.assign(top=[", ".join(label(o) for o in top_of[e]) for e in s["budget"]])
+        cols = {"budget": "episodes", "final_terms": "final model", "top": "top sets"}
+        if "cost_cheapest_as_good" in shown:
+            shown["cost_cheapest_as_good"] = [label(o) for o in shown["cost_cheapest_as_good"]]
+            cols["cost_cheapest_as_good"] = "cheapest as good"
+        cols.update({"r2": "R²", "r2_pred": "pred. R²", "S": "S"})
+        body.append(
+            table(
+                shown,
+                cols,
+                formats={"r2": pct, "r2_pred": pct, "S": lambda v: f"{v:.4g}"},
+                text_cols=["final_terms", "top", "cost_cheapest_as_good"],
+                caption="The answer at each budget (final model on its own scale: s differs between budgets)",
+            )
+        )
+        body.append(self.rest_of("budget"))
+        self.add("budget", "How the answer moves with training", "\n".join(body))
 
     def sec_deployment(self) -> None:
         r = self.res

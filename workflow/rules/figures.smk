@@ -8,6 +8,7 @@ rule figures:
         paths=P(L.PATHS_TABLE),
         model=P(L.MODEL),
         analysis=ANALYSIS_TABLES,
+        budgets=BUDGET_TABLES,
         validation=P(L.VALIDATION),
         follow=P(L.FOLLOW_PATHS),
         goals=P(L.FOLLOW_GOALS),

@@ -9,6 +9,7 @@ rule report:
         cells=P(L.CELLS_TABLE),
         model=P(L.MODEL),
         analysis=ANALYSIS_TABLES,
+        budgets=BUDGET_TABLES,
         validation=P(L.VALIDATION),
         validation_cells=P(L.VALIDATION_CELLS),
         follow=P(L.FOLLOW_META),

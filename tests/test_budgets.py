@@ -152,29 +152,30 @@ def test_with_two_budgets_the_test_is_the_paired_t_test():
     assert ct.loc["C", "effect_first"] == pytest.approx(y[on, 0].mean() - y[~on, 0].mean())
 
 
-def _null_curves(rng, change: float = 0.0, episodes: int = 60) -> np.ndarray:
-    """Returns (cells × episodes) under a null where the factors' effects never change with training, but
-    every cell carries a heavy-tailed offset, a learn-or-fail switch at a random episode (independent of
-    the factors) and AR(1) noise through all its episodes: the budgets' responses of a cell correlate
-    strongly (≈ 0.85 between 20 and 40 episodes). ``change`` adds a drift of B's effect (the alternative)."""
-    n = len(X_STUDY)
+def null_curves(rng, X: np.ndarray, change: float = 0.0, episodes: int = 60) -> np.ndarray:
+    """Returns (cells × episodes) of the cells with ±1 levels ``X`` under a null where the factors' effects
+    never change with training, but every cell carries a heavy-tailed offset, a learn-or-fail switch at a
+    random episode (independent of the factors; mean 2/3 of the training) and AR(1) noise through all its
+    episodes: the budgets' responses of a cell correlate strongly (≈ 0.85 between 20 and 40 of 60
+    episodes). ``change`` adds a drift of B's effect over the training (the alternative)."""
+    n = len(X)
     t = np.arange(episodes)
-    g = 1800 * X_STUDY[:, 2] + 600 * X_STUDY[:, 1] - 250 * X_STUDY[:, 5]
+    g = 1800 * X[:, 2] + 600 * X[:, 1] - 250 * X[:, 5]
     offset = 2000 * rng.standard_t(3, n)
-    learn = rng.geometric(1 / 40, n)
+    learn = rng.geometric(1.5 / episodes, n)
     level = np.where(t[None, :] >= learn[:, None], 0.0, -8000.0)
     noise = signal.lfilter([1.0], [1.0, -0.7], rng.normal(0, 800, (n, episodes)), axis=1)
-    drift = change * X_STUDY[:, 1:2] * (t[None, :] / episodes)
+    drift = change * X[:, 1:2] * (t[None, :] / episodes)
     return -2000 + g[:, None] + offset[:, None] + level + noise + drift
 
 
-def _independence_test(y: np.ndarray) -> np.ndarray:
+def independence_test(y: np.ndarray, X: np.ndarray) -> np.ndarray:
     """The version that treats every (cell, budget) response as an independent observation: one OLS on the
     stacked responses with budget, factor and factor × budget terms, the F test of each factor's
     interaction terms. Its p-values per factor."""
     n, B = y.shape
-    k = X_STUDY.shape[1]
-    xs, bud = np.tile(X_STUDY, (B, 1)), np.repeat(np.eye(B), n, axis=0)
+    k = X.shape[1]
+    xs, bud = np.tile(X, (B, 1)), np.repeat(np.eye(B), n, axis=0)
     inter = np.column_stack([xs[:, j] * bud[:, b] for j in range(k) for b in range(1, B)])
     M, yy = np.column_stack([bud, xs, inter]), y.T.ravel()
     xtx = np.linalg.inv(M.T @ M)
@@ -200,11 +201,11 @@ def test_budget_factor_test_holds_its_level_at_the_study_shape():
     assert budgets == [20, 40, 60]
     p, fw, p_ind, corr = [], [], [], []
     for _ in range(1000):
-        y = window_means(_null_curves(rng), budgets, 20)
+        y = window_means(null_curves(rng, X_STUDY), budgets, 20)
         ct = change_test(y, X_STUDY, FACTORS, 0.05)
         p.append(ct["p"].to_numpy())
         fw.append(bool(ct["significant"].any()))
-        p_ind.append(_independence_test(y))
+        p_ind.append(independence_test(y, X_STUDY))
         corr.append(np.corrcoef(y[:, 0], y[:, 1])[0, 1])
     p, p_ind = np.array(p), np.array(p_ind)
     assert np.median(corr) > 0.7  # strongly correlated across budgets
@@ -217,9 +218,9 @@ def test_budget_factor_test_holds_its_level_at_the_study_shape():
     # power against a drift of B's effect by 1500 over the 60 episodes (≈ 1000 between 20 and 60)
     hit, hit_ind = [], []
     for _ in range(200):
-        y = window_means(_null_curves(rng, change=1500.0), budgets, 20)
+        y = window_means(null_curves(rng, X_STUDY, change=1500.0), budgets, 20)
         hit.append(change_test(y, X_STUDY, FACTORS, 0.05).set_index("factor").loc["B", "p"] < 0.05)
-        hit_ind.append(_independence_test(y)[1] < 0.05)
+        hit_ind.append(independence_test(y, X_STUDY)[1] < 0.05)
     assert np.mean(hit) > 0.6 and np.mean(hit_ind) < 0.2, (np.mean(hit), np.mean(hit_ind))
 
 

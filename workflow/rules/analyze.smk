@@ -14,7 +14,7 @@ checkpoint analyze:
         P(f"{L.BENCHMARKS}/analyze.tsv"),
     params:
         out=P(L.ANALYSIS),
-        analysis=config["analysis"],
+        analysis={k: v for k, v in config["analysis"].items() if k != "budgets"},  # budgets: budgets.smk only
     threads: 1
     shell:
         "hexpipe analyze --cells {input.cells} --config {input.cfg} --out {params.out} > {log} 2>&1"

@@ -36,7 +36,7 @@ def main() -> None:
     s, e, ch, top = t["summary"], t["effects"], t["changes"], t["top_k"]
     fd = findings(s, t["terms"], top, ch)
     b = fd["budgets"]
-    window = int(s["averaged"].max())
+    window = int(s["window"].iloc[0])
     print(f"## The answer at {', '.join(map(str, b))} episodes ({r})\n")
     print(
         f"Response at budget e: mean return of episodes max(1, e − {window} + 1) … e (window {window}); "

@@ -241,14 +241,15 @@ def test_cli_writes_its_tables_and_refuses_bad_budgets(results, tmp_path, capsys
     out = tmp_path / "budgets"
     args = ["budgets", "--cells", str(results / L.CELLS_TABLE), "--curves", str(results / L.CURVES_TABLE)]
     args += ["--config", str(results / "config.yaml"), "--out"]
-    assert main([*args, str(out), "--budgets", "10,40"]) == 0
+    assert main([*args, str(out), "--budgets", "2,40"]) == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{n}.parquet" for n in L.BUDGET_TABLES)
     s = pd.read_parquet(out / "summary.parquet")
-    assert s["budget"].tolist() == [10, 40] and s["full_window"].all()
+    assert s["budget"].tolist() == [2, 40] and s["window"].tolist() == [3, 3]
+    assert s["full_window"].tolist() == [False, True] and s["averaged"].tolist() == [2, 3]  # below the window
     assert {"cost_cheapest_as_good", "cost_cheapest_p", "final_terms", "r2_pred", "S"} <= set(s.columns)
     top = pd.read_parquet(out / "top_k.parquet")
     assert top.groupby("budget").size().tolist() == [3, 3]
-    assert "10 episodes: final model" in capsys.readouterr().out
+    assert "2 episodes: final model" in capsys.readouterr().out
     for bad, msg in (("0,40", "below 1"), ("10,41", "exceeds the 40 episodes"), ("40", "at least two")):
         dest = tmp_path / f"bad{bad}"
         assert main([*args, str(dest), "--budgets", bad]) == 2

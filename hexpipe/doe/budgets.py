@@ -34,9 +34,9 @@ Tables (``--out DIR``, Parquet, :data:`hexpipe.results.BUDGET_TABLES`):
   2·coef, t interval at 1 − α, its p) and the final model's p and significance for that factor;
 - ``terms``: per budget, the final (reduced) model's terms, effect, coef, SE, p, significant;
 - ``top_k``: per budget, the top sets with predicted reward and confidence interval;
-- ``summary``: per budget, s, R² / adjusted / predicted (final model), S, the final terms, the top sets
-  and the final model's cost answer (every scalar key of :func:`hexpipe.doe.costs.summary`, prefixed
-  ``cost_``);
+- ``summary``: per budget, the window and the episodes averaged, s, R² / adjusted / predicted (final
+  model), S, the final terms, the top sets and the final model's cost answer (every scalar key of
+  :func:`hexpipe.doe.costs.summary`, prefixed ``cost_``);
 - ``changes``: per factor, the effect at the first and last budget, the change and its SE (from the
   paired first-to-last changes), T², F, its degrees of freedom, p, p_holm, significant.
 """
@@ -295,6 +295,7 @@ def analyze_budgets(
         summ.append(
             {
                 "budget": e,
+                "window": window,
                 "averaged": min(e, window),
                 "full_window": e >= window,
                 "scale": res.scale if res.scale is not None else math.nan,

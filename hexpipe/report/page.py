@@ -848,7 +848,7 @@ class Report:
         s, ch = t["summary"], t["changes"]
         fd = findings(s, t["terms"], t["top_k"], ch)
         b = fd["budgets"]
-        window = int(s["averaged"].max())
+        window = int(s["window"].iloc[0])
         alpha = float(ch["alpha"].iloc[0])
         terms = lambda xs: ", ".join(f"<b>{esc(x)}</b>" for x in xs) or "none"  # noqa: E731
         sets = lambda xs: ", ".join(f"<b>{obs_label(o)}</b>" for o in xs)  # noqa: E731

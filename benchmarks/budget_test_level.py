@@ -61,6 +61,11 @@ def main() -> None:
     print(f"  median correlation of a cell's responses at {budgets[0]} and {budgets[1]}: {corr:.2f}")
     print("  paired test, rejections at 0.05 per factor: " + " ".join(f"{x:.3f}" for x in (p < 0.05).mean(axis=0)))
     print(f"  paired test, over all {p.size} tests: {(p < 0.05).mean():.4f}; family-wise after Holm: {fw:.4f}")
+    k = p.shape[1]
+    print(
+        f"  paired test, rejections at 0.05/{k} (Holm's first step): {(p < 0.05 / k).mean():.4f} "
+        f"(nominal {0.05 / k:.4f})"
+    )
     print(f"  independence version, over all tests: {(pi < 0.05).mean():.4f}")
     p, _, pi, _, n = out["power"]
     print(

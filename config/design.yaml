@@ -71,6 +71,8 @@ analysis:
   top_k: 3                # validation sets
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
+  budgets: auto           # anytime analysis (hexpipe budgets): episode counts to re-analyse the study at, from its
+                          # curves; auto = multiples of the preset's window up to its episodes (demo 20, 40, 60)
 
 validation:               # SPEC §7 step 7 (issue 25): how the predicted top sets are tested; docs/decisions.md, "Validation"
   mode: fresh             # fresh: new replicants of every top set from the validation seed stream (R/validation/);

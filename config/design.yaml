@@ -61,7 +61,7 @@ analysis:
   trim_worst: 3           # replicants dropped per run ("best 7" of 10)
   trim_min_keep: 2        # ...but never fewer than this many kept (small presets keep replication)
   transform: exp          # exp | none
-  scale: search           # number, or "search" (maximise R^2 of the full model)
+  scale: search           # number, "search" (maximise R^2 of the full model; thesis), or "profile" (max. profile likelihood with the Jacobian, Box-Cox style)
   scale_bounds: [100.0, 1000000.0]   # log-grid search range for s
   alpha: 0.05             # backward-elimination significance level
   confidence: 0.90        # interval level for the predictions

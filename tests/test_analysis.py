@@ -572,18 +572,54 @@ def test_other_fractions_analyse(cfg, runs, n_terms):
 
 
 def test_run_mean_prediction_interval(pipeline):
-    """Issue 18: PI of a new run's mean of m kept replicants = ŷ ± t·√(S²/m + SE_fit²), between the CI
-    of the mean and the PI of one new cell."""
+    """Issue 26 (was issue 18's ŷ ± t·√(S²/m + SE_fit²)): the PI of a new run's mean of m kept replicants
+    uses σ²_lof + σ²_pe/m + SE_fit² with SE_fit from both components; it is wider than the CI of the mean
+    and its variance is new_run_mean_variance's, from the Fit and from model.json alike."""
     from scipy import stats
 
-    _, result = pipeline
+    out, result = pipeline
     f, pred = result.final, result.predictions
+    comp = f.error_components
     m = min(result.kept.groupby("run").size())
-    q = stats.t.ppf(0.95, f.df_resid)
-    half = q * np.sqrt(f.sigma2 / m + pred["se_fit"] ** 2)
-    assert np.allclose(pred["pi_mean_upper"] - pred["fit"], half)
-    assert (pred["pi_mean_upper"] > pred["ci_upper"]).all() and (pred["pi_mean_upper"] < pred["pi_upper"]).all()
+    levels = pred[list(result.design.factors)]
+    var = an.new_run_mean_variance(f, levels, m)
+    q = stats.t.ppf(0.95, comp.df_run_mean_pi)
+    assert np.allclose(pred["pi_mean_upper"] - pred["fit"], q * np.sqrt(var))
+    assert (pred["pi_mean_upper"] > pred["ci_upper"]).all()
     assert (pred["reward_pi_mean_lower"] < pred["reward_ci_lower"]).all()
+    doc = json.loads((out / "a" / "model.json").read_text())
+    assert np.allclose(an.new_run_mean_variance(doc, levels, m), var)
+    assert doc["df_pure_error"] == f.n - 32 and doc["df_lack_of_fit"] == 32 - len(f.terms)
+    assert np.isclose(doc["pure_error_var"], comp.pure_error_var)
+
+
+def test_run_mean_pi_is_the_ols_pi_of_the_run_means_when_balanced():
+    """Balanced, with lack of fit estimated: the run-mean PI at m = the run size is exactly the OLS
+    prediction interval of one new run mean from a fit to the 32 run means (statsmodels)."""
+    rng = np.random.default_rng(3)
+    y = 2.0 * TABLE["C"].to_numpy()[:, None] + rng.normal(0, 1.5, (32, 1)) + rng.normal(0, 1, (32, 4))
+    cells = an.prepare_cells(cells_from(y), STUDY)
+    terms = ["1", *STUDY.factors]
+    fit = an.fit_model(cells, terms, cells["y"], "x")
+    comp = fit.error_components
+    assert comp.lack_of_fit_estimable and comp.lack_of_fit_var > 0 and comp.df_lack_of_fit == 24
+    frame = fit.interval_frame(TABLE, 0.90, run_size=4)
+    means = cells.groupby("run")["y"].mean().to_numpy()
+    X = an.model_matrix(TABLE, terms).to_numpy()
+    ols = sm.OLS(means, X).fit().get_prediction(X).summary_frame(alpha=0.10)
+    assert np.allclose(frame["pi_mean_lower"], ols["obs_ci_lower"])
+    assert np.allclose(frame["pi_mean_upper"], ols["obs_ci_upper"])
+    with pytest.raises(ValueError, match="at least one replicant"):
+        an.new_run_mean_variance(fit, TABLE, 0)
+
+
+def test_saturated_model_has_no_lack_of_fit_estimate():
+    cells = an.prepare_cells(cells_from(np.random.default_rng(0).normal(size=(32, 3))), STUDY)
+    fit = an.fit_model(cells, TERMS, cells["y"], "x")
+    comp = fit.error_components
+    assert not comp.lack_of_fit_estimable and comp.df_lack_of_fit == 0 and np.isnan(comp.lack_of_fit_var)
+    assert comp.df_run_mean_pi == 64 and np.isclose(comp.pure_error_var, fit.sigma2)
+    assert comp.document()["lack_of_fit_var"] is None
 
 
 def test_a_fold_on_c_attributes_a_planted_ce_to_ce_not_fg(cfg):

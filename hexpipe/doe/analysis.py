@@ -376,9 +376,123 @@ class Fit:
 
     def interval_frame(self, levels: pd.DataFrame, confidence: float, run_size: int | None = None) -> pd.DataFrame:
         """Fit, SE of fit, confidence interval for the mean and prediction interval at ``levels``; with
-        ``run_size`` m also the prediction interval for the mean of a new run of m observations."""
+        ``run_size`` m also the prediction interval for the mean of a new run of m observations.
+
+        For a cell-level fit the run-mean PI separates pure error from lack of fit
+        (:func:`new_run_mean_variance`, :func:`error_components`); for a run-level fit (one estimate per
+        run, e.g. the IQM model) it is the plain ``σ²/m + SE_fit²`` of :func:`intervals`."""
         X0 = model_matrix(levels, self.terms).to_numpy()
-        return intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
+        frame = intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
+        if run_size is not None and self.result is not None:
+            comp = self.error_components
+            var = new_run_mean_variance(self, levels, run_size)
+            q = float(stats.t.ppf((1 + confidence) / 2, comp.df_run_mean_pi))
+            fit = frame["fit"].to_numpy()
+            frame["pi_mean_lower"] = fit - q * np.sqrt(var)
+            frame["pi_mean_upper"] = fit + q * np.sqrt(var)
+        return frame
+
+    @functools.cached_property
+    def error_components(self) -> "ErrorComponents":
+        """Pure error and lack of fit of a cell-level fit (:func:`error_components`)."""
+        return error_components(self)
+
+
+@dataclass(frozen=True)
+class ErrorComponents:
+    """The residual of a cell-level fit split into pure error and lack of fit (on the response's scale).
+
+    Cells of one run share the model's prediction, so SSE = SS_pe + SS_lof with
+    SS_pe = Σ_runs Σ_cells (y − ȳ_run)² (df_pe = n − N runs) and SS_lof = SSE − SS_pe (df_lof = N − p).
+    With n₀ = (n − Σm_i²/n)/(N − 1) (the balanced run size m when balanced), E[MS_lof] = σ²_pe + n₀·σ²_lof,
+    so σ²_lof = max(0, (MS_lof − MS_pe)/n₀). When the model is saturated in the runs (df_lof = 0) the lack
+    of fit is not estimable: ``lack_of_fit_var`` is NaN and a run-mean PI assumes none (stated by
+    ``lack_of_fit_estimable``).
+    """
+
+    pure_error_var: float
+    df_pure_error: int
+    lack_of_fit_var: float
+    df_lack_of_fit: int
+    run_size: float
+    lack_of_fit_estimable: bool
+    cov_run_mean: np.ndarray  # Cov(b) with both components: σ²_pe(X'X)⁻¹ + σ²_lof(X'X)⁻¹X'ZZ'X(X'X)⁻¹
+
+    @property
+    def lof_var_used(self) -> float:
+        return self.lack_of_fit_var if self.lack_of_fit_estimable else 0.0
+
+    @property
+    def df_run_mean_pi(self) -> float:
+        """t degrees of freedom of the run-mean PI: the lack-of-fit df where lack of fit is estimated
+        and positive (exact for a balanced design at m = n₀: the interval is then the OLS PI of the run
+        means), else the pure-error df."""
+        if self.lack_of_fit_estimable and self.lack_of_fit_var > 0:
+            return float(self.df_lack_of_fit)
+        return float(self.df_pure_error)
+
+    def document(self) -> dict[str, Any]:
+        return {
+            "pure_error_var": self.pure_error_var,
+            "df_pure_error": self.df_pure_error,
+            "lack_of_fit_var": self.lack_of_fit_var if self.lack_of_fit_estimable else None,
+            "df_lack_of_fit": self.df_lack_of_fit,
+            "lack_of_fit_estimable": self.lack_of_fit_estimable,
+            "run_size_design": self.run_size,
+            "df_run_mean_pi": self.df_run_mean_pi,
+        }
+
+
+def error_components(fit: Fit) -> ErrorComponents:
+    """Split a cell-level fit's residual into pure error and lack of fit (:class:`ErrorComponents`)."""
+    run = fit.rows["run"].to_numpy()
+    runs, inverse, sizes = np.unique(run, return_inverse=True, return_counts=True)
+    y = fit.response
+    means = np.bincount(inverse, weights=y) / sizes
+    ss_pe = float(np.sum((y - means[inverse]) ** 2))
+    n, n_runs, p = fit.n, len(runs), len(fit.terms)
+    df_pe, df_lof = n - n_runs, n_runs - p
+    ms_pe = ss_pe / df_pe if df_pe > 0 else math.nan
+    n0 = (n - float(np.sum(sizes.astype(float) ** 2)) / n) / (n_runs - 1) if n_runs > 1 else float(sizes[0])
+    estimable = df_lof > 0 and df_pe > 0
+    lof = max(0.0, ((fit.sse - ss_pe) / df_lof - ms_pe) / n0) if estimable else math.nan
+    xtx_inv = np.linalg.inv(fit.X.T @ fit.X)
+    xz = np.zeros((len(fit.terms), n_runs))  # X'Z: per run, the sum of its cells' rows
+    for j in range(n_runs):
+        xz[:, j] = fit.X[inverse == j].sum(axis=0)
+    pe_var = ms_pe if np.isfinite(ms_pe) else fit.sigma2
+    cov = pe_var * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
+    return ErrorComponents(pe_var, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), cov)
+
+
+def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame, m: int | float) -> np.ndarray:
+    """Var(mean of a new run of ``m`` replicants − its prediction) at each row of ``levels`` (±1 factor
+    columns), on the model's response scale: σ²_lof + σ²_pe/m + x₀'Cov(b)x₀, Cov(b) with both error
+    components (:class:`ErrorComponents`). ``model`` is a cell-level :class:`Fit` or a ``model.json``
+    document (keys ``terms``, ``pure_error_var``, ``lack_of_fit_var``, ``cov_params_run_mean``).
+
+    A power calculation for validation replicants can call it at any m; the run-mean PI in the
+    predictions is ŷ ± t·√(this) at m = the kept replicants per run, t with ``df_run_mean_pi`` df.
+    Caveat: with trimming, σ²_pe is the spread of the kept (best) replicants, so at an m other than the
+    design's kept run size the split is approximate.
+    """
+    if not m > 0:
+        raise ValueError(f"a new run needs at least one replicant, got m = {m}")
+    if isinstance(model, Fit):
+        comp = model.error_components
+        terms, cov, pe, lof = model.terms, comp.cov_run_mean, comp.pure_error_var, comp.lof_var_used
+    else:
+        missing = [k for k in ("terms", "pure_error_var", "cov_params_run_mean") if k not in model]
+        if missing:
+            raise ValueError(f"model document lacks {missing} (written by hexpipe analyze since issue 26)")
+        terms = [canonical_term(t) for t in model["terms"] if t != BLOCK]  # a block is 0 in a prediction
+        cov = _cov_matrix(model["cov_params_run_mean"], terms, None)
+        pe = float(model["pure_error_var"])
+        lof = model.get("lack_of_fit_var")
+        lof = 0.0 if lof is None or not np.isfinite(lof) else float(lof)
+    X0 = model_matrix(levels, terms).to_numpy()
+    se2 = np.einsum("ij,jk,ik->i", X0, cov, X0)
+    return lof + pe / float(m) + se2
 
 
 def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:
@@ -419,14 +533,22 @@ def fit_model(cells: pd.DataFrame, terms: list[str], response, stage: str, alpha
 
 
 def fit_known_variance(
-    runs: pd.DataFrame, terms: list[str], response, variance, stage: str, alpha: float = 0.05
+    runs: pd.DataFrame,
+    terms: list[str],
+    response,
+    variance,
+    stage: str,
+    alpha: float = 0.05,
+    df: float | None = None,
 ) -> Fit:
     """OLS of one estimate per run (e.g. its IQM) whose sampling variances ``variance`` are known.
 
     b = (X'X)⁻¹X'y with the sandwich Cov(b) = (X'X)⁻¹ X'VX (X'X)⁻¹, V = diag(variance); for a balanced
-    ±1 design every coefficient's variance is mean(variance)/N. Tests and intervals use the standard
-    normal; ``sigma2`` (for prediction intervals of a new run's estimate) is mean(variance). This stays
-    valid when the model is saturated (as many terms as runs), so the full model can be tested.
+    ±1 design every coefficient's variance is mean(variance)/N. Tests and intervals use Student's t
+    with ``df`` degrees of freedom (the variances are estimated: e.g. Σ(h_i − 1) over the runs), or the
+    standard normal when ``df`` is None (variances truly known); ``sigma2`` (for prediction intervals of
+    a new run's estimate) is mean(variance). This stays valid when the model is saturated (as many
+    terms as runs), so the full model can be tested.
     """
     X = model_matrix(runs, terms).to_numpy()
     hat = _check_estimable(X, terms, stage)
@@ -438,7 +560,9 @@ def fit_known_variance(
     params = xtx_inv @ X.T @ y
     cov = xtx_inv @ (X.T * v) @ X @ xtx_inv
     rows = runs[["run", "observations"]].reset_index(drop=True)
-    fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None, alpha)
+    if df is not None and not df > 0:
+        raise ValueError(f"{stage}: the run estimates' variances have no degrees of freedom (df = {df})")
+    fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None if df is None else float(df), alpha)
     fit.hat = hat
     return fit
 
@@ -502,8 +626,28 @@ def r2_of_scale(q: np.ndarray, y: np.ndarray, scale: float) -> float:
     return 1 - float(resid @ resid) / float(((yt - yt.mean()) ** 2).sum())
 
 
-def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, float]):
-    """Choose s in ``bounds`` maximising R² of the full model on exp(Y/s).
+def profile_loglik_of_scale(q: np.ndarray, y: np.ndarray, scale: float) -> float:
+    """Box–Cox-style profile log-likelihood of s for the full model on Y' = exp(Y/s), up to a constant:
+    ℓ(s) = −(n/2)·ln SSE(s) + Σ ln |dY'/dY| = −(n/2)·ln SSE(s) + Σ Y/s − n·ln s.
+
+    The Jacobian makes ℓ comparable across s (the likelihood of the *untransformed* Y); ℓ does not change
+    when Y' is multiplied by a constant, so exp(Y/s − max Y/s) is used (SSE scaled by exp(−2·max Y/s)).
+    """
+    z = y / scale
+    shift = z.max()
+    yt = np.exp(z - shift)
+    resid = yt - q @ (q.T @ yt)
+    n = len(y)
+    sse = float(resid @ resid)
+    if sse <= 0:
+        return -math.inf
+    return -0.5 * n * (math.log(sse) + 2 * shift) + float(z.sum()) - n * math.log(scale)
+
+
+def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, float], criterion: str = "r2"):
+    """Choose s in ``bounds`` maximising R² of the full model on exp(Y/s) (``criterion="r2"``, the thesis's
+    choice), or its profile log-likelihood with the Jacobian (``"profile"``, :func:`profile_loglik_of_scale`:
+    the maximum-likelihood s, which does not reward squeezing within-run outliers).
 
     A log-spaced grid of ``_SCALE_GRID_POINTS`` values gives the curve; the best grid point is refined
     by a bounded scalar search on log s between its neighbours. The lower bound is raised, if needed, so
@@ -516,17 +660,25 @@ def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, flo
         lo = max(lo, y.max() / _MAX_EXPONENT)
     if lo >= hi:
         raise ValueError(f"scale_bounds {list(bounds)} too small for rewards up to {y.max():g}")
+    if criterion not in ("r2", "profile"):
+        raise ValueError(f"scale criterion must be r2 or profile, got {criterion!r}")
     q, _ = np.linalg.qr(model_matrix(cells, terms).to_numpy())
+    objective = r2_of_scale if criterion == "r2" else profile_loglik_of_scale
     grid = np.geomspace(lo, hi, _SCALE_GRID_POINTS)
-    r2 = np.array([r2_of_scale(q, y, s) for s in grid])
-    i = int(np.nanargmax(r2))
+    value = np.array([objective(q, y, s) for s in grid])
+    i = int(np.nanargmax(value))
     a, b = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, len(grid) - 1)])
-    best_s, best_r2 = float(grid[i]), float(r2[i])
+    best_s, best_v = float(grid[i]), float(value[i])
     if b > a:
-        res = optimize.minimize_scalar(lambda u: -r2_of_scale(q, y, math.exp(u)), bounds=(a, b), method="bounded")
-        if -res.fun > best_r2:
-            best_s, best_r2 = math.exp(res.x), float(-res.fun)
-    curve = pd.DataFrame({"scale": np.append(grid, best_s), "r2": np.append(r2, best_r2)})
+        res = optimize.minimize_scalar(lambda u: -objective(q, y, math.exp(u)), bounds=(a, b), method="bounded")
+        if -res.fun > best_v:
+            best_s, best_v = math.exp(res.x), float(-res.fun)
+    scales = np.append(grid, best_s)
+    r2 = value if criterion == "r2" else np.array([r2_of_scale(q, y, v) for v in grid])
+    best_r2 = best_v if criterion == "r2" else r2_of_scale(q, y, best_s)
+    curve = pd.DataFrame({"scale": scales, "r2": np.append(r2, best_r2)})
+    if criterion == "profile":
+        curve["profile_loglik"] = np.append(value, best_v)
     curve["chosen"] = False
     curve.loc[len(curve) - 1, "chosen"] = True
     curve = curve.sort_values("scale", kind="stable").drop_duplicates("scale", keep="last")
@@ -643,16 +795,49 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
 
     Each run draws from its own stream ``default_rng([seed, 4, run])``, so the table does not depend on
     which other runs are present.
+
+    ``iqm_var`` (issue 26) is the variance the IQM model uses: with n < 4 replicants nothing is trimmed
+    (cut = ⌊n/4⌋ = 0), the IQM is the mean and its exact variance s²/n is used; otherwise the bootstrap
+    variance times n/(n − 1) (the plain bootstrap variance, ``iqm_boot_var``, is biased low by
+    (n − 1)/n for the mean). ``iqm_df`` = h − 1 with h = n − 2·cut the values averaged (Tukey–McLaughlin);
+    the IQM model's t tests use Σ iqm_df.
     """
     rows = []
     for run, g in cells.groupby("run", sort=True):
-        est = robust.iqm_interval([g["y"].to_numpy()], reps, confidence, np.random.default_rng([seed, 4, run]))
+        y = g["y"].to_numpy()
+        n = len(y)
+        est = robust.iqm_interval([y], reps, confidence, np.random.default_rng([seed, 4, run]))
+        cut = n // 4
+        if n < 2:
+            var = math.nan
+        elif cut == 0:
+            var = float(np.var(y, ddof=1) / n)
+        else:
+            var = est.variance * n / (n - 1)
         rows.append(
-            {"run": run, "iqm": est.estimate, "iqm_lower": est.lower, "iqm_upper": est.upper, "iqm_var": est.variance}
+            {
+                "run": run,
+                "iqm": est.estimate,
+                "iqm_lower": est.lower,
+                "iqm_upper": est.upper,
+                "iqm_var": var,
+                "iqm_boot_var": est.variance,
+                "iqm_df": n - 2 * cut - 1,
+            }
         )
     table = design.table().merge(pd.DataFrame(rows), on="run")
     table["confidence"] = confidence
     return table
+
+
+def iqm_model_df(iqm: pd.DataFrame) -> float:
+    """Degrees of freedom of the IQM model's t reference: Σ_runs (h_i − 1) from :func:`iqm_table`.
+
+    Refused when a run has a single replicant (its IQM has no variance to estimate)."""
+    if (iqm["iqm_df"] < 1).any() or not np.isfinite(iqm["iqm_var"]).all():
+        runs = iqm.loc[iqm["iqm_df"] < 1, "run"].tolist()[:8]
+        raise ValueError(f"the IQM model needs at least 2 replicants in every run; run(s) {runs} have fewer")
+    return float(iqm["iqm_df"].sum())
 
 
 def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float, seed: int) -> pd.DataFrame:
@@ -723,7 +908,7 @@ class AnalysisResult:
     @property
     def scale_at_bound(self) -> bool:
         """Whether the searched s sits on an end of ``scale_bounds`` (the optimum may lie beyond)."""
-        if self.scale is None or self.settings.scale != "search" or self.scale_curve.empty:
+        if self.scale is None or self.settings.scale not in ("search", "profile") or self.scale_curve.empty:
             return False
         lo, hi = self.scale_curve["scale"].min(), self.scale_curve["scale"].max()
         return bool(np.isclose(self.scale, lo) or np.isclose(self.scale, hi))
@@ -779,6 +964,13 @@ class AnalysisResult:
                 a: dict(zip(f.terms, row, strict=True)) for a, row in zip(f.terms, f.cov.tolist(), strict=True)
             },
             "stages": self.stages.to_dict(orient="records"),
+            # issue 26: the residual split into pure error and lack of fit (model's response scale) and
+            # Cov(b) with both, for the variance of a new run's mean (new_run_mean_variance)
+            **f.error_components.document(),
+            "cov_params_run_mean": {
+                a: dict(zip(f.terms, row, strict=True))
+                for a, row in zip(f.terms, f.error_components.cov_run_mean.tolist(), strict=True)
+            },
             "top_k": self.top_k["observations"].tolist(),
             "top_k_reward": self.top_k["reward"].tolist(),
             "fold": self.fold,
@@ -790,6 +982,7 @@ class AnalysisResult:
                 "terms": iqm_fit.terms,
                 "coefficients": iqm_fit.coefficients,
                 "top_k": self.iqm_predictions["observations"].head(s.top_k).tolist(),
+                "test_df": iqm_fit.test_df,
             },
         }
 
@@ -827,6 +1020,8 @@ def choose_scale(kept: pd.DataFrame, terms: list[str], settings: Settings):
     empty = pd.DataFrame({"scale": pd.Series(dtype=float), "r2": pd.Series(dtype=float), "chosen": False})
     if settings.transform == "none" or settings.scale == "none":
         return None, empty.astype({"chosen": bool})
+    if settings.scale == "profile":
+        return search_scale(kept, terms, settings.scale_bounds, criterion="profile")
     s_search, curve = search_scale(kept, terms, settings.scale_bounds)
     if settings.scale == "search":
         return s_search, curve
@@ -863,8 +1058,10 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 
+    iqm_df = iqm_model_df(iqm)
+
     def fit_iqm(t: list[str], stage: str = "iqm_reduced") -> Fit:
-        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a)
+        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a, df=iqm_df)
 
     fits["iqm_full"] = fit_iqm(terms, "iqm_full")
     fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")
@@ -1073,7 +1270,9 @@ def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cells", required=True, help="cells table (Parquet): observations, replicant, reward")
     parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--scale", default=None, help="override analysis.scale: a number, 'search' or 'none'")
+    parser.add_argument(
+        "--scale", default=None, help="override analysis.scale: a number, 'search', 'profile' or 'none'"
+    )
     parser.add_argument("--runs", type=int, default=None, help="design with Minitab's default generators")
 
 
@@ -1116,7 +1315,7 @@ def _pct(value: float) -> str:
 
 def _parse_scale_option(text: str, allow_search: bool = False) -> float | str:
     t = str(text).strip().lower()
-    if t == "none" or (allow_search and t == "search"):
+    if t == "none" or (allow_search and t in ("search", "profile")):
         return t
     try:
         s = float(t)

@@ -91,7 +91,7 @@ properties:
       trim_worst: {type: integer, minimum: 0, description: "replicants dropped per run before the best-k stage (thesis: 3 of 10)"}
       trim_min_keep: {type: integer, minimum: 1, description: "never keep fewer replicants per run than this"}
       transform: {enum: [exp, none], description: "response transformation: exp = exp(Y/s) (eq. 23), none = untransformed"}
-      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}], description: "s of exp(Y/s), or search = maximise the full model's R²"}
+      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}, {const: profile}], description: "s of exp(Y/s); search = maximise the full model's R² (thesis); profile = maximum profile likelihood with the Jacobian (Box-Cox style)"}
       scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: "log-grid search range of s"}
       alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "significance level of backward elimination"}
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the prediction intervals"}

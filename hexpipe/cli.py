@@ -23,6 +23,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("hexpipe.doe.collect", "collect finished cells into one table"),
     "analyze": ("hexpipe.doe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
     "predict": ("hexpipe.doe.analysis", "rank all factor combinations from a published coefficient table"),
+    "calibrate": (
+        "hexpipe.doe.calibrate",
+        "simulate whole studies to measure every test's level and interval's coverage",
+    ),
     "validate": ("hexpipe.doe.validation", "rank the validation sets among the design runs"),
     "follow": ("hexpipe.rl.follow", "path following with the best agent (alternating lines, sweeping turn)"),
     "figures": ("hexpipe.report.figures", "draw the thesis figures"),

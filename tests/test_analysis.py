@@ -618,7 +618,7 @@ def test_saturated_model_has_no_lack_of_fit_estimate():
     fit = an.fit_model(cells, TERMS, cells["y"], "x")
     comp = fit.error_components
     assert not comp.lack_of_fit_estimable and comp.df_lack_of_fit == 0 and np.isnan(comp.lack_of_fit_var)
-    assert comp.df_run_mean_pi == 64 and np.isclose(comp.pure_error_var, fit.sigma2)
+    assert comp.df_run_mean_pi == 64 and np.isclose(comp.pure_error_var, fit.sigma2)  # SSE is all pure error
     assert comp.document()["lack_of_fit_var"] is None
 
 

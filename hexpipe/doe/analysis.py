@@ -403,11 +403,16 @@ class ErrorComponents:
     """The residual of a cell-level fit split into pure error and lack of fit (on the response's scale).
 
     Cells of one run share the model's prediction, so SSE = SS_pe + SS_lof with
-    SS_pe = Σ_runs Σ_cells (y − ȳ_run)² (df_pe = n − N runs) and SS_lof = SSE − SS_pe (df_lof = N − p).
-    With n₀ = (n − Σm_i²/n)/(N − 1) (the balanced run size m when balanced), E[MS_lof] = σ²_pe + n₀·σ²_lof,
-    so σ²_lof = max(0, (MS_lof − MS_pe)/n₀). When the model is saturated in the runs (df_lof = 0) the lack
-    of fit is not estimable: ``lack_of_fit_var`` is NaN and a run-mean PI assumes none (stated by
-    ``lack_of_fit_estimable``).
+    SS_pe = Σ_runs Σ_cells (y − ȳ_run)² (df_pe = n − N runs, MS_pe the within-run variance) and
+    SS_lof = SSE − SS_pe (df_lof = N − p). With n₀ = (n − Σm_i²/n)/(N − 1) (the run size m when balanced),
+    E[MS_lof] = σ²_pe + n₀·σ²_lof. The estimates keep MS_lof/n₀ — the residual variance of the run means
+    about the model, which estimates Var(a run's mean) = σ²_lof + σ²_pe/n₀ without assuming anything about
+    the within-run spread — and split it: σ²_pe = min(MS_pe, MS_lof), σ²_lof = (MS_lof − σ²_pe)/n₀ ≥ 0.
+    At m = n₀ the run-mean PI is then the OLS prediction interval of a fit to the run means (exact, t with
+    df_lof, for a balanced design), also when the kept replicants are the best of more (trimming shrinks
+    MS_pe, not MS_lof). When the model is saturated in the runs (df_lof = 0) lack of fit is not estimable:
+    ``lack_of_fit_var`` is NaN, σ²_pe = MS_pe, and a run-mean PI assumes no lack of fit and, after
+    trimming, understates the spread of a new run's kept mean (``lack_of_fit_estimable`` says which).
     """
 
     pure_error_var: float
@@ -416,6 +421,7 @@ class ErrorComponents:
     df_lack_of_fit: int
     run_size: float
     lack_of_fit_estimable: bool
+    within_run_var: float  # MS_pe
     cov_run_mean: np.ndarray  # Cov(b) with both components: σ²_pe(X'X)⁻¹ + σ²_lof(X'X)⁻¹X'ZZ'X(X'X)⁻¹
 
     @property
@@ -424,12 +430,8 @@ class ErrorComponents:
 
     @property
     def df_run_mean_pi(self) -> float:
-        """t degrees of freedom of the run-mean PI: the lack-of-fit df where lack of fit is estimated
-        and positive (exact for a balanced design at m = n₀: the interval is then the OLS PI of the run
-        means), else the pure-error df."""
-        if self.lack_of_fit_estimable and self.lack_of_fit_var > 0:
-            return float(self.df_lack_of_fit)
-        return float(self.df_pure_error)
+        """t degrees of freedom of the run-mean PI: df_lof where lack of fit is estimable, else df_pe."""
+        return float(self.df_lack_of_fit if self.lack_of_fit_estimable else self.df_pure_error)
 
     def document(self) -> dict[str, Any]:
         return {
@@ -438,6 +440,7 @@ class ErrorComponents:
             "lack_of_fit_var": self.lack_of_fit_var if self.lack_of_fit_estimable else None,
             "df_lack_of_fit": self.df_lack_of_fit,
             "lack_of_fit_estimable": self.lack_of_fit_estimable,
+            "within_run_var": self.within_run_var,
             "run_size_design": self.run_size,
             "df_run_mean_pi": self.df_run_mean_pi,
         }
@@ -452,17 +455,21 @@ def error_components(fit: Fit) -> ErrorComponents:
     ss_pe = float(np.sum((y - means[inverse]) ** 2))
     n, n_runs, p = fit.n, len(runs), len(fit.terms)
     df_pe, df_lof = n - n_runs, n_runs - p
-    ms_pe = ss_pe / df_pe if df_pe > 0 else math.nan
+    ms_pe = ss_pe / df_pe if df_pe > 0 else fit.sigma2
     n0 = (n - float(np.sum(sizes.astype(float) ** 2)) / n) / (n_runs - 1) if n_runs > 1 else float(sizes[0])
     estimable = df_lof > 0 and df_pe > 0
-    lof = max(0.0, ((fit.sse - ss_pe) / df_lof - ms_pe) / n0) if estimable else math.nan
+    if estimable:
+        ms_lof = max((fit.sse - ss_pe) / df_lof, 0.0)
+        pe = min(ms_pe, ms_lof)
+        lof = (ms_lof - pe) / n0
+    else:
+        pe, lof = ms_pe, math.nan
     xtx_inv = np.linalg.inv(fit.X.T @ fit.X)
     xz = np.zeros((len(fit.terms), n_runs))  # X'Z: per run, the sum of its cells' rows
     for j in range(n_runs):
         xz[:, j] = fit.X[inverse == j].sum(axis=0)
-    pe_var = ms_pe if np.isfinite(ms_pe) else fit.sigma2
-    cov = pe_var * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
-    return ErrorComponents(pe_var, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), cov)
+    cov = pe * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
+    return ErrorComponents(pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov)
 
 
 def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame, m: int | float) -> np.ndarray:
@@ -797,7 +804,8 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
     which other runs are present.
 
     ``iqm_var`` (issue 26) is the variance the IQM model uses: with n < 4 replicants nothing is trimmed
-    (cut = ⌊n/4⌋ = 0), the IQM is the mean and its exact variance s²/n is used; otherwise the bootstrap
+    (cut = ⌊n/4⌋ = 0), the IQM is the mean, its exact variance s²/n is used and its interval is Student's
+    t, mean ± t_{n−1}·s/√n (the percentile bootstrap of 3 values covers about 70 % at 95 %); otherwise the bootstrap
     variance times n/(n − 1) (the plain bootstrap variance, ``iqm_boot_var``, is biased low by
     (n − 1)/n for the mean). ``iqm_df`` = h − 1 with h = n − 2·cut the values averaged (Tukey–McLaughlin);
     the IQM model's t tests use Σ iqm_df.
@@ -814,12 +822,17 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
             var = float(np.var(y, ddof=1) / n)
         else:
             var = est.variance * n / (n - 1)
+        lower, upper = est.lower, est.upper
+        if cut == 0 and n >= 2:
+            # the IQM is the mean: Student's t interval (a percentile bootstrap of 3 values covers ~70 % at 95 %)
+            half = stats.t.ppf((1 + confidence) / 2, n - 1) * math.sqrt(var)
+            lower, upper = est.estimate - half, est.estimate + half
         rows.append(
             {
                 "run": run,
                 "iqm": est.estimate,
-                "iqm_lower": est.lower,
-                "iqm_upper": est.upper,
+                "iqm_lower": lower,
+                "iqm_upper": upper,
                 "iqm_var": var,
                 "iqm_boot_var": est.variance,
                 "iqm_df": n - 2 * cut - 1,

@@ -589,7 +589,9 @@ def test_run_mean_prediction_interval(pipeline):
     assert (pred["reward_pi_mean_lower"] < pred["reward_ci_lower"]).all()
     doc = json.loads((out / "a" / "model.json").read_text())
     assert np.allclose(an.new_run_mean_variance(doc, levels, m), var)
-    assert doc["df_pure_error"] == f.n - 32 and doc["df_lack_of_fit"] == 32 - len(f.terms)
+    # lack of fit from the main-effects model's residual (never eliminated: not shrunk by the selection)
+    assert f.pi_reference.terms == ["1", *result.design.factors]
+    assert doc["df_pure_error"] == f.n - 32 and doc["df_lack_of_fit"] == 32 - 8
     assert np.isclose(doc["pure_error_var"], comp.pure_error_var)
 
 

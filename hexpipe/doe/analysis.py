@@ -392,10 +392,14 @@ class Fit:
             frame["pi_mean_upper"] = fit + q * np.sqrt(var)
         return frame
 
+    #: the fit whose residual gives the run-mean variance (:func:`error_components`): None = this fit;
+    #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
+    pi_reference: "Fit | None" = None
+
     @functools.cached_property
     def error_components(self) -> "ErrorComponents":
         """Pure error and lack of fit of a cell-level fit (:func:`error_components`)."""
-        return error_components(self)
+        return error_components(self, self.pi_reference)
 
 
 @dataclass(frozen=True)
@@ -446,20 +450,30 @@ class ErrorComponents:
         }
 
 
-def error_components(fit: Fit) -> ErrorComponents:
-    """Split a cell-level fit's residual into pure error and lack of fit (:class:`ErrorComponents`)."""
+def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
+    """Split a cell-level fit's residual into pure error and lack of fit (:class:`ErrorComponents`).
+
+    With ``reference`` (a fit to the same cells and response, e.g. the main-effects model) MS_lof and
+    df_lof come from the reference's residual while Cov(b) is the fit's own: a model reduced by backward
+    elimination keeps the terms that happen to fit the run means' noise, so its own MS_lof is biased low
+    and its run-mean PI under-covers (issue 26: 64 % at nominal 90 % under lack of fit); the main effects
+    are never eliminated, so their residual is not shrunk by the selection (conservative when real
+    interactions exist: they count as lack of fit)."""
     run = fit.rows["run"].to_numpy()
     runs, inverse, sizes = np.unique(run, return_inverse=True, return_counts=True)
     y = fit.response
     means = np.bincount(inverse, weights=y) / sizes
     ss_pe = float(np.sum((y - means[inverse]) ** 2))
-    n, n_runs, p = fit.n, len(runs), len(fit.terms)
+    ref = reference if reference is not None else fit
+    if ref.n != fit.n or not np.allclose(ref.response, y):
+        raise ValueError("error_components: the reference fit must use the same cells and response")
+    n, n_runs, p = fit.n, len(runs), len(ref.terms)
     df_pe, df_lof = n - n_runs, n_runs - p
     ms_pe = ss_pe / df_pe if df_pe > 0 else fit.sigma2
     n0 = (n - float(np.sum(sizes.astype(float) ** 2)) / n) / (n_runs - 1) if n_runs > 1 else float(sizes[0])
     estimable = df_lof > 0 and df_pe > 0
     if estimable:
-        ms_lof = max((fit.sse - ss_pe) / df_lof, 0.0)
+        ms_lof = max((ref.sse - ss_pe) / df_lof, 0.0)
         pe = min(ms_pe, ms_lof)
         lof = (ms_lof - pe) / n0
     else:
@@ -1068,6 +1082,9 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     if scale is not None:
         fits["transformed"] = fit_model(kept, terms, response, "transformed", a)
     fits["reduced"], steps = backward_eliminate(lambda t: fit_model(kept, t, response, "reduced", a), terms, a, "main")
+    # the run-mean PI's variance comes from the never-eliminated main-effects model (error_components)
+    main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
+    fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 

@@ -1,0 +1,123 @@
+"""Issue 26: the calibration harness (``hexpipe calibrate``) and the levels it guards.
+
+A small, seeded version of the simulation at the demo shape (the study's 2^(7-2) design, 3 replicants,
+best 2 kept, exp(Y/s) with s searched): tolerances are 3 Monte-Carlo standard errors from the harness's
+own ``mc_se``, and each fixed method is shown beside the method it replaced, which the same tolerance
+rejects — so these tests fail if a level drifts.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hexpipe.cli import main
+from hexpipe.config import load_config
+from hexpipe.doe import calibrate as cal
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    c = load_config()
+    c["preset"] = "demo"  # 3 replicants per run
+    return c
+
+
+@pytest.fixture(scope="module")
+def calibration(cfg):
+    opts = cal.Options(studies=24, bootstrap_reps=20, scenarios=("null", "lack_of_fit"))
+    return cal.calibrate(cfg, opts)
+
+
+def row(table: pd.DataFrame, **kw) -> pd.Series:
+    d = table
+    for k, v in kw.items():
+        d = d[d[k] == v]
+    assert len(d) == 1, kw
+    return d.iloc[0]
+
+
+def test_fixed_iqm_model_holds_alpha_and_the_old_z_test_does_not(calibration):
+    """At 3 replicants the IQM is the mean: s²/n with a t(Σ(n−1)) reference holds 0.05; the bootstrap
+    variance ((n−1)/n too small) treated as known in z tests does not."""
+    lv = calibration["levels"]
+    new = row(lv, scenario="null", measure="false_positive", stage="iqm_full")
+    old = row(lv, scenario="null", measure="false_positive", stage="iqm_full_z_boot")
+    assert new["count"] == 24 * 31 and 0 < new.mc_se < 0.02
+    assert abs(new.rate - 0.05) <= 3 * new.mc_se
+    assert old.rate - 0.05 > 3 * old.mc_se
+    # the thesis's trimmed OLS is measured, not fixed: best 2 of 3 is anti-conservative
+    assert row(lv, scenario="null", measure="false_positive", stage="best_k").rate > 0.05
+
+
+def test_run_mean_pi_covers_under_lack_of_fit_and_the_old_formula_does_not(calibration):
+    """cell = u_set + e: the run-mean PI (run-mean variance from the main-effects model's residual)
+    covers a new run's kept mean at 90 % on sets outside the design; issue 18's S²/m + SE_fit² does not."""
+    cv = calibration["coverage"]
+    new = row(cv, scenario="lack_of_fit", interval="run_mean_pi", where="other sets")
+    old = row(cv, scenario="lack_of_fit", interval="run_mean_pi_issue18", where="other sets")
+    assert new.nominal == 0.90 and new["count"] == 24 * 96
+    assert new.rate >= 0.90 - 3 * new.mc_se
+    assert old.rate < 0.90 - 3 * old.mc_se
+    null = row(cv, scenario="null", interval="run_mean_pi", where="all")
+    assert abs(null.rate - 0.90) <= 3 * null.mc_se + 0.01
+
+
+def test_iqm_interval_at_three_replicants_is_students_t(calibration):
+    cv = calibration["coverage"]
+    r = row(cv, scenario="null", interval="iqm_run_interval", where="all")
+    assert r.nominal == 0.95 and abs(r.rate - 0.95) <= 3 * r.mc_se + 0.01
+
+
+def test_calibration_is_deterministic_and_summarised(cfg, calibration):
+    opts = cal.Options(studies=2, bootstrap_reps=10, scenarios=("null",))
+    first, again = cal.calibrate(cfg, opts), cal.calibrate(cfg, opts)
+    for name in cal.TABLES:
+        pd.testing.assert_frame_equal(again[name], first[name])
+    s = calibration["summary"]
+    assert s["replicants"] == 3 and s["kept_per_run"] == 2 and s["design_runs"] == 32
+    assert s["headline"]["false_positive_iqm_full"]["rate"] == pytest.approx(
+        row(calibration["levels"], scenario="null", measure="false_positive", stage="iqm_full").rate
+    )
+
+
+def test_sparse_and_learn_fail_truths_measure_power_selection_and_costs(cfg):
+    """Planted effects are found more often than null terms; the top-3 hit rate and the as_good error
+    are measured; learn/fail resamples the two classes of a study's cells."""
+    rng = np.random.default_rng(0)
+    pool = np.concatenate([-10_000 + 800 * rng.standard_normal(60), 2000 + 500 * rng.standard_normal(40)])
+    cells = pd.DataFrame({"final_average_reward": pool})
+    fail, learn = cal.learn_fail_classes(pool)
+    assert len(fail) == 60 and len(learn) == 40
+    c = copy.deepcopy(cfg)
+    c["costs"] = dict(c["costs"], margin=0.0)
+    res = cal.calibrate(c, cal.Options(studies=4, bootstrap_reps=10, scenarios=("sparse", "learn_fail")), cells)
+    lv = res["levels"]
+    for sc in ("sparse", "learn_fail"):
+        power = row(lv, scenario=sc, measure="power", stage="all_replicants").rate
+        fp = row(lv, scenario=sc, measure="false_positive", stage="all_replicants").rate
+        assert power > fp
+        hit = row(res["selection"], scenario=sc, measure="top_k_hit", model="final")
+        assert 0 <= hit.rate <= 1 and hit["count"] == 4
+        wrong = row(res["costs"], scenario=sc, measure="as_good_wrong", model="final")
+        assert 0 <= wrong.rate <= 1
+    with pytest.raises(ValueError, match="needs --cells"):
+        cal.calibrate(cfg, cal.Options(studies=2, scenarios=("learn_fail",)))
+
+
+def test_cli_writes_tables_and_refuses_bad_input(tmp_path, capsys):
+    out = tmp_path / "cal"
+    args = ["calibrate", "--out", str(out), "--studies", "2", "--bootstrap-reps", "10", "--scenarios", "null"]
+    assert main(args + ["--transform", "none"]) == 0
+    for name in cal.TABLES:
+        assert (out / f"{name}.parquet").is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["studies"] == 2 and summary["transform"] == "none"
+    assert main(["calibrate", "--out", str(tmp_path / "x"), "--scenarios", "nope"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
+    assert main(["calibrate", "--out", str(tmp_path / "x"), "--studies", "1"]) == 2
+    assert not (tmp_path / "x").exists()

@@ -68,6 +68,14 @@ analysis:
   top_k: 3                # validation sets
   bootstrap_reps: 2000    # stratified bootstrap for the IQM intervals
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
+  pi_reference: main_effects  # run-mean PI's variance of a run mean: from the main-effects model's residual
+                          # (never eliminated, so not shrunk by the selection; conservative when real
+                          # interactions exist) or "reduced" (the final model's own; exact for a fixed model)
+
+calibration:              # `hexpipe calibrate` in the workflow (issue 26): synthetic studies at this design and replication
+  studies: 100            # per scenario (Monte-Carlo SE of a 5 % level about 0.4 %); each costs one `analyze`
+  bootstrap_reps: 200     # IQM bootstrap resamples per synthetic study (fewer than the study's own: speed)
+  scenarios: ["null", sparse, lack_of_fit, learn_fail]   # learn_fail resamples the study's own cells
 
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]

@@ -10,6 +10,7 @@ changing one line::
                                        agent.pt, paths.parquet (its test paths); <set> "none" = empty
     R/tables/                          cells, curves, paths (all design cells), validation cells, validation
     R/analysis/                        model.json and the analysis tables (:func:`analysis_tables`)
+    R/analysis/calibration/            the analysis's calibrated levels at this shape (:func:`calibration_files`)
     R/follow/                          path following with the best validated agent
     R/figures/figures.json             the figure manifest (PNG + SVG beside it)
     R/report.html                      the report
@@ -40,6 +41,10 @@ VALIDATION_CELLS = "tables/validation_cells.parquet"
 VALIDATION = "tables/validation.parquet"
 ANALYSIS = "analysis"
 MODEL = "analysis/model.json"
+#: ``hexpipe calibrate`` at the study's shape (issue 26): its tables and summary.json
+CALIBRATION = "analysis/calibration"
+CALIBRATION_TABLES = ("levels", "coverage", "selection", "costs")
+CALIBRATION_SUMMARY = CALIBRATION + "/summary.json"
 FOLLOW = "follow"
 FOLLOW_PATHS = "follow/follow.parquet"
 FOLLOW_GOALS = "follow/goals.parquet"
@@ -116,6 +121,11 @@ def analysis_tables(transform: str = "exp") -> list[str]:
     """Every table ``hexpipe analyze`` writes (besides model.json), relative to R."""
     stages = [s for s in MODEL_STAGES if transform != "none" or s != "transformed"]
     return [analysis_table(n) for n in (*_ANALYSIS_TABLES, *(f"terms_{s}" for s in stages))]
+
+
+def calibration_files() -> list[str]:
+    """Every file ``hexpipe calibrate --out R/analysis/calibration`` writes, relative to R."""
+    return [f"{CALIBRATION}/{n}.parquet" for n in CALIBRATION_TABLES] + [CALIBRATION_SUMMARY]
 
 
 def path(results: str | Path, rel: str) -> Path:

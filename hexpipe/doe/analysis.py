@@ -86,6 +86,7 @@ class Settings:
     top_k: int = 3
     bootstrap_reps: int = 2000
     iqm_confidence: float = 0.95
+    pi_reference: str = "main_effects"  # the run-mean PI's run-mean variance: main_effects | reduced
     seed: int = 0
 
     @classmethod
@@ -94,6 +95,8 @@ class Settings:
         if "scale_bounds" in a:
             a["scale_bounds"] = tuple(float(b) for b in a["scale_bounds"])
         s = cls(seed=int(cfg.get("base_seed", 0)), **a)
+        if s.pi_reference not in ("main_effects", "reduced"):
+            raise ValueError(f"analysis.pi_reference must be main_effects or reduced, got {s.pi_reference!r}")
         lo, hi = s.scale_bounds
         if not 0 < lo < hi:
             raise ValueError(f"analysis.scale_bounds must be 0 < low < high, got {list(s.scale_bounds)}")
@@ -1082,9 +1085,10 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     if scale is not None:
         fits["transformed"] = fit_model(kept, terms, response, "transformed", a)
     fits["reduced"], steps = backward_eliminate(lambda t: fit_model(kept, t, response, "reduced", a), terms, a, "main")
-    # the run-mean PI's variance comes from the never-eliminated main-effects model (error_components)
-    main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
-    fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
+    if settings.pi_reference == "main_effects":
+        # the run-mean PI's variance from the never-eliminated main-effects model (error_components)
+        main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
+        fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 

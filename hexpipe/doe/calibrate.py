@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import math
 import time
 import warnings
@@ -51,11 +52,11 @@ import pandas as pd
 
 from hexpipe.doe import analysis as an
 from hexpipe.doe.design import CONSTANT, Design, design_from_config
+from hexpipe.results import CALIBRATION_TABLES as TABLES
 
 SCENARIOS = ("null", "sparse", "lack_of_fit", "learn_fail")
 #: planted coefficients (units of the noise SD; effect = 2 × coefficient) of the sparse truth
 SPARSE_TRUTH = {"C": 0.5, "B": 0.35, "E": 0.25, "BC": -0.2, "A": 0.1}
-TABLES = ("levels", "coverage", "selection", "costs")
 
 
 @dataclass(frozen=True)
@@ -503,41 +504,75 @@ def write_outputs(result: Mapping[str, Any], out: str | Path) -> list[Path]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--studies", type=int, default=Options.studies, help="synthetic studies per scenario")
     parser.add_argument(
-        "--bootstrap-reps", type=int, default=Options.bootstrap_reps, help="IQM bootstrap resamples per study"
+        "--studies", type=int, default=None, help="synthetic studies per scenario (default: calibration.studies)"
+    )
+    parser.add_argument(
+        "--bootstrap-reps",
+        type=int,
+        default=None,
+        help="IQM bootstrap resamples per study (calibration.bootstrap_reps)",
     )
     parser.add_argument("--replicants", type=int, default=None, help="replicants per run (default: the preset's)")
     parser.add_argument(
-        "--scenarios", default=",".join(Options.scenarios), help=f"comma-separated, of {', '.join(SCENARIOS)}"
+        "--scenarios", default=None, help=f"comma-separated, of {', '.join(SCENARIOS)} (calibration.scenarios)"
     )
-    parser.add_argument("--cells", default=None, help="a finished study's cells table (learn_fail scenario)")
-    parser.add_argument("--mean", type=float, default=Options.mean, help="cell mean (reward units)")
-    parser.add_argument("--sd", type=float, default=Options.sd, help="within-run noise SD (reward units)")
-    parser.add_argument("--lof-sd", type=float, default=Options.lof_sd, help="lack-of-fit SD per set")
+    parser.add_argument("--cells", default=None, help="a finished study's cells table (learn_fail; noise scale)")
+    parser.add_argument("--mean", type=float, default=None, help="cell mean (default: the cells' mean, else -3000)")
+    parser.add_argument(
+        "--sd",
+        type=float,
+        default=None,
+        help="within-run noise SD (default: the cells' pooled within-run SD, else 1000)",
+    )
+    parser.add_argument("--lof-sd", type=float, default=None, help="lack-of-fit SD per set (default: --sd)")
     parser.add_argument("--effect-scale", type=float, default=Options.effect_scale, help="multiplies SPARSE_TRUTH")
     parser.add_argument("--transform", choices=("exp", "none"), default=None, help="override analysis.transform")
     parser.add_argument("--scale", default=None, help="override analysis.scale: a number, search, profile or none")
 
 
-def options_from_args(args: argparse.Namespace) -> Options:
-    scenarios = tuple(s.strip() for s in str(args.scenarios).split(",") if s.strip())
+def noise_of(cells: pd.DataFrame) -> tuple[float, float]:
+    """(grand mean, pooled within-set SD) of a cells table: the synthetic truths' reward scale."""
+    y = pd.to_numeric(cells[an.RESPONSE], errors="coerce")
+    if not np.isfinite(y).all() or len(y) < 2:
+        raise ValueError(f"cells table: {an.RESPONSE} missing or not finite")
+    groups = y.groupby(cells["observations"].fillna("").astype(str))
+    ss = float(((y - groups.transform("mean")) ** 2).sum())
+    df = len(y) - groups.ngroups
+    sd = math.sqrt(ss / df) if df > 0 else float(y.std(ddof=1))
+    return float(y.mean()), sd if sd > 0 else 1.0
+
+
+def options_from_args(
+    args: argparse.Namespace, cfg: Mapping[str, Any] | None = None, cells: pd.DataFrame | None = None
+) -> Options:
+    block = dict((cfg or {}).get("calibration") or {})
+    scen = args.scenarios if args.scenarios is not None else block.get("scenarios", Options.scenarios)
+    if isinstance(scen, str):
+        scen = scen.split(",")
+    scenarios = tuple(str(s).strip() for s in scen if str(s).strip())
     bad = [s for s in scenarios if s not in SCENARIOS]
     if bad or not scenarios:
         raise ValueError(f"unknown scenario(s) {bad}; choose from {', '.join(SCENARIOS)}")
-    if args.bootstrap_reps < 10:
+    studies = int(args.studies if args.studies is not None else block.get("studies", Options.studies))
+    reps = int(args.bootstrap_reps if args.bootstrap_reps is not None else block.get("bootstrap_reps", 200))
+    if reps < 10:
         raise ValueError("--bootstrap-reps must be at least 10")
-    for name in ("sd", "lof_sd"):
-        if not getattr(args, name) > 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be positive")
+    mean, sd = (Options.mean, Options.sd) if cells is None else noise_of(cells)
+    mean = args.mean if args.mean is not None else mean
+    sd = args.sd if args.sd is not None else sd
+    lof_sd = args.lof_sd if args.lof_sd is not None else sd
+    for name, v in (("sd", sd), ("lof-sd", lof_sd)):
+        if not v > 0:
+            raise ValueError(f"--{name} must be positive")
     return Options(
-        studies=args.studies,
-        bootstrap_reps=args.bootstrap_reps,
+        studies=studies,
+        bootstrap_reps=reps,
         replicants=args.replicants,
         scenarios=scenarios,
-        mean=args.mean,
-        sd=args.sd,
-        lof_sd=args.lof_sd,
+        mean=float(mean),
+        sd=float(sd),
+        lof_sd=float(lof_sd),
         effect_scale=args.effect_scale,
     )
 
@@ -550,13 +585,15 @@ def run(args: argparse.Namespace) -> int:
         cfg["analysis"] = dict(cfg.get("analysis", {}), transform=args.transform)
     if args.scale is not None:
         cfg["analysis"] = dict(cfg.get("analysis", {}), scale=an._parse_scale_option(args.scale, allow_search=True))
-    opts = options_from_args(args)
     cells = None
     if args.cells:
         path = Path(args.cells)
         if not path.is_file():
             raise FileNotFoundError(f"cells table not found: {path}")
         cells = pd.read_parquet(path)
+    opts = options_from_args(args, cfg, cells)
+    if "learn_fail" in opts.scenarios and cells is None and args.scenarios is None:
+        opts = dataclasses.replace(opts, scenarios=tuple(s for s in opts.scenarios if s != "learn_fail"))
     result = calibrate(cfg, opts, cells)
     write_outputs(result, args.out)
     s = result["summary"]

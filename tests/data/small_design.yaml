@@ -3,3 +3,6 @@
 design:
   generators: minitab
   runs: 8
+calibration:              # keep `hexpipe calibrate` (issue 26) to seconds in the smoke run
+  studies: 4
+  bootstrap_reps: 10

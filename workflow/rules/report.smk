@@ -9,6 +9,7 @@ rule report:
         cells=P(L.CELLS_TABLE),
         model=P(L.MODEL),
         analysis=ANALYSIS_TABLES,
+        calibration=[P(f) for f in L.calibration_files()],
         validation=P(L.VALIDATION),
         validation_cells=P(L.VALIDATION_CELLS),
         follow=P(L.FOLLOW_META),

@@ -98,6 +98,15 @@ properties:
       top_k: {type: integer, minimum: 1, description: "number of predicted sets validated"}
       bootstrap_reps: {type: integer, minimum: 10, description: "stratified bootstrap replicates of the IQM intervals"}
       iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the IQM bootstrap intervals (rliable's default 0.95)"}
+      pi_reference: {enum: [main_effects, reduced], description: "where the run-mean PI's variance of a run mean comes from: the main-effects model's residual (not shrunk by elimination) or the final reduced model's"}
+  calibration:
+    description: "hexpipe calibrate in the workflow (issue 26): every test's level and interval's coverage measured on synthetic studies of this design and replication"
+    type: object
+    additionalProperties: false
+    properties:
+      studies: {type: integer, minimum: 2, description: "synthetic studies per scenario"}
+      bootstrap_reps: {type: integer, minimum: 10, description: "IQM bootstrap resamples per synthetic study"}
+      scenarios: {type: array, minItems: 1, items: {enum: ["null", sparse, lack_of_fit, learn_fail]}, description: "truths simulated: null, sparse effects, run-level lack of fit, learn/fail resampled from the study's cells"}
   ddpg:
     description: "DDPG (SPEC §5), identical for every preset; a key left out takes its default from hexpipe/rl/hyperparameters.py"
     type: object

@@ -1,0 +1,19 @@
+# The analysis's own error rates at this study's design and replication (issue 26): synthetic studies
+# from known truths through the same `hexpipe analyze` code; the report states them beside the claims.
+rule calibrate:
+    input:
+        cells=P(L.CELLS_TABLE),
+        cfg=CFG,
+    output:
+        [P(f) for f in L.calibration_files()],
+    log:
+        P(f"{L.LOGS}/calibrate.log"),
+    benchmark:
+        P(f"{L.BENCHMARKS}/calibrate.tsv"),
+    params:
+        out=P(L.CALIBRATION),
+        calibration=config.get("calibration", {}),
+        analysis=config["analysis"],
+    threads: 1
+    shell:
+        "hexpipe calibrate --config {input.cfg} --cells {input.cells} --out {params.out} > {log} 2>&1"

@@ -121,3 +121,22 @@ def test_cli_writes_tables_and_refuses_bad_input(tmp_path, capsys):
     assert "unknown scenario" in capsys.readouterr().err
     assert main(["calibrate", "--out", str(tmp_path / "x"), "--studies", "1"]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_report_states_the_calibrated_rates(results, tmp_path):
+    """The report's analysis section gives the calibration at the study's shape (issue 26 item 4)."""
+    import shutil
+
+    from hexpipe import results as L
+
+    root = tmp_path / "r"
+    shutil.copytree(results, root)
+    out = root / L.CALIBRATION
+    cfg = str(root / "config.yaml")
+    args = ["--studies", "3", "--bootstrap-reps", "10", "--scenarios", "null,sparse,lack_of_fit"]
+    assert main(["calibrate", "--config", cfg, "--cells", str(root / L.CELLS_TABLE), "--out", str(out), *args]) == 0
+    assert main(["report", "--results", str(root), "--config", cfg, "--out", str(root / "report.html")]) == 0
+    html = (root / "report.html").read_text()
+    assert "Calibrated error rates at this study" in html and "run-mean PI covers a new run" in html
+    rate = pd.read_parquet(out / "levels.parquet").query("scenario == 'null' and stage == 'iqm_full'")["rate"]
+    assert f"{100 * rate.iloc[0]:.1f} %" in html

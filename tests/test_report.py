@@ -120,6 +120,7 @@ def test_report_content_comes_from_the_data(report):
     for obs, y in zip(model["top_k"], model["top_k_reward"], strict=True):
         assert f"<b>{obs}</b> ({y:,.1f})".replace("-", "−") in text
     assert "Top predicted observation sets (thesis Table 25)" in text
+    assert "Not calibrated: run <code>hexpipe calibrate</code>" in text  # no R/analysis/calibration here (issue 26)
     # the final model equation: every term of model.json with its coefficient
     eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
     assert eq.startswith("Y′ = ") and f"Y = {model['s']:.6g} · ln(Y′)" in eq

@@ -496,9 +496,85 @@ class Report:
                 body.append(f"<h3>{esc(row.label)}</h3><p>{note}</p>{fig}")
         body.append(self.term_section())
         body.append(self.equation())
+        body.append(self.calibration_section())
         body.append(self.figure("fig46_interactions"))
         body.append(self.rest_of("analysis"))
         self.add("analysis", "Regression analysis", "\n".join(body))
+
+    def calibration_section(self) -> str:
+        """Issue 26: each claim's error rate measured by ``hexpipe calibrate`` at this study's design and
+        replication (R/analysis/calibration/): false-positive rates of the tests, the run-mean PI's
+        coverage, the top-k hit rate."""
+        path = self.res.root / L.CALIBRATION_SUMMARY
+        if not path.is_file():
+            return (
+                '<h3>Calibration</h3><p class="note">Not calibrated: run <code>hexpipe calibrate</code> '
+                "(the workflow's <code>calibrate</code> rule) for the error rates at this study's shape.</p>"
+            )
+        summary = json.loads(path.read_text())
+        levels = self.res.table(f"{L.CALIBRATION}/levels.parquet")
+        coverage = self.res.table(f"{L.CALIBRATION}/coverage.parquet")
+        selection = self.res.table(f"{L.CALIBRATION}/selection.parquet")
+
+        def rate(v) -> str:
+            return f"{pct(v['rate'])} ± {pct(v['mc_se'])}" if v else "—"
+
+        rows = []
+        if levels is not None:
+            names = {
+                "all_replicants": "all replicants, OLS",
+                "best_k": "best replicants, OLS (thesis)",
+                "transformed": "transformed, OLS (thesis, s searched)",
+                "reduced": "reduced model: a null interaction kept",
+                "iqm_full": "IQM model (t, issue 26)",
+                "iqm_reduced": "IQM reduced: a null interaction kept",
+            }
+            null = levels[(levels["scenario"] == "null") & (levels["measure"] == "false_positive")]
+            for stage, what in names.items():
+                d = null[null["stage"] == stage]
+                if len(d):
+                    rows.append({"claim": f"term significant at α — {what}", "nominal": d["nominal"].iloc[0],
+                                 "rate": d["rate"].iloc[0], "mc_se": d["mc_se"].iloc[0], "truth": "null"})  # fmt: skip
+        if coverage is not None:
+            for sc in ("null", "lack_of_fit"):
+                for where in ("design sets", "other sets"):
+                    d = coverage[(coverage["scenario"] == sc) & (coverage["interval"] == "run_mean_pi")]
+                    d = d[d["where"] == where]
+                    if len(d):
+                        rows.append({"claim": f"run-mean PI covers a new run's mean ({where})",
+                                     "nominal": d["nominal"].iloc[0], "rate": d["rate"].iloc[0],
+                                     "mc_se": d["mc_se"].iloc[0], "truth": sc.replace("_", " ")})  # fmt: skip
+        if selection is not None:
+            for sc in ("sparse", "learn_fail"):
+                d = selection[(selection["scenario"] == sc) & (selection["measure"] == "top_k_hit")]
+                d = d[d["model"] == "final"]
+                if len(d):
+                    k = len(self.res.model.get("top_k", [])) or 3
+                    rows.append({"claim": f"top {k} contain a true best set", "nominal": float("nan"),
+                                 "rate": d["rate"].iloc[0], "mc_se": d["mc_se"].iloc[0],
+                                 "truth": sc.replace("_", "/")})  # fmt: skip
+        head = summary.get("headline", {})
+        intro = (
+            f"<h3>Calibration</h3><p>How often the analysis's claims are wrong at this study's shape "
+            f"({summary['design_runs']} runs × {summary['replicants']} replicants, {summary['kept_per_run']} kept; "
+            f"{summary['studies']} synthetic studies per truth, analysed by the same code; ± one Monte-Carlo SE; "
+            "<code>hexpipe calibrate</code>, docs/analysis.md). With no effect at all, "
+            f"{rate(head.get('false_positive_transformed') or head.get('false_positive_best_k'))} of the thesis "
+            f"procedure's terms come out significant (nominal {summary['alpha']:g}), "
+            f"{rate(head.get('false_positive_iqm_full'))} of the IQM model's; the run-mean PI covers a new run "
+            f"of a set outside the design {rate(head.get('run_mean_pi_lack_of_fit_other'))} of the time under "
+            f"run-level lack of fit (nominal {pct(summary['confidence'])}).</p>"
+        )
+        if not rows:
+            return intro
+        df = pd.DataFrame(rows)
+        return intro + table(
+            df,
+            {"claim": "claim", "truth": "truth", "nominal": "nominal", "rate": "measured", "mc_se": "MC SE"},
+            formats={"nominal": pct, "rate": pct, "mc_se": pct},
+            text_cols=["claim", "truth"],
+            caption="Calibrated error rates at this study's design and replication (issue 26)",
+        )
 
     def stage_note(self, row) -> str:
         thesis = {
@@ -508,8 +584,9 @@ class Report:
             "but the residuals-vs-fits plot showed a horn shape.",
             "transformed": "The exponential transform made the thesis's residuals more normal (R² 77 %).",
             "reduced": "The thesis's reduced model: R² 75 %, adjusted 73 %, predicted 72 % — less overfitting.",
-            "iqm_full": "Beyond the thesis: the same model fitted to each run's interquartile mean, with bootstrap "
-            "variances as known error variances; saturated (as many terms as runs), so it has no residuals.",
+            "iqm_full": "Beyond the thesis: the same model fitted to each run's interquartile mean, with the IQMs' "
+            "estimated variances (bootstrap, or s²/n where the IQM is the mean) and t tests; saturated (as many "
+            "terms as runs), so it has no residuals.",
             "iqm_reduced": "Beyond the thesis: the IQM model reduced by the same rule.",
         }.get(row.stage, "")
         ours = (

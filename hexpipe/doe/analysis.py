@@ -875,7 +875,8 @@ def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence:
 
     The bootstrap is stratified by run (each run one stratum, as rliable stratifies by task); the off
     and on groups are resampled independently, so the difference's replicates are the differences of
-    theirs.
+    theirs. The replicates are rescaled about their mean by √(n/(n − 1)) (n replicants per run), the
+    within-stratum bootstrap's variance bias (issue 26).
     """
     rows = []
     for j, f in enumerate(design.factors):
@@ -884,10 +885,14 @@ def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence:
         for level, name in ((-1, "off"), (1, "on")):
             sub = cells[cells[f] == level]
             strata = [g["y"].to_numpy() for _, g in sub.groupby("run", sort=True)]
-            groups[name] = (
-                robust.iqm(sub["y"].to_numpy()),
-                robust.stratified_bootstrap(strata, reps=reps, rng=rng),
-            )
+            boot = robust.stratified_bootstrap(strata, reps=reps, rng=rng)
+            # resampling n values within a stratum spreads a mean by only (n − 1)/n of its variance: with
+            # the demo's 3 replicants per run the 95 % interval covered 87 % (issue 26); rescale the
+            # replicates about their mean by √(n/(n − 1)), n the (smallest) stratum size
+            n_s = min(len(x) for x in strata)
+            if n_s > 1:
+                boot = boot.mean() + (boot - boot.mean()) * math.sqrt(n_s / (n_s - 1))
+            groups[name] = (robust.iqm(sub["y"].to_numpy()), boot)
         row: dict[str, Any] = {"factor": f}
         for name, (point, boot) in groups.items():
             lo, hi = robust.percentile_interval(boot, confidence)

@@ -386,6 +386,8 @@ class Fit:
         run, e.g. the IQM model) it is the plain ``σ²/m + SE_fit²`` of :func:`intervals`."""
         X0 = model_matrix(levels, self.terms).to_numpy()
         frame = intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
+        if self.run_df is not None:
+            frame = self._satterthwaite_intervals(X0, frame, confidence)
         if run_size is not None and self.result is not None:
             comp = self.error_components
             var = new_run_mean_variance(self, levels, run_size)
@@ -398,6 +400,28 @@ class Fit:
     #: the fit whose residual gives the run-mean variance (:func:`error_components`): None = this fit;
     #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
     pi_reference: "Fit | None" = None
+    #: run-level fits with estimated per-run variances (fit_known_variance with ``run_df``): the variances
+    #: and their degrees of freedom, for Welch–Satterthwaite intervals
+    run_variance: np.ndarray | None = None
+    run_df: np.ndarray | None = None
+
+    def _satterthwaite_intervals(self, X0: np.ndarray, frame: pd.DataFrame, confidence: float) -> pd.DataFrame:
+        """CI and PI of a run-level fit with estimated per-run variances v_i on df_i degrees of freedom:
+        x₀'b = Σ c_i y_i with c = x₀'(X'X)⁻¹X', Var = Σ a_i v_i (CI: a_i = c_i²; PI of a new run's estimate:
+        a_i = c_i² + 1/N, the new run's variance taken as mean(v)), each with the Welch–Satterthwaite
+        df = (Σ a_i v_i)² / Σ (a_i v_i)²/df_i. A prediction at a design run of the saturated model rests on
+        that run's variance alone (df_i), which a pooled df would overstate (issue 26)."""
+        c = X0 @ np.linalg.inv(self.X.T @ self.X) @ self.X.T
+        v, d = self.run_variance, self.run_df
+        fit = frame["fit"].to_numpy()
+        q = (1 + confidence) / 2
+        out = frame.copy()
+        for name, a in (("ci", c**2), ("pi", c**2 + 1.0 / len(v))):
+            var = a @ v
+            df = var**2 / ((a * v) ** 2 / d).sum(axis=1)
+            half = stats.t.ppf(q, df) * np.sqrt(var)
+            out[f"{name}_lower"], out[f"{name}_upper"] = fit - half, fit + half
+        return out
 
     @functools.cached_property
     def error_components(self) -> "ErrorComponents":
@@ -564,6 +588,7 @@ def fit_known_variance(
     stage: str,
     alpha: float = 0.05,
     df: float | None = None,
+    run_df=None,
 ) -> Fit:
     """OLS of one estimate per run (e.g. its IQM) whose sampling variances ``variance`` are known.
 
@@ -572,7 +597,8 @@ def fit_known_variance(
     with ``df`` degrees of freedom (the variances are estimated: e.g. Σ(h_i − 1) over the runs), or the
     standard normal when ``df`` is None (variances truly known); ``sigma2`` (for prediction intervals of
     a new run's estimate) is mean(variance). This stays valid when the model is saturated (as many
-    terms as runs), so the full model can be tested.
+    terms as runs), so the full model can be tested. With ``run_df`` (each variance's degrees of freedom)
+    the CIs and PIs use Welch–Satterthwaite degrees of freedom per prediction (:meth:`Fit.interval_frame`).
     """
     X = model_matrix(runs, terms).to_numpy()
     hat = _check_estimable(X, terms, stage)
@@ -588,6 +614,11 @@ def fit_known_variance(
         raise ValueError(f"{stage}: the run estimates' variances have no degrees of freedom (df = {df})")
     fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None if df is None else float(df), alpha)
     fit.hat = hat
+    if run_df is not None:
+        rd = np.asarray(run_df, dtype=float)
+        if rd.shape != v.shape or not (rd > 0).all():
+            raise ValueError(f"{stage}: every run estimate needs positive degrees of freedom")
+        fit.run_variance, fit.run_df = v, rd
     return fit
 
 
@@ -1100,7 +1131,7 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     iqm_df = iqm_model_df(iqm)
 
     def fit_iqm(t: list[str], stage: str = "iqm_reduced") -> Fit:
-        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a, df=iqm_df)
+        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a, df=iqm_df, run_df=iqm["iqm_df"])
 
     fits["iqm_full"] = fit_iqm(terms, "iqm_full")
     fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")

@@ -140,3 +140,27 @@ def test_report_states_the_calibrated_rates(results, tmp_path):
     assert "Calibrated error rates at this study" in html and "run-mean PI covers a new run" in html
     rate = pd.read_parquet(out / "levels.parquet").query("scenario == 'null' and stage == 'iqm_full'")["rate"]
     assert f"{100 * rate.iloc[0]:.1f} %" in html
+
+
+def test_iqm_model_intervals_use_satterthwaite_df():
+    """Null, 3 replicants: the full IQM model's 90 % CI at all 128 sets covers 90 % with per-prediction
+    Welch–Satterthwaite df (a design run's prediction rests on its own 2-df variance); with the pooled
+    Σ(n − 1) = 64 df of the tests it covers only ~85 %."""
+    from hexpipe.doe import analysis as an
+
+    cfg = load_config()
+    design = an.design_from_config(cfg["design"])
+    terms, combos = design.model_terms(3), an.all_combinations(design)
+    new, pooled = [], []
+    for i in range(60):
+        rng = np.random.default_rng([26, i])
+        cells = an.prepare_cells(cal.cells_table(design, rng.standard_normal((32, 3))), design)
+        iqm = an.iqm_table(cells, design, 10, 0.95, i)
+        df = an.iqm_model_df(iqm)
+        for out, run_df in ((new, iqm["iqm_df"]), (pooled, None)):
+            fit = an.fit_known_variance(iqm, terms, iqm["iqm"], iqm["iqm_var"], "f", df=df, run_df=run_df)
+            fr = fit.interval_frame(combos, 0.90)
+            out.append(np.mean((fr["ci_lower"] <= 0) & (fr["ci_upper"] >= 0)))
+    se = np.std(new, ddof=1) / np.sqrt(len(new))
+    assert abs(np.mean(new) - 0.90) <= 3 * se + 0.005
+    assert np.mean(pooled) < 0.90 - 3 * se

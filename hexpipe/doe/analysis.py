@@ -852,11 +852,12 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
     which other runs are present.
 
     ``iqm_var`` (issue 26) is the variance the IQM model uses: with n < 4 replicants nothing is trimmed
-    (cut = ⌊n/4⌋ = 0), the IQM is the mean, its exact variance s²/n is used and its interval is Student's
-    t, mean ± t_{n−1}·s/√n (the percentile bootstrap of 3 values covers about 70 % at 95 %); otherwise the bootstrap
-    variance times n/(n − 1) (the plain bootstrap variance, ``iqm_boot_var``, is biased low by
-    (n − 1)/n for the mean). ``iqm_df`` = h − 1 with h = n − 2·cut the values averaged (Tukey–McLaughlin);
-    the IQM model's t tests use Σ iqm_df.
+    (cut = ⌊n/4⌋ = 0), the IQM is the mean, its exact variance s²/n is used (the bootstrap variance,
+    ``iqm_boot_var``, is biased low by (n − 1)/n there) and its interval is Student's t,
+    mean ± t_{n−1}·s/√n (the percentile bootstrap of 3 values covers about 70 % at 95 %); otherwise the
+    bootstrap variance itself (measured: not biased low for a trimmed mean at 10 replicants).
+    ``iqm_df`` = h − 1 with h = n − 2·cut the values averaged (Tukey–McLaughlin); the IQM model's t tests
+    use Σ iqm_df.
     """
     rows = []
     for run, g in cells.groupby("run", sort=True):
@@ -869,7 +870,9 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
         elif cut == 0:
             var = float(np.var(y, ddof=1) / n)
         else:
-            var = est.variance * n / (n - 1)
+            # measured (benchmarks/calibration.py, 10 replicants, null): the plain bootstrap variance of a
+            # trimmed mean is not biased low — its z tests held 4.0 % at 5 %, and × n/(n − 1) made them 2.9 %
+            var = est.variance
         lower, upper = est.lower, est.upper
         if cut == 0 and n >= 2:
             # the IQM is the mean: Student's t interval (a percentile bootstrap of 3 values covers ~70 % at 95 %)

@@ -6,7 +6,8 @@
 
 Each run is ``hexpipe calibrate`` (:func:`hexpipe.doe.calibrate.calibrate`) at the config's design and
 analysis with that many replicants — null, sparse and lack-of-fit truths with the default settings
-(s searched), and the null truth again with ``analysis.scale: profile`` (written to ``OUT/profile``) —
+(s searched), the null truth again with ``analysis.scale: profile`` (written to ``OUT/profile``), and the null and
+lack-of-fit truths with ``analysis.pi_reference: reduced`` (``OUT/reduced_pi``; ``--reduced-pi-only``) —
 and ``--print`` puts the shapes side by side: rate ± Monte-Carlo SE.
 """
 
@@ -53,6 +54,15 @@ def run(replicants: int, studies: int, reps: int, out: Path) -> None:
     prof["analysis"]["scale"] = "profile"
     opts = cal.Options(studies=studies, bootstrap_reps=reps, replicants=replicants, scenarios=("null",))
     cal.write_outputs(cal.calibrate(prof, opts), out / "profile")
+    run_reduced_pi(replicants, studies, reps, out)
+
+
+def run_reduced_pi(replicants: int, studies: int, reps: int, out: Path) -> None:
+    """The run-mean PI with ``analysis.pi_reference: reduced`` (the final model's own residual)."""
+    cfg = load_config()
+    cfg["analysis"]["pi_reference"] = "reduced"
+    opts = cal.Options(studies=studies, bootstrap_reps=reps, replicants=replicants, scenarios=("null", "lack_of_fit"))
+    cal.write_outputs(cal.calibrate(cfg, opts), out / "reduced_pi")
 
 
 def fmt(d: pd.DataFrame) -> str:
@@ -66,6 +76,8 @@ def load(root: Path) -> dict:
     out["summary"] = json.loads((root / "summary.json").read_text())
     prof = root / "profile"
     out["profile"] = pd.read_parquet(prof / "levels.parquet") if prof.is_dir() else None
+    red = root / "reduced_pi" / "coverage.parquet"
+    out["reduced_pi"] = pd.read_parquet(red) if red.is_file() else None
     out["profile_summary"] = json.loads((prof / "summary.json").read_text()) if prof.is_dir() else None
     return out
 
@@ -126,11 +138,22 @@ def print_tables(roots: list[Path]) -> None:
     scen = ["null", "sparse", "lack_of_fit"]
     print("| interval | " + " | ".join(f"{sc}, {s}" for sc in scen for s in shapes) + " |")
     print("|---" * (1 + len(scen) * len(data)) + "|")
-    for key, name in INTERVALS:
+    rows = list(INTERVALS)
+    if all(d["reduced_pi"] is not None for d in data):
+        rows.insert(3, ("reduced:run_mean_pi", "run-mean PI, pi_reference: reduced"))
+    for key, name in rows:
         cells = []
         for sc in scen:
             for d in data:
                 cv = d["coverage"]
+                if key.startswith("reduced:"):
+                    cv, key_ = d["reduced_pi"], key.split(":", 1)[1]
+                    c = cv[(cv.scenario == sc) & (cv.interval == key_)]
+                    if c.empty:
+                        cells.append("—")
+                    else:
+                        cells.append(fmt(c[c["where"] == "design sets"]) + " \\| " + fmt(c[c["where"] == "other sets"]))
+                    continue
                 c = cv[(cv.scenario == sc) & (cv.interval == key)]
                 if c.empty:
                     cells.append("—")
@@ -167,8 +190,11 @@ def main() -> None:
     p.add_argument("--bootstrap-reps", type=int, default=200)
     p.add_argument("--out", type=Path)
     p.add_argument("--print", nargs="+", type=Path, dest="roots")
+    p.add_argument("--reduced-pi-only", action="store_true", help="only the pi_reference: reduced runs")
     a = p.parse_args()
-    if a.roots:
+    if a.reduced_pi_only and a.replicants and a.out:
+        run_reduced_pi(a.replicants, a.studies, a.bootstrap_reps, a.out)
+    elif a.roots:
         print_tables(a.roots)
     elif a.replicants and a.out:
         run(a.replicants, a.studies, a.bootstrap_reps, a.out)

@@ -483,7 +483,7 @@ def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
     With ``reference`` (a fit to the same cells and response, e.g. the main-effects model) MS_lof and
     df_lof come from the reference's residual while Cov(b) is the fit's own: a model reduced by backward
     elimination keeps the terms that happen to fit the run means' noise, so its own MS_lof is biased low
-    and its run-mean PI under-covers (issue 26: 64 % at nominal 90 % under lack of fit); the main effects
+    and its run-mean PI under-covers (issue 26; docs/analysis.md, Calibration); the main effects
     are never eliminated, so their residual is not shrunk by the selection (conservative when real
     interactions exist: they count as lack of fit)."""
     run = fit.rows["run"].to_numpy()

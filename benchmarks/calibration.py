@@ -183,6 +183,32 @@ def print_tables(roots: list[Path]) -> None:
     print(f"\n(margin {s0['margin']:g}; sparse truth {s0['sparse_truth']} in units of the noise SD)")
 
 
+def time_analyze(repeats: int = 5) -> None:
+    """Seconds per ``analyze()`` on a null study at 3 and 10 replicants, 2000 and 200 bootstrap resamples
+    (median of ``repeats``; one process, on whatever else the machine is running)."""
+    import time
+
+    import numpy as np
+
+    from hexpipe.doe import analysis as an
+
+    cfg = load_config()
+    design = an.design_from_config(cfg["design"])
+    print("| replicants | bootstrap 2000 | bootstrap 200 |\n|---|---|---|")
+    for n in (3, 10):
+        cells = cal.cells_table(design, -3000 + 1000 * np.random.default_rng(n).standard_normal((32, n)))
+        row = []
+        for reps in (2000, 200):
+            c = cal.study_config(cfg, reps, 0)
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                an.analyze(cells, c, design)
+                times.append(time.perf_counter() - t0)
+            row.append(f"{np.median(times):.2f} s")
+        print(f"| {n} | " + " | ".join(row) + " |")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--replicants", type=int)
@@ -191,8 +217,11 @@ def main() -> None:
     p.add_argument("--out", type=Path)
     p.add_argument("--print", nargs="+", type=Path, dest="roots")
     p.add_argument("--reduced-pi-only", action="store_true", help="only the pi_reference: reduced runs")
+    p.add_argument("--time", action="store_true", help="time analyze() at 3 and 10 replicants")
     a = p.parse_args()
-    if a.reduced_pi_only and a.replicants and a.out:
+    if a.time:
+        time_analyze()
+    elif a.reduced_pi_only and a.replicants and a.out:
         run_reduced_pi(a.replicants, a.studies, a.bootstrap_reps, a.out)
     elif a.roots:
         print_tables(a.roots)

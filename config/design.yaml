@@ -73,7 +73,7 @@ analysis:
                           # interactions exist) or "reduced" (the final model's own; exact for a fixed model)
 
 calibration:              # `hexpipe calibrate` in the workflow (issue 26): synthetic studies at this design and replication
-  studies: 100            # per scenario (Monte-Carlo SE of a 5 % level about 0.4 %); each costs one `analyze`
+  studies: 100            # per scenario (Monte-Carlo SE of a 5 % level about 0.5 %); each costs one `analyze`
   bootstrap_reps: 200     # IQM bootstrap resamples per synthetic study (fewer than the study's own: speed)
   scenarios: ["null", sparse, lack_of_fit, learn_fail]   # learn_fail resamples the study's own cells
 

@@ -64,7 +64,7 @@ analysis:
   trim_worst: 3           # replicants dropped per run ("best 7" of 10)
   trim_min_keep: 2        # ...but never fewer than this many kept (small presets keep replication)
   transform: exp          # exp | none
-  scale: search           # number, or "search" (maximise R^2 of the full model)
+  scale: search           # number, "search" (maximise R^2 of the full model; thesis), or "profile" (max. profile likelihood with the Jacobian, Box-Cox style)
   scale_bounds: [100.0, 1000000.0]   # log-grid search range for s
   alpha: 0.05             # backward-elimination significance level
   confidence: 0.90        # interval level for the predictions
@@ -73,6 +73,9 @@ analysis:
   iqm_confidence: 0.95    # level of the IQM bootstrap intervals (rliable's default)
   budgets: auto           # anytime analysis (hexpipe budgets): episode counts to re-analyse the study at, from its
                           # curves; auto = multiples of the preset's window up to its episodes (demo 20, 40, 60)
+  pi_reference: main_effects  # run-mean PI's variance of a run mean: from the main-effects model's residual
+                          # (never eliminated, so not shrunk by the selection; conservative when real
+                          # interactions exist) or "reduced" (the final model's own; exact for a fixed model)
 
 validation:               # SPEC §7 step 7 (issue 25): how the predicted top sets are tested; docs/decisions.md, "Validation"
   mode: fresh             # fresh: new replicants of every top set from the validation seed stream (R/validation/);
@@ -83,6 +86,11 @@ validation:               # SPEC §7 step 7 (issue 25): how the predicted top se
   power: 0.8              # ...with this probability (at every top set's prediction)
   alpha: 0.05             # one-sided level of the shortfall test ("the set's mean is below its prediction")
   max_replicants: 30      # cap on auto (per top set)
+
+calibration:              # `hexpipe calibrate` in the workflow (issue 26): synthetic studies at this design and replication
+  studies: 100            # per scenario (Monte-Carlo SE of a 5 % level about 0.5 %); each costs one `analyze`
+  bootstrap_reps: 200     # IQM bootstrap resamples per synthetic study (fewer than the study's own: speed)
+  scenarios: ["null", sparse, lack_of_fit, learn_fail]   # learn_fail resamples the study's own cells
 
 test_paths:               # SPEC §7 item 8
   offsets: [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5]

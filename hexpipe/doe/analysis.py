@@ -89,6 +89,7 @@ class Settings:
     bootstrap_reps: int = 2000
     iqm_confidence: float = 0.95
     budgets: Any = "auto"  # read by hexpipe.doe.budgets (the anytime analysis), not by analyze
+    pi_reference: str = "main_effects"  # the run-mean PI's run-mean variance: main_effects | reduced
     seed: int = 0
 
     @classmethod
@@ -97,6 +98,8 @@ class Settings:
         if "scale_bounds" in a:
             a["scale_bounds"] = tuple(float(b) for b in a["scale_bounds"])
         s = cls(seed=int(cfg.get("base_seed", 0)), **a)
+        if s.pi_reference not in ("main_effects", "reduced"):
+            raise ValueError(f"analysis.pi_reference must be main_effects or reduced, got {s.pi_reference!r}")
         lo, hi = s.scale_bounds
         if not 0 < lo < hi:
             raise ValueError(f"analysis.scale_bounds must be 0 < low < high, got {list(s.scale_bounds)}")
@@ -379,9 +382,168 @@ class Fit:
 
     def interval_frame(self, levels: pd.DataFrame, confidence: float, run_size: int | None = None) -> pd.DataFrame:
         """Fit, SE of fit, confidence interval for the mean and prediction interval at ``levels``; with
-        ``run_size`` m also the prediction interval for the mean of a new run of m observations."""
+        ``run_size`` m also the prediction interval for the mean of a new run of m observations.
+
+        For a cell-level fit the run-mean PI separates pure error from lack of fit
+        (:func:`new_run_mean_variance`, :func:`error_components`); for a run-level fit (one estimate per
+        run, e.g. the IQM model) it is the plain ``σ²/m + SE_fit²`` of :func:`intervals`."""
         X0 = model_matrix(levels, self.terms).to_numpy()
-        return intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
+        frame = intervals(X0, self.params, self.cov, self.sigma2, self.quantile(confidence), run_size)
+        if self.run_df is not None:
+            frame = self._satterthwaite_intervals(X0, frame, confidence)
+        if run_size is not None and self.result is not None:
+            comp = self.error_components
+            var = new_run_mean_variance(self, levels, run_size)
+            q = float(stats.t.ppf((1 + confidence) / 2, comp.df_run_mean_pi))
+            fit = frame["fit"].to_numpy()
+            frame["pi_mean_lower"] = fit - q * np.sqrt(var)
+            frame["pi_mean_upper"] = fit + q * np.sqrt(var)
+        return frame
+
+    #: the fit whose residual gives the run-mean variance (:func:`error_components`): None = this fit;
+    #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
+    pi_reference: "Fit | None" = None
+    #: run-level fits with estimated per-run variances (fit_known_variance with ``run_df``): the variances
+    #: and their degrees of freedom, for Welch–Satterthwaite intervals
+    run_variance: np.ndarray | None = None
+    run_df: np.ndarray | None = None
+
+    def _satterthwaite_intervals(self, X0: np.ndarray, frame: pd.DataFrame, confidence: float) -> pd.DataFrame:
+        """CI and PI of a run-level fit with estimated per-run variances v_i on df_i degrees of freedom:
+        x₀'b = Σ c_i y_i with c = x₀'(X'X)⁻¹X', Var = Σ a_i v_i (CI: a_i = c_i²; PI of a new run's estimate:
+        a_i = c_i² + 1/N, the new run's variance taken as mean(v)), each with the Welch–Satterthwaite
+        df = (Σ a_i v_i)² / Σ (a_i v_i)²/df_i. A prediction at a design run of the saturated model rests on
+        that run's variance alone (df_i), which a pooled df would overstate (issue 26)."""
+        c = X0 @ np.linalg.inv(self.X.T @ self.X) @ self.X.T
+        v, d = self.run_variance, self.run_df
+        fit = frame["fit"].to_numpy()
+        q = (1 + confidence) / 2
+        out = frame.copy()
+        for name, a in (("ci", c**2), ("pi", c**2 + 1.0 / len(v))):
+            var = a @ v
+            df = var**2 / ((a * v) ** 2 / d).sum(axis=1)
+            half = stats.t.ppf(q, df) * np.sqrt(var)
+            out[f"{name}_lower"], out[f"{name}_upper"] = fit - half, fit + half
+        return out
+
+    @functools.cached_property
+    def error_components(self) -> "ErrorComponents":
+        """Pure error and lack of fit of a cell-level fit (:func:`error_components`)."""
+        return error_components(self, self.pi_reference)
+
+
+@dataclass(frozen=True)
+class ErrorComponents:
+    """The residual of a cell-level fit split into pure error and lack of fit (on the response's scale).
+
+    Cells of one run share the model's prediction, so SSE = SS_pe + SS_lof with
+    SS_pe = Σ_runs Σ_cells (y − ȳ_run)² (df_pe = n − N runs, MS_pe the within-run variance) and
+    SS_lof = SSE − SS_pe (df_lof = N − p). With n₀ = (n − Σm_i²/n)/(N − 1) (the run size m when balanced),
+    E[MS_lof] = σ²_pe + n₀·σ²_lof. The estimates keep MS_lof/n₀ — the residual variance of the run means
+    about the model, which estimates Var(a run's mean) = σ²_lof + σ²_pe/n₀ without assuming anything about
+    the within-run spread — and split it: σ²_pe = min(MS_pe, MS_lof), σ²_lof = (MS_lof − σ²_pe)/n₀ ≥ 0.
+    At m = n₀ the run-mean PI is then the OLS prediction interval of a fit to the run means (exact, t with
+    df_lof, for a balanced design), also when the kept replicants are the best of more (trimming shrinks
+    MS_pe, not MS_lof). When the model is saturated in the runs (df_lof = 0) lack of fit is not estimable:
+    ``lack_of_fit_var`` is NaN, σ²_pe = MS_pe, and a run-mean PI assumes no lack of fit and, after
+    trimming, understates the spread of a new run's kept mean (``lack_of_fit_estimable`` says which).
+    """
+
+    pure_error_var: float
+    df_pure_error: int
+    lack_of_fit_var: float
+    df_lack_of_fit: int
+    run_size: float
+    lack_of_fit_estimable: bool
+    within_run_var: float  # MS_pe
+    cov_run_mean: np.ndarray  # Cov(b) with both components: σ²_pe(X'X)⁻¹ + σ²_lof(X'X)⁻¹X'ZZ'X(X'X)⁻¹
+
+    @property
+    def lof_var_used(self) -> float:
+        return self.lack_of_fit_var if self.lack_of_fit_estimable else 0.0
+
+    @property
+    def df_run_mean_pi(self) -> float:
+        """t degrees of freedom of the run-mean PI: df_lof where lack of fit is estimable, else df_pe."""
+        return float(self.df_lack_of_fit if self.lack_of_fit_estimable else self.df_pure_error)
+
+    def document(self) -> dict[str, Any]:
+        return {
+            "pure_error_var": self.pure_error_var,
+            "df_pure_error": self.df_pure_error,
+            "lack_of_fit_var": self.lack_of_fit_var if self.lack_of_fit_estimable else None,
+            "df_lack_of_fit": self.df_lack_of_fit,
+            "lack_of_fit_estimable": self.lack_of_fit_estimable,
+            "within_run_var": self.within_run_var,
+            "run_size_design": self.run_size,
+            "df_run_mean_pi": self.df_run_mean_pi,
+        }
+
+
+def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
+    """Split a cell-level fit's residual into pure error and lack of fit (:class:`ErrorComponents`).
+
+    With ``reference`` (a fit to the same cells and response, e.g. the main-effects model) MS_lof and
+    df_lof come from the reference's residual while Cov(b) is the fit's own: a model reduced by backward
+    elimination keeps the terms that happen to fit the run means' noise, so its own MS_lof is biased low
+    and its run-mean PI under-covers (issue 26; docs/analysis.md, Calibration); the main effects
+    are never eliminated, so their residual is not shrunk by the selection (conservative when real
+    interactions exist: they count as lack of fit)."""
+    run = fit.rows["run"].to_numpy()
+    runs, inverse, sizes = np.unique(run, return_inverse=True, return_counts=True)
+    y = fit.response
+    means = np.bincount(inverse, weights=y) / sizes
+    ss_pe = float(np.sum((y - means[inverse]) ** 2))
+    ref = reference if reference is not None else fit
+    if ref.n != fit.n or not np.allclose(ref.response, y):
+        raise ValueError("error_components: the reference fit must use the same cells and response")
+    n, n_runs, p = fit.n, len(runs), len(ref.terms)
+    df_pe, df_lof = n - n_runs, n_runs - p
+    ms_pe = ss_pe / df_pe if df_pe > 0 else fit.sigma2
+    n0 = (n - float(np.sum(sizes.astype(float) ** 2)) / n) / (n_runs - 1) if n_runs > 1 else float(sizes[0])
+    estimable = df_lof > 0 and df_pe > 0
+    if estimable:
+        ms_lof = max((ref.sse - ss_pe) / df_lof, 0.0)
+        pe = min(ms_pe, ms_lof)
+        lof = (ms_lof - pe) / n0
+    else:
+        pe, lof = ms_pe, math.nan
+    xtx_inv = np.linalg.inv(fit.X.T @ fit.X)
+    xz = np.zeros((len(fit.terms), n_runs))  # X'Z: per run, the sum of its cells' rows
+    for j in range(n_runs):
+        xz[:, j] = fit.X[inverse == j].sum(axis=0)
+    cov = pe * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
+    return ErrorComponents(pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov)
+
+
+def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame, m: int | float) -> np.ndarray:
+    """Var(mean of a new run of ``m`` replicants − its prediction) at each row of ``levels`` (±1 factor
+    columns), on the model's response scale: σ²_lof + σ²_pe/m + x₀'Cov(b)x₀, Cov(b) with both error
+    components (:class:`ErrorComponents`). ``model`` is a cell-level :class:`Fit` or a ``model.json``
+    document (keys ``terms``, ``pure_error_var``, ``lack_of_fit_var``, ``cov_params_run_mean``).
+
+    A power calculation for validation replicants can call it at any m; the run-mean PI in the
+    predictions is ŷ ± t·√(this) at m = the kept replicants per run, t with ``df_run_mean_pi`` df.
+    Caveat: with trimming, σ²_pe is the spread of the kept (best) replicants, so at an m other than the
+    design's kept run size the split is approximate.
+    """
+    if not m > 0:
+        raise ValueError(f"a new run needs at least one replicant, got m = {m}")
+    if isinstance(model, Fit):
+        comp = model.error_components
+        terms, cov, pe, lof = model.terms, comp.cov_run_mean, comp.pure_error_var, comp.lof_var_used
+    else:
+        missing = [k for k in ("terms", "pure_error_var", "cov_params_run_mean") if k not in model]
+        if missing:
+            raise ValueError(f"model document lacks {missing} (written by hexpipe analyze since issue 26)")
+        terms = [canonical_term(t) for t in model["terms"] if t != BLOCK]  # a block is 0 in a prediction
+        cov = _cov_matrix(model["cov_params_run_mean"], terms, None)
+        pe = float(model["pure_error_var"])
+        lof = model.get("lack_of_fit_var")
+        lof = 0.0 if lof is None or not np.isfinite(lof) else float(lof)
+    X0 = model_matrix(levels, terms).to_numpy()
+    se2 = np.einsum("ij,jk,ik->i", X0, cov, X0)
+    return lof + pe / float(m) + se2
 
 
 def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:
@@ -422,14 +584,24 @@ def fit_model(cells: pd.DataFrame, terms: list[str], response, stage: str, alpha
 
 
 def fit_known_variance(
-    runs: pd.DataFrame, terms: list[str], response, variance, stage: str, alpha: float = 0.05
+    runs: pd.DataFrame,
+    terms: list[str],
+    response,
+    variance,
+    stage: str,
+    alpha: float = 0.05,
+    df: float | None = None,
+    run_df=None,
 ) -> Fit:
     """OLS of one estimate per run (e.g. its IQM) whose sampling variances ``variance`` are known.
 
     b = (X'X)⁻¹X'y with the sandwich Cov(b) = (X'X)⁻¹ X'VX (X'X)⁻¹, V = diag(variance); for a balanced
-    ±1 design every coefficient's variance is mean(variance)/N. Tests and intervals use the standard
-    normal; ``sigma2`` (for prediction intervals of a new run's estimate) is mean(variance). This stays
-    valid when the model is saturated (as many terms as runs), so the full model can be tested.
+    ±1 design every coefficient's variance is mean(variance)/N. Tests and intervals use Student's t
+    with ``df`` degrees of freedom (the variances are estimated: e.g. Σ(h_i − 1) over the runs), or the
+    standard normal when ``df`` is None (variances truly known); ``sigma2`` (for prediction intervals of
+    a new run's estimate) is mean(variance). This stays valid when the model is saturated (as many
+    terms as runs), so the full model can be tested. With ``run_df`` (each variance's degrees of freedom)
+    the CIs and PIs use Welch–Satterthwaite degrees of freedom per prediction (:meth:`Fit.interval_frame`).
     """
     X = model_matrix(runs, terms).to_numpy()
     hat = _check_estimable(X, terms, stage)
@@ -441,8 +613,15 @@ def fit_known_variance(
     params = xtx_inv @ X.T @ y
     cov = xtx_inv @ (X.T * v) @ X @ xtx_inv
     rows = runs[["run", "observations"]].reset_index(drop=True)
-    fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None, alpha)
+    if df is not None and not df > 0:
+        raise ValueError(f"{stage}: the run estimates' variances have no degrees of freedom (df = {df})")
+    fit = Fit(stage, list(terms), rows, X, y, params, cov, float(v.mean()), None if df is None else float(df), alpha)
     fit.hat = hat
+    if run_df is not None:
+        rd = np.asarray(run_df, dtype=float)
+        if rd.shape != v.shape or not (rd > 0).all():
+            raise ValueError(f"{stage}: every run estimate needs positive degrees of freedom")
+        fit.run_variance, fit.run_df = v, rd
     return fit
 
 
@@ -505,8 +684,28 @@ def r2_of_scale(q: np.ndarray, y: np.ndarray, scale: float) -> float:
     return 1 - float(resid @ resid) / float(((yt - yt.mean()) ** 2).sum())
 
 
-def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, float]):
-    """Choose s in ``bounds`` maximising R² of the full model on exp(Y/s).
+def profile_loglik_of_scale(q: np.ndarray, y: np.ndarray, scale: float) -> float:
+    """Box–Cox-style profile log-likelihood of s for the full model on Y' = exp(Y/s), up to a constant:
+    ℓ(s) = −(n/2)·ln SSE(s) + Σ ln |dY'/dY| = −(n/2)·ln SSE(s) + Σ Y/s − n·ln s.
+
+    The Jacobian makes ℓ comparable across s (the likelihood of the *untransformed* Y); ℓ does not change
+    when Y' is multiplied by a constant, so exp(Y/s − max Y/s) is used (SSE scaled by exp(−2·max Y/s)).
+    """
+    z = y / scale
+    shift = z.max()
+    yt = np.exp(z - shift)
+    resid = yt - q @ (q.T @ yt)
+    n = len(y)
+    sse = float(resid @ resid)
+    if sse <= 0:
+        return -math.inf
+    return -0.5 * n * (math.log(sse) + 2 * shift) + float(z.sum()) - n * math.log(scale)
+
+
+def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, float], criterion: str = "r2"):
+    """Choose s in ``bounds`` maximising R² of the full model on exp(Y/s) (``criterion="r2"``, the thesis's
+    choice), or its profile log-likelihood with the Jacobian (``"profile"``, :func:`profile_loglik_of_scale`:
+    the maximum-likelihood s, which does not reward squeezing within-run outliers).
 
     A log-spaced grid of ``_SCALE_GRID_POINTS`` values gives the curve; the best grid point is refined
     by a bounded scalar search on log s between its neighbours. The lower bound is raised, if needed, so
@@ -519,17 +718,25 @@ def search_scale(cells: pd.DataFrame, terms: list[str], bounds: tuple[float, flo
         lo = max(lo, y.max() / _MAX_EXPONENT)
     if lo >= hi:
         raise ValueError(f"scale_bounds {list(bounds)} too small for rewards up to {y.max():g}")
+    if criterion not in ("r2", "profile"):
+        raise ValueError(f"scale criterion must be r2 or profile, got {criterion!r}")
     q, _ = np.linalg.qr(model_matrix(cells, terms).to_numpy())
+    objective = r2_of_scale if criterion == "r2" else profile_loglik_of_scale
     grid = np.geomspace(lo, hi, _SCALE_GRID_POINTS)
-    r2 = np.array([r2_of_scale(q, y, s) for s in grid])
-    i = int(np.nanargmax(r2))
+    value = np.array([objective(q, y, s) for s in grid])
+    i = int(np.nanargmax(value))
     a, b = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, len(grid) - 1)])
-    best_s, best_r2 = float(grid[i]), float(r2[i])
+    best_s, best_v = float(grid[i]), float(value[i])
     if b > a:
-        res = optimize.minimize_scalar(lambda u: -r2_of_scale(q, y, math.exp(u)), bounds=(a, b), method="bounded")
-        if -res.fun > best_r2:
-            best_s, best_r2 = math.exp(res.x), float(-res.fun)
-    curve = pd.DataFrame({"scale": np.append(grid, best_s), "r2": np.append(r2, best_r2)})
+        res = optimize.minimize_scalar(lambda u: -objective(q, y, math.exp(u)), bounds=(a, b), method="bounded")
+        if -res.fun > best_v:
+            best_s, best_v = math.exp(res.x), float(-res.fun)
+    scales = np.append(grid, best_s)
+    r2 = value if criterion == "r2" else np.array([r2_of_scale(q, y, v) for v in grid])
+    best_r2 = best_v if criterion == "r2" else r2_of_scale(q, y, best_s)
+    curve = pd.DataFrame({"scale": scales, "r2": np.append(r2, best_r2)})
+    if criterion == "profile":
+        curve["profile_loglik"] = np.append(value, best_v)
     curve["chosen"] = False
     curve.loc[len(curve) - 1, "chosen"] = True
     curve = curve.sort_values("scale", kind="stable").drop_duplicates("scale", keep="last")
@@ -646,16 +853,58 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
 
     Each run draws from its own stream ``default_rng([seed, 4, run])``, so the table does not depend on
     which other runs are present.
+
+    ``iqm_var`` (issue 26) is the variance the IQM model uses: with n < 4 replicants nothing is trimmed
+    (cut = ⌊n/4⌋ = 0), the IQM is the mean, its exact variance s²/n is used (the bootstrap variance,
+    ``iqm_boot_var``, is biased low by (n − 1)/n there) and its interval is Student's t,
+    mean ± t_{n−1}·s/√n (the percentile bootstrap of 3 values covers about 70 % at 95 %); otherwise the
+    bootstrap variance itself (measured: not biased low for a trimmed mean at 10 replicants).
+    ``iqm_df`` = h − 1 with h = n − 2·cut the values averaged (Tukey–McLaughlin); the IQM model's t tests
+    use Σ iqm_df.
     """
     rows = []
     for run, g in cells.groupby("run", sort=True):
-        est = robust.iqm_interval([g["y"].to_numpy()], reps, confidence, np.random.default_rng([seed, 4, run]))
+        y = g["y"].to_numpy()
+        n = len(y)
+        est = robust.iqm_interval([y], reps, confidence, np.random.default_rng([seed, 4, run]))
+        cut = n // 4
+        if n < 2:
+            var = math.nan
+        elif cut == 0:
+            var = float(np.var(y, ddof=1) / n)
+        else:
+            # measured (benchmarks/calibration.py, 10 replicants, null): the plain bootstrap variance of a
+            # trimmed mean is not biased low — its z tests held 4.0 % at 5 %, and × n/(n − 1) made them 2.9 %
+            var = est.variance
+        lower, upper = est.lower, est.upper
+        if cut == 0 and n >= 2:
+            # the IQM is the mean: Student's t interval (a percentile bootstrap of 3 values covers ~70 % at 95 %)
+            half = stats.t.ppf((1 + confidence) / 2, n - 1) * math.sqrt(var)
+            lower, upper = est.estimate - half, est.estimate + half
         rows.append(
-            {"run": run, "iqm": est.estimate, "iqm_lower": est.lower, "iqm_upper": est.upper, "iqm_var": est.variance}
+            {
+                "run": run,
+                "iqm": est.estimate,
+                "iqm_lower": lower,
+                "iqm_upper": upper,
+                "iqm_var": var,
+                "iqm_boot_var": est.variance,
+                "iqm_df": n - 2 * cut - 1,
+            }
         )
     table = design.table().merge(pd.DataFrame(rows), on="run")
     table["confidence"] = confidence
     return table
+
+
+def iqm_model_df(iqm: pd.DataFrame) -> float:
+    """Degrees of freedom of the IQM model's t reference: Σ_runs (h_i − 1) from :func:`iqm_table`.
+
+    Refused when a run has a single replicant (its IQM has no variance to estimate)."""
+    if (iqm["iqm_df"] < 1).any() or not np.isfinite(iqm["iqm_var"]).all():
+        runs = iqm.loc[iqm["iqm_df"] < 1, "run"].tolist()[:8]
+        raise ValueError(f"the IQM model needs at least 2 replicants in every run; run(s) {runs} have fewer")
+    return float(iqm["iqm_df"].sum())
 
 
 def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float, seed: int) -> pd.DataFrame:
@@ -663,7 +912,8 @@ def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence:
 
     The bootstrap is stratified by run (each run one stratum, as rliable stratifies by task); the off
     and on groups are resampled independently, so the difference's replicates are the differences of
-    theirs.
+    theirs. The replicates are rescaled about their mean by √(n/(n − 1)) (n replicants per run), the
+    within-stratum bootstrap's variance bias (issue 26).
     """
     rows = []
     for j, f in enumerate(design.factors):
@@ -672,10 +922,14 @@ def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence:
         for level, name in ((-1, "off"), (1, "on")):
             sub = cells[cells[f] == level]
             strata = [g["y"].to_numpy() for _, g in sub.groupby("run", sort=True)]
-            groups[name] = (
-                robust.iqm(sub["y"].to_numpy()),
-                robust.stratified_bootstrap(strata, reps=reps, rng=rng),
-            )
+            boot = robust.stratified_bootstrap(strata, reps=reps, rng=rng)
+            # resampling n values within a stratum spreads a mean by only (n − 1)/n of its variance: with
+            # the demo's 3 replicants per run the 95 % interval covered 87 % (issue 26); rescale the
+            # replicates about their mean by √(n/(n − 1)), n the (smallest) stratum size
+            n_s = min(len(x) for x in strata)
+            if n_s > 1:
+                boot = boot.mean() + (boot - boot.mean()) * math.sqrt(n_s / (n_s - 1))
+            groups[name] = (robust.iqm(sub["y"].to_numpy()), boot)
         row: dict[str, Any] = {"factor": f}
         for name, (point, boot) in groups.items():
             lo, hi = robust.percentile_interval(boot, confidence)
@@ -727,7 +981,7 @@ class AnalysisResult:
     @property
     def scale_at_bound(self) -> bool:
         """Whether the searched s sits on an end of ``scale_bounds`` (the optimum may lie beyond)."""
-        if self.scale is None or self.settings.scale != "search" or self.scale_curve.empty:
+        if self.scale is None or self.settings.scale not in ("search", "profile") or self.scale_curve.empty:
             return False
         lo, hi = self.scale_curve["scale"].min(), self.scale_curve["scale"].max()
         return bool(np.isclose(self.scale, lo) or np.isclose(self.scale, hi))
@@ -783,6 +1037,13 @@ class AnalysisResult:
                 a: dict(zip(f.terms, row, strict=True)) for a, row in zip(f.terms, f.cov.tolist(), strict=True)
             },
             "stages": self.stages.to_dict(orient="records"),
+            # issue 26: the residual split into pure error and lack of fit (model's response scale) and
+            # Cov(b) with both, for the variance of a new run's mean (new_run_mean_variance)
+            **f.error_components.document(),
+            "cov_params_run_mean": {
+                a: dict(zip(f.terms, row, strict=True))
+                for a, row in zip(f.terms, f.error_components.cov_run_mean.tolist(), strict=True)
+            },
             "top_k": self.top_k["observations"].tolist(),
             "top_k_reward": self.top_k["reward"].tolist(),
             "fold": self.fold,
@@ -794,6 +1055,7 @@ class AnalysisResult:
                 "terms": iqm_fit.terms,
                 "coefficients": iqm_fit.coefficients,
                 "top_k": self.iqm_predictions["observations"].head(s.top_k).tolist(),
+                "test_df": iqm_fit.test_df,
             },
         }
 
@@ -831,6 +1093,8 @@ def choose_scale(kept: pd.DataFrame, terms: list[str], settings: Settings):
     empty = pd.DataFrame({"scale": pd.Series(dtype=float), "r2": pd.Series(dtype=float), "chosen": False})
     if settings.transform == "none" or settings.scale == "none":
         return None, empty.astype({"chosen": bool})
+    if settings.scale == "profile":
+        return search_scale(kept, terms, settings.scale_bounds, criterion="profile")
     s_search, curve = search_scale(kept, terms, settings.scale_bounds)
     if settings.scale == "search":
         return s_search, curve
@@ -864,11 +1128,17 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
     if scale is not None:
         fits["transformed"] = fit_model(kept, terms, response, "transformed", a)
     fits["reduced"], steps = backward_eliminate(lambda t: fit_model(kept, t, response, "reduced", a), terms, a, "main")
+    if settings.pi_reference == "main_effects":
+        # the run-mean PI's variance from the never-eliminated main-effects model (error_components)
+        main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
+        fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 
+    iqm_df = iqm_model_df(iqm)
+
     def fit_iqm(t: list[str], stage: str = "iqm_reduced") -> Fit:
-        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a)
+        return fit_known_variance(iqm, t, iqm["iqm"], iqm["iqm_var"], stage, a, df=iqm_df, run_df=iqm["iqm_df"])
 
     fits["iqm_full"] = fit_iqm(terms, "iqm_full")
     fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")
@@ -1081,7 +1351,9 @@ def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cells", required=True, help="cells table (Parquet): observations, replicant, reward")
     parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--scale", default=None, help="override analysis.scale: a number, 'search' or 'none'")
+    parser.add_argument(
+        "--scale", default=None, help="override analysis.scale: a number, 'search', 'profile' or 'none'"
+    )
     parser.add_argument("--runs", type=int, default=None, help="design with Minitab's default generators")
 
 
@@ -1124,7 +1396,7 @@ def _pct(value: float) -> str:
 
 def _parse_scale_option(text: str, allow_search: bool = False) -> float | str:
     t = str(text).strip().lower()
-    if t == "none" or (allow_search and t == "search"):
+    if t == "none" or (allow_search and t in ("search", "profile")):
         return t
     try:
         s = float(t)

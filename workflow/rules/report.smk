@@ -10,6 +10,7 @@ rule report:
         model=P(L.MODEL),
         analysis=ANALYSIS_TABLES,
         budgets=BUDGET_TABLES,
+        calibration=[P(f) for f in L.calibration_files()],
         validation=P(L.VALIDATION),
         validation_cells=P(L.VALIDATION_CELLS),
         follow=P(L.FOLLOW_META),

@@ -93,7 +93,7 @@ properties:
       trim_worst: {type: integer, minimum: 0, description: "replicants dropped per run before the best-k stage (thesis: 3 of 10)"}
       trim_min_keep: {type: integer, minimum: 1, description: "never keep fewer replicants per run than this"}
       transform: {enum: [exp, none], description: "response transformation: exp = exp(Y/s) (eq. 23), none = untransformed"}
-      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}], description: "s of exp(Y/s), or search = maximise the full model's R²"}
+      scale: {oneOf: [{type: number, exclusiveMinimum: 0}, {const: search}, {const: profile}], description: "s of exp(Y/s); search = maximise the full model's R² (thesis); profile = maximum profile likelihood with the Jacobian (Box-Cox style)"}
       scale_bounds: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: "log-grid search range of s"}
       alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "significance level of backward elimination"}
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the prediction intervals"}
@@ -101,6 +101,15 @@ properties:
       bootstrap_reps: {type: integer, minimum: 10, description: "stratified bootstrap replicates of the IQM intervals"}
       iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the IQM bootstrap intervals (rliable's default 0.95)"}
       budgets: {oneOf: [{const: auto}, {type: array, items: {type: integer, minimum: 1}, minItems: 2, uniqueItems: true}], description: "anytime analysis (hexpipe budgets): episode counts at which the study is re-analysed from its curves; auto = multiples of the preset's window up to its episodes, at most 6 (demo 20, 40, 60)"}
+      pi_reference: {enum: [main_effects, reduced], description: "where the run-mean PI's variance of a run mean comes from: the main-effects model's residual (not shrunk by elimination) or the final reduced model's"}
+  calibration:
+    description: "hexpipe calibrate in the workflow (issue 26): every test's level and interval's coverage measured on synthetic studies of this design and replication"
+    type: object
+    additionalProperties: false
+    properties:
+      studies: {type: integer, minimum: 2, description: "synthetic studies per scenario"}
+      bootstrap_reps: {type: integer, minimum: 10, description: "IQM bootstrap resamples per synthetic study"}
+      scenarios: {type: array, minItems: 1, items: {enum: ["null", sparse, lack_of_fit, learn_fail]}, description: "truths simulated: null, sparse effects, run-level lack of fit, learn/fail resampled from the study's cells"}
   ddpg:
     description: "DDPG (SPEC §5), identical for every preset; a key left out takes its default from hexpipe/rl/hyperparameters.py"
     type: object

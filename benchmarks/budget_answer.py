@@ -64,17 +64,20 @@ def main() -> None:
             f"{100 * row.r2:.1f} % | {100 * row.r2_pred:.1f} % | {row.S:.4g} |"
         )
     print("\n### Top sets and the cost answer per budget\n")
-    print("| episodes | top sets (predicted reward) | cheapest as good (cost, predicted, p) |")
+    print("| episodes | top sets (predicted reward) | cheapest as good (cost, predicted, MCB lower bound) |")
     print("|---|---|---|")
     for row in s.itertuples():
         g = top[top["budget"] == row.budget].sort_values("solution")
         sets = ", ".join(f"{label(o)} ({_num(v)})" for o, v in zip(g["observations"], g["reward"], strict=True))
-        cost = (
-            f"{label(row.cost_cheapest_as_good)} ({row.cost_cheapest_cost:g}, {_num(row.cost_cheapest_reward)}, "
-            f"p = {row.cost_cheapest_p:.3f})"
-            if hasattr(row, "cost_cheapest_as_good")
-            else "—"
-        )
+        if not hasattr(row, "cost_cheapest_as_good"):
+            cost = "—"
+        elif row.cost_cheapest_as_good is None or pd.isna(row.cost_cheapest_as_good):
+            cost = "none certified within the margin"
+        else:
+            cost = (
+                f"{label(row.cost_cheapest_as_good)} ({row.cost_cheapest_cost:g}, {_num(row.cost_cheapest_reward)}, "
+                f"{_num(row.cost_cheapest_lower)})"
+            )
         print(f"| {row.budget} | {sets} | {cost} |")
     alpha = float(ch["alpha"].iloc[0])
     print(f"\n### Budget × factor test (Hotelling on each cell's changes, Holm, α = {alpha:g})\n")

@@ -246,7 +246,7 @@ def test_cli_writes_its_tables_and_refuses_bad_budgets(results, tmp_path, capsys
     s = pd.read_parquet(out / "summary.parquet")
     assert s["budget"].tolist() == [2, 40] and s["window"].tolist() == [3, 3]
     assert s["full_window"].tolist() == [False, True] and s["averaged"].tolist() == [2, 3]  # below the window
-    assert {"cost_cheapest_as_good", "cost_cheapest_p", "final_terms", "r2_pred", "S"} <= set(s.columns)
+    assert {"cost_cheapest_as_good", "cost_cheapest_lower", "final_terms", "r2_pred", "S"} <= set(s.columns)
     top = pd.read_parquet(out / "top_k.parquet")
     assert top.groupby("budget").size().tolist() == [3, 3]
     assert "2 episodes: final model" in capsys.readouterr().out

@@ -94,7 +94,7 @@ def test_sparse_and_learn_fail_truths_measure_power_selection_and_costs(cfg):
     fail, learn = cal.learn_fail_classes(pool)
     assert len(fail) == 60 and len(learn) == 40
     c = copy.deepcopy(cfg)
-    c["costs"] = dict(c["costs"], margin=0.0)
+    c["costs"] = dict(c["costs"], margin=0.0)  # MCB with no margin may certify no set: the rate is then NaN
     res = cal.calibrate(c, cal.Options(studies=4, bootstrap_reps=10, scenarios=("sparse", "learn_fail")), cells)
     lv = res["levels"]
     for sc in ("sparse", "learn_fail"):
@@ -104,7 +104,8 @@ def test_sparse_and_learn_fail_truths_measure_power_selection_and_costs(cfg):
         hit = row(res["selection"], scenario=sc, measure="top_k_hit", model="final")
         assert 0 <= hit.rate <= 1 and hit["count"] == 4
         wrong = row(res["costs"], scenario=sc, measure="as_good_wrong", model="final")
-        assert 0 <= wrong.rate <= 1
+        certified = row(res["costs"], scenario=sc, measure="as_good_count", model="final")
+        assert certified.rate >= 0 and (0 <= wrong.rate <= 1 if certified.rate > 0 else np.isnan(wrong.rate))
     with pytest.raises(ValueError, match="needs --cells"):
         cal.calibrate(cfg, cal.Options(studies=2, scenarios=("learn_fail",)))
 

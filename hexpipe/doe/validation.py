@@ -108,8 +108,15 @@ class Settings:
 # ----------------------------------------------------------------------------------------------------
 
 
-def run_mean_variance(model: Mapping[str, Any], se_fit: float, m: int) -> tuple[float, float]:
+def run_mean_variance(
+    model: Mapping[str, Any], se_fit: float, m: int, observations: str | None = None
+) -> tuple[float, float]:
     """(V, df) of a new run's mean of ``m`` kept replicants minus the prediction, on the model's scale.
+
+    Where model.json carries the analysis's run-mean covariance (``cov_params_run_mean``,
+    ``df_run_mean_pi``: issue 26) and the set is named, V and df are exactly those of the analysis's
+    run-mean PI (:func:`hexpipe.doe.analysis.new_run_mean_variance` at that set, t with
+    ``df_run_mean_pi``), so the test and the interval in predictions.parquet agree. Otherwise:
 
     V = σ²_lof + σ²_pe/m + SE_fit². With ``pure_error_var`` and ``lack_of_fit_var`` in model.json
     (the analysis's pure-error split, with ``df_pure_error`` and ``df_lack_of_fit``), df is
@@ -118,6 +125,12 @@ def run_mean_variance(model: Mapping[str, Any], se_fit: float, m: int) -> tuple[
     """
     if m < 1:
         raise ValueError(f"a run mean needs at least one kept replicant, got {m}")
+    if observations is not None and _has_run_mean_cov(model):
+        from hexpipe.doe.analysis import new_run_mean_variance
+        from hexpipe.doe.design import levels_from_observations
+
+        levels = levels_from_observations([observations], model["factors"])
+        return float(new_run_mean_variance(model, levels, m)[0]), float(model["df_run_mean_pi"])
     se2 = float(se_fit) ** 2
     df_resid = float(model["df_resid"])
     if _usable(model.get("pure_error_var"), model.get("df_pure_error", df_resid)):
@@ -134,9 +147,16 @@ def run_mean_variance(model: Mapping[str, Any], se_fit: float, m: int) -> tuple[
 
 def variance_source(model: Mapping[str, Any]) -> str:
     """Which variance :func:`run_mean_variance` uses for this model.json, in words."""
+    if _has_run_mean_cov(model):
+        return "the analysis's run-mean PI variance (pure error + lack of fit, model.json cov_params_run_mean)"
     if _usable(model.get("pure_error_var"), model.get("df_pure_error", model.get("df_resid"))):
         return "pure error + lack of fit (model.json pure_error_var, lack_of_fit_var)"
     return "residual_std² as pure error, lack of fit 0 (model.json has no pure-error split)"
+
+
+def _has_run_mean_cov(model: Mapping[str, Any]) -> bool:
+    """Whether model.json holds the analysis's run-mean covariance with usable degrees of freedom."""
+    return bool(model.get("cov_params_run_mean")) and "factors" in model and _usable(0.0, model.get("df_run_mean_pi"))
 
 
 def _usable(var: Any, df: Any) -> bool:
@@ -164,10 +184,18 @@ def shortfall_in_reward(fit: float, delta_prime: float, model: Mapping[str, Any]
     return -float(model["s"]) * math.log1p(-float(delta_prime) / float(fit))
 
 
-def power(model: Mapping[str, Any], fit: float, se_fit: float, m: int, shortfall: float, alpha: float) -> float:
+def power(
+    model: Mapping[str, Any],
+    fit: float,
+    se_fit: float,
+    m: int,
+    shortfall: float,
+    alpha: float,
+    observations: str | None = None,
+) -> float:
     """Probability that the one-sided shortfall test at level ``alpha`` rejects when the set's true mean is
     ``shortfall`` reward units below its prediction (noncentral t)."""
-    v, df = run_mean_variance(model, se_fit, m)
+    v, df = run_mean_variance(model, se_fit, m, observations)
     if not (v > 0 and df > 0):
         return math.nan
     ncp = shortfall_on_model_scale(fit, shortfall, model) / math.sqrt(v)
@@ -175,11 +203,17 @@ def power(model: Mapping[str, Any], fit: float, se_fit: float, m: int, shortfall
 
 
 def detectable_shortfall(
-    model: Mapping[str, Any], fit: float, se_fit: float, m: int, alpha: float, target: float
+    model: Mapping[str, Any],
+    fit: float,
+    se_fit: float,
+    m: int,
+    alpha: float,
+    target: float,
+    observations: str | None = None,
 ) -> float:
     """The smallest shortfall (reward units below the prediction) the test detects with probability
     ``target``."""
-    v, df = run_mean_variance(model, se_fit, m)
+    v, df = run_mean_variance(model, se_fit, m, observations)
     if not (v > 0 and df > 0):
         return math.nan
     crit = stats.t.ppf(alpha, df)
@@ -218,10 +252,11 @@ def plan_replicants(model: Mapping[str, Any], top: pd.DataFrame, settings: Setti
         return n
     k = kept_per_block(block, model)
     most = max(1, settings.max_replicants // block)
+    obs = top["observations"] if "observations" in top else [None] * len(top)  # None: no set-level variance
     for b in range(1, most + 1):
         worst = min(
-            power(model, f, se, b * k, settings.shortfall, settings.alpha)
-            for f, se in zip(top["fit"], top["se_fit"], strict=True)
+            power(model, f, se, b * k, settings.shortfall, settings.alpha, o)
+            for f, se, o in zip(top["fit"], top["se_fit"], obs, strict=True)
         )
         if worst >= settings.power:
             return b * block
@@ -411,7 +446,7 @@ def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], set
                 out[k].append(v)
             continue
         fit, se = float(pred.at[row.observations, "fit"]), float(pred.at[row.observations, "se_fit"])
-        v, df = run_mean_variance(model, se, int(row.n_best))
+        v, df = run_mean_variance(model, se, int(row.n_best), row.observations)
         if not (v > 0 and df > 0 and np.isfinite(fit)):  # no variance to judge by (e.g. a perfect fit)
             for k, val in zip(out, nan, strict=True):
                 out[k].append(pd.NA if k == "rej" else val)
@@ -429,8 +464,12 @@ def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], set
         out["df"].append(df)
         out["p"].append(p)
         out["rej"].append(p < settings.alpha)
-        out["power"].append(power(model, fit, se, int(row.n_best), settings.shortfall, settings.alpha))
-        out["detect"].append(detectable_shortfall(model, fit, se, int(row.n_best), settings.alpha, settings.power))
+        out["power"].append(
+            power(model, fit, se, int(row.n_best), settings.shortfall, settings.alpha, row.observations)
+        )
+        out["detect"].append(
+            detectable_shortfall(model, fit, se, int(row.n_best), settings.alpha, settings.power, row.observations)
+        )
     table["predicted_pi_lower"], table["predicted_pi_upper"] = out["pi_lo"], out["pi_hi"]
     table["within_pi"] = table["mean_model_scale"].between(table["predicted_pi_lower"], table["predicted_pi_upper"])
     table["shortfall_t"], table["shortfall_df"], table["shortfall_p"] = out["t"], out["df"], out["p"]

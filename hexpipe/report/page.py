@@ -134,6 +134,11 @@ def obs_label(o: Any) -> str:
     return esc(label(o)) if isinstance(o, str) else "none"
 
 
+def cost_label(o: Any) -> str:
+    """A cost answer's set: its label, or that no set was certified as good (None)."""
+    return obs_label(o) if isinstance(o, str) else "no certified set"
+
+
 def pm(v: Any) -> str:
     return "+" if int(v) > 0 else "−"
 
@@ -1036,16 +1041,16 @@ class Report:
             )
             + (
                 (
-                    f"The cheapest set not significantly below the best is {obs_label(fd['cost'][b[-1]])} at "
-                    "every budget."
+                    "The cheapest set as good as the best (within the margin, MCB) is "
+                    f"{cost_label(fd['cost'][b[-1]])} at every budget."
                     if fd["cost_since"] == b[0]
-                    else f"The cheapest set not significantly below the best settled on "
-                    f"{obs_label(fd['cost'][b[-1]])} at {fd['cost_since']} episodes (before: "
-                    + ", ".join(f"{obs_label(fd['cost'][e])} at {e}" for e in b if e < fd["cost_since"])
+                    else f"The cheapest set as good as the best (within the margin, MCB) settled on "
+                    f"{cost_label(fd['cost'][b[-1]])} at {fd['cost_since']} episodes (before: "
+                    + ", ".join(f"{cost_label(fd['cost'][e])} at {e}" for e in b if e < fd["cost_since"])
                     + ")."
                     if fd["cost_since"] < b[-1]
-                    else f"The cheapest set not significantly below the best changed at the last budget, to "
-                    f"{obs_label(fd['cost'][b[-1]])}: the cost answer has not settled."
+                    else "The cheapest set as good as the best (within the margin, MCB) changed at the last budget, to "
+                    f"{cost_label(fd['cost'][b[-1]])}: the cost answer has not settled."
                 )
                 if fd["cost"]
                 else ""

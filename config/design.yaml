@@ -105,3 +105,4 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     warmup_steps: 250
     update_every: 1
     checkpoint_every: 25
+    keep_end_state: false # (adopted) no <cell>.end/ (~0.7 GB a cell, 1e6-transition buffer); true lets episodes grow

@@ -15,6 +15,9 @@ changing one line::
     R/report.html                      the report
     R/logs/, R/benchmarks/             one log and one Snakemake benchmark per job
 
+and, beside each cell's directory and outside the declared outputs, ``<cell>.ckpt/`` (its training state
+while it trains, :func:`checkpoint_dir`) and ``<cell>.end/`` (its state when it finished, which a raised
+``episodes`` continues from, issue 25: :func:`end_state_dir`);
 and, beside the presets' directories, ``results/<preset>-compare/`` (:func:`compare_root`): the scenarios
 compared, with ``robustness/`` (:data:`ROBUSTNESS_PATHS`), each study's top sets in every scenario.
 """
@@ -106,6 +109,25 @@ def cell_dir(observations: str, replicant: int) -> str:
 def cell_in(cells_root: str | Path, observations: str, replicant: int) -> Path:
     """A training cell's directory under a cells root (``R/cells``, or any directory of cells)."""
     return Path(cells_root) / CELL_IN_CELLS.format(obs=set_dirname(observations), rep=int(replicant))
+
+
+#: suffixes of a cell's sibling state directories: the checkpoint while it trains, its end state after
+CHECKPOINT_SUFFIX = ".ckpt"
+END_STATE_SUFFIX = ".end"
+
+
+def checkpoint_dir(cell: str | Path) -> Path:
+    """``<cell>.ckpt``: the training state of a cell in progress (removed or kept as the end state when it
+    completes)."""
+    cell = Path(cell)
+    return cell.parent / f"{cell.name}{CHECKPOINT_SUFFIX}"
+
+
+def end_state_dir(cell: str | Path) -> Path:
+    """``<cell>.end``: a finished cell's full training state (networks, optimisers, replay buffer, RNG
+    states, episode rows) in checkpoint form; raising ``episodes`` continues from it (issue 25)."""
+    cell = Path(cell)
+    return cell.parent / f"{cell.name}{END_STATE_SUFFIX}"
 
 
 def analysis_table(name: str) -> str:

@@ -7,15 +7,13 @@ import os
 import shutil
 from pathlib import Path
 
+from hexpipe.results import checkpoint_dir, end_state_dir  # noqa: F401  (re-exported; hexpipe.results owns the layout)
+
 CHECKPOINT_FORMAT = 2  # 2: no exploration module state (OUNoise restarts each episode)
 
 
 # --------------------------------------------------------------------------------------------------
 # checkpoints
-
-
-def checkpoint_dir(out: Path) -> Path:
-    return out.parent / f"{out.name}.ckpt"
 
 
 class CheckpointError(RuntimeError):
@@ -146,6 +144,13 @@ class Checkpointer:
             raise CheckpointError(f"checkpoint {self.path}: replay chunks end at {pos}, state says {stored}")
         if hasattr(rb._writer, "_write_count"):
             rb._writer._write_count = stored
+
+    def drop_previous(self, capacity: int) -> None:
+        """Remove the previous generation and the chunks only it needed (an end state keeps one, issue 25)."""
+        self.previous_file.unlink(missing_ok=True)
+        for _a, b, p in self.chunks():
+            if b <= self.committed - capacity:
+                p.unlink(missing_ok=True)
 
     def remove(self) -> None:
         shutil.rmtree(self.path, ignore_errors=True)

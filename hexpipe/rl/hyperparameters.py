@@ -21,6 +21,18 @@ RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
 }
 
 
+#: fingerprint keys that decide only how long a cell trains and how it keeps its books, not what any of its
+#: episodes trains: ``episodes`` (the loop's end), ``checkpoint_every`` (when the state is saved) and
+#: ``window`` (the running average, recomputed for restored rows). Nothing else in training reads them.
+BUDGET_KEYS = ("episodes", "checkpoint_every", "window")
+
+
+def continuation_key(fingerprint: dict[str, Any]) -> dict[str, Any]:
+    """A fingerprint (:meth:`Hyperparameters.fingerprint`, or one a saved state recorded) less
+    :data:`BUDGET_KEYS`: two states with equal keys lie on one training trajectory."""
+    return {k: v for k, v in fingerprint.items() if k not in BUDGET_KEYS}
+
+
 @dataclass
 class Hyperparameters:
     """Everything that determines a cell's training; presets fill the budget fields, ``ddpg:`` the rest.
@@ -142,6 +154,12 @@ class Hyperparameters:
         d["hidden"] = [int(n) for n in d["hidden"]]
         d["behaviour"] = BEHAVIOUR_VERSION
         return d
+
+    def continuation_key(self) -> dict[str, Any]:
+        """The fingerprint without its budget and bookkeeping keys (:data:`BUDGET_KEYS`): a cell's saved
+        state (checkpoint or end state) continues under any budget whose continuation key is equal
+        (issue 25). The fingerprint itself is unchanged: it stays Snakemake's rerun trigger."""
+        return continuation_key(self.fingerprint())
 
     def env_reward_kwargs(self) -> dict[str, Any]:
         """The reward arguments of the hexapod env (None = the env's default)."""

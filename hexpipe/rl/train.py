@@ -25,9 +25,22 @@ episode's end), and a profile of the episode's wall time: ``seconds_act`` (actor
 soft updates) and ``seconds_other`` (the rest: resets, diagnostics)), ``agent.pt`` (the final
 actor, see :mod:`hexpipe.rl.agent`) and, last, ``cell.json`` — a cell is complete exactly when
 ``cell.json`` exists. Every ``checkpoint_every`` episodes the full training state goes to the sibling
-directory ``DIR.ckpt`` (not a declared output); a rerun after any crash, SIGKILL included, resumes from
-there and ends bit-identical to an uninterrupted run on the same machine with the same thread count
-(``wall_seconds`` aside). The checkpoint is removed when the cell completes.
+directory ``DIR.ckpt`` (:func:`hexpipe.results.checkpoint_dir`, not a declared output); a rerun after any
+crash, SIGKILL included, resumes from there and ends bit-identical to an uninterrupted run on the same
+machine with the same thread count (``wall_seconds`` aside).
+
+When the cell completes its state after the last episode — exactly what a checkpoint holds — becomes its
+*end state*, the sibling directory ``DIR.end`` (:func:`hexpipe.results.end_state_dir`, not a declared
+output; ``keep_end_state=False``, the preset key ``keep_end_state: false``, keeps none and removes the
+checkpoint instead). Growing a study (issue 25): a rerun with more ``episodes`` moves the end state to
+``DIR.ckpt`` and resumes from it, so it trains only the new episodes and ends bit-identical to a cell
+trained at the new budget from the start. Saved states continue under an equal
+:meth:`~hexpipe.rl.hyperparameters.Hyperparameters.continuation_key` (the fingerprint less ``episodes``,
+``checkpoint_every`` and ``window``: nothing in an episode's training reads those; restored rows get
+their running average under the run's ``window``). An end state beyond the run's budget is never used
+nor touched: the cell trains from the start and keeps the longer end state; a checkpoint beyond it is
+refused (raise ``episodes`` to finish it, or remove it). An end state of another configuration is
+replaced (or, without ``keep_end_state``, removed) when the cell completes.
 """
 
 from __future__ import annotations
@@ -38,6 +51,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -49,7 +63,7 @@ import numpy as np
 from hexpipe import ENV_ID, seeding
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
-from hexpipe.rl.checkpoint import CHECKPOINT_FORMAT, Checkpointer, CheckpointError, checkpoint_dir
+from hexpipe.rl.checkpoint import CHECKPOINT_FORMAT, Checkpointer, CheckpointError, checkpoint_dir, end_state_dir
 from hexpipe.rl.ddpg import (
     OUNoise,
     _lazy_torch,
@@ -66,6 +80,7 @@ from hexpipe.rl.hyperparameters import (
     BEHAVIOUR_VERSION,
     Hyperparameters,
     check_hyperparameters,
+    continuation_key,
     hyperparameters_from_config,
     terrain_requested,
 )
@@ -158,6 +173,23 @@ class CellResult:
     wall_seconds: float
     resumed_from: int | None = None
     info: dict = field(default_factory=dict)
+    grown_from: int | None = None  # the episodes of the end state this cell continued (issue 25)
+
+
+def end_state_episode(end: Checkpointer, key: dict) -> int | str | None:
+    """The episode count of the end state in ``end`` if it continues under continuation key ``key``;
+    ``"other"`` for one of another configuration (or format), None for none (an unreadable state file is
+    moved aside, as a checkpoint's)."""
+    for generation in end.generations():
+        try:
+            state = end.load(generation)
+        except CheckpointError as exc:
+            print(f"warning: {exc}", file=sys.stderr, flush=True)
+            continue
+        if state.get("format") != CHECKPOINT_FORMAT or continuation_key(state["fingerprint"]) != key:
+            return "other"
+        return int(state["episode"])
+    return None
 
 
 def _progress(
@@ -180,11 +212,14 @@ def train_cell(
     progress_seconds: float = 10.0,
     stop_after_episodes: int | None = None,
     quiet: bool = False,
+    keep_end_state: bool = True,
 ) -> CellResult | None:
-    """Train one cell into ``out`` (resuming from ``out.ckpt`` if present); see the module docstring.
+    """Train one cell into ``out`` (resuming from ``out.ckpt`` if present, else continuing ``out.end`` if
+    it is not beyond ``hp.episodes``); see the module docstring.
 
     ``stop_after_episodes`` (tests) returns ``None`` after that many episodes, checkpoint written and no
-    outputs, as if the process had been killed right after a checkpoint.
+    outputs, as if the process had been killed right after a checkpoint. ``keep_end_state`` keeps the
+    final state as ``out.end`` (issue 25).
     """
     torch = _lazy_torch()
     import pandas as pd
@@ -221,6 +256,31 @@ def train_cell(
     np_rng = np.random.default_rng(seeding.stream_seed(seed, "numpy"))  # reserved numpy-side stream
 
     ckpt = Checkpointer(checkpoint_dir(out))
+    end = Checkpointer(end_state_dir(out))
+    key = hp.continuation_key()
+    # a finished cell's end state (issue 25): continued when it is not beyond this budget and no
+    # checkpoint of an interrupted run comes first, by becoming the checkpoint this run resumes from
+    end_episode = end_state_episode(end, key)
+    grown_from = None
+    if end_episode == "other":
+        print(
+            f"warning: end state {end.path} belongs to a different configuration; it is "
+            f"{'replaced' if keep_end_state else 'removed'} when {out} completes",
+            file=sys.stderr,
+            flush=True,
+        )
+    elif end_episode is not None and end_episode > hp.episodes:
+        print(
+            f"note: end state {end.path} holds {end_episode} episodes, beyond this run's {hp.episodes}: "
+            f"training {out} from the start and keeping that end state",
+            file=sys.stderr,
+            flush=True,
+        )
+    elif end_episode is not None and not ckpt.generations():
+        shutil.rmtree(ckpt.path, ignore_errors=True)  # nothing readable in it (moved-aside files at most)
+        os.replace(end.path, ckpt.path)
+        grown_from, end_episode = end_episode, None
+    beyond = isinstance(end_episode, int) and end_episode > hp.episodes  # a longer end state, left alone
     rows: list[dict] = []
     steps = 0
     wall_before = 0.0
@@ -235,10 +295,16 @@ def train_cell(
         except CheckpointError as exc:
             print(f"warning: {exc}", file=sys.stderr, flush=True)
             continue
-        if candidate.get("format") != CHECKPOINT_FORMAT or candidate["fingerprint"] != hp.fingerprint():
+        if candidate.get("format") != CHECKPOINT_FORMAT or continuation_key(candidate["fingerprint"]) != key:
             raise ValueError(
                 f"checkpoint {ckpt.path} belongs to a different configuration (or format); "
                 f"remove it to start this cell afresh"
+            )
+        if int(candidate["episode"]) > hp.episodes:
+            raise ValueError(
+                f"checkpoint {ckpt.path} holds {candidate['episode']} episodes, beyond this run's "
+                f"{hp.episodes}: raise episodes to at least {candidate['episode']} to finish that run, or "
+                f"remove it to train this cell afresh"
             )
         fresh = make_replay_buffer(hp, seeding.stream_seed(seed, "replay"))
         try:
@@ -272,11 +338,22 @@ def train_cell(
         torch.set_rng_state(state["rng"]["torch"])
         np_rng.bit_generator.state = state["rng"]["numpy"]
         rows = list(state["rows"])
+        returns = [r["return"] for r in rows]
+        for i, row in enumerate(rows):  # under this run's window (the same expression as the loop's)
+            row["running_average"] = float(np.mean(returns[: i + 1][-hp.window :]))
         steps = int(state["steps"])
         wall_before = float(state["wall_seconds"])
         start_episode = resumed_from = int(state["episode"])
-        if not quiet:
+        if not quiet and grown_from is not None:
+            print(
+                f"growing {out}: continuing its end state after episode {start_episode} to {hp.episodes}",
+                file=sys.stderr,
+                flush=True,
+            )
+        elif not quiet:
             print(f"resuming {out} from checkpoint after episode {start_episode}", file=sys.stderr, flush=True)
+    if grown_from is not None and resumed_from is None:
+        grown_from = None  # the moved end state was unreadable after all: trained from the start
 
     def save_checkpoint(done_episodes: int, wall: float) -> None:
         ckpt.save(
@@ -441,8 +518,23 @@ def train_cell(
         resumed_from,
         info={"obs_dim": obs_dim, "act_dim": act_dim, "seed": seed, "normalisation": normalisation_version(env)},
     )
+    result.grown_from = grown_from
+    keep = keep_end_state and not beyond
+    if keep:  # the final state, as a checkpoint (only the transitions since the last one are written)
+        try:
+            save_checkpoint(len(rows), wall)
+            ckpt.drop_previous(hp.buffer_size)
+        except CheckpointError as exc:
+            print(f"warning: {exc}; {out} keeps no end state", file=sys.stderr, flush=True)
+            keep = False
     write_outputs(out, hp, result, loss.actor)
-    ckpt.remove()
+    if keep:
+        shutil.rmtree(end.path, ignore_errors=True)  # one of another configuration, or a stale one
+        os.replace(ckpt.path, end.path)
+    else:
+        ckpt.remove()
+        if not beyond:
+            end.remove()
     return result
 
 
@@ -487,6 +579,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
             "steps": result.steps,
             "wall_seconds": result.wall_seconds,
             "resumed_from_episode": result.resumed_from,
+            "grown_from_episode": result.grown_from,
             "threads": hp.threads,
             "torch_threads": torch.get_num_threads(),
             "obs_dim": result.info["obs_dim"],
@@ -538,6 +631,7 @@ def check_out_path(out: Path, force: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hexpipe.config import load_config
+    from hexpipe.config import preset as get_preset
 
     cfg = load_config(args.config)
     threads = args.threads if args.threads is not None else cfg.get("threads", 1)
@@ -551,9 +645,10 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     check_out_path(out, args.force)
+    keep_end_state = bool(get_preset(cfg, args.preset).get("keep_end_state", True))
     import_dependencies(DEPENDENCIES)
     try:
-        result = train_cell(hp, out)
+        result = train_cell(hp, out, keep_end_state=keep_end_state)
     except NonFiniteError as exc:
         print(
             f"hexpipe train: error: {exc}; no outputs written (checkpoint, if any, kept in {checkpoint_dir(out)})",

@@ -146,3 +146,4 @@ properties:
         checkpoint_every: {type: integer, minimum: 1, description: "episodes between checkpoints"}
         test_seconds: {type: number, exclusiveMinimum: 0, description: "test-path length for this preset (default test_paths.seconds)"}
         control_dt: {type: number, exclusiveMinimum: 0, description: "control sample time Ts (s) for this preset (default 0.025, the thesis's)"}
+        keep_end_state: {type: boolean, description: "keep each finished cell's full training state in <cell>.end/ so that a raised episodes continues it (issue 25); default true"}

@@ -154,3 +154,37 @@ def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):
     bad.write_text("design:\n  fold: Q\n")
     r = snakemake(copy, "-n", "--config", "preset=smoke", "--", "report", configfiles=[*CONFIG, str(bad)])
     assert r.returncode != 0 and "fold" in (r.stdout + r.stderr)
+
+
+def test_a_raised_budget_grows_every_cell(smoke, tmp_path):
+    """Issue 25: a raised `episodes` reschedules every train job (its fingerprint changed), not the design;
+    each job continues its cell's end state (`<cell>.end`) and trains only the new episodes."""
+    from hexpipe.config import load_config
+    from hexpipe.observations import label
+    from hexpipe.results import end_state_dir
+
+    work, _ = smoke
+    copy = tmp_path / "work"
+    shutil.copytree(work, copy, symlinks=True)  # metadata too: the dry run compares the recorded params
+    root = copy / "results" / "smoke" / "cells"
+    cells = sorted(p.parent for p in root.glob("*/rep*/cell.json"))
+    assert cells and all(end_state_dir(c).is_dir() for c in cells)
+    episodes = load_config()["presets"]["smoke"]["episodes"]
+    grow = tmp_path / "grow.yaml"
+    grow.write_text(f"presets:\n  smoke:\n    episodes: {episodes + 1}\n")
+    configfiles = [*CONFIG, str(grow)]
+    r = snakemake(copy, "-n", "--config", "preset=smoke", "--", "report", configfiles=configfiles)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    scheduled = set(re.findall(r"output: results/smoke/cells/([^/]+/rep\d+)/cell.json", r.stdout))
+    # every design cell; the validation cells follow the analysis checkpoint, which reruns first
+    design = pd.read_parquet(copy / "results" / "smoke" / "design" / "design.parquet")
+    reps = load_config()["presets"]["smoke"]["replicants"]
+    assert scheduled == {f"{label(o)}/rep{k}" for o in design["observations"] for k in range(reps)}
+    assert "Params have changed" in r.stdout and not re.search(r"rule design:", r.stdout)
+    targets = [f"results/smoke/cells/{c}/cell.json" for c in sorted(scheduled)]
+    r = snakemake(copy, "-j2", "--config", "preset=smoke", "--", *targets, configfiles=configfiles)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    for c in (root / name for name in sorted(scheduled)):
+        meta = json.loads((c / "cell.json").read_text())
+        assert (meta["episodes"], meta["grown_from_episode"]) == (episodes + 1, episodes), c
+        assert end_state_dir(c).is_dir()

@@ -123,7 +123,8 @@ def test_a_crash_while_growing_resumes_the_grown_run(tmp_path):
     new = dataclasses.replace(hp, episodes=8)
     assert train_cell(new, tmp_path / "c", quiet=True, stop_after_episodes=6) is None  # killed after ep 6
     assert not end_state_dir(tmp_path / "c").exists() and checkpoint_dir(tmp_path / "c").exists()
-    assert train_cell(new, tmp_path / "c", quiet=True).resumed_from == 6
+    res = train_cell(new, tmp_path / "c", quiet=True)
+    assert (res.resumed_from, res.grown_from) == (6, 4)
     train_cell(new, tmp_path / "ref", quiet=True)
     assert_same_cell(tmp_path / "ref", tmp_path / "c")
 

@@ -344,7 +344,9 @@ def train_cell(
         steps = int(state["steps"])
         wall_before = float(state["wall_seconds"])
         start_episode = resumed_from = int(state["episode"])
-        if not quiet and grown_from is not None:
+        if grown_from is None:
+            grown_from = state.get("grown_from")  # a grow interrupted by a crash
+        if not quiet and grown_from == start_episode:
             print(
                 f"growing {out}: continuing its end state after episode {start_episode} to {hp.episodes}",
                 file=sys.stderr,
@@ -364,6 +366,7 @@ def train_cell(
                 "episode": done_episodes,
                 "steps": steps,
                 "wall_seconds": wall,
+                "grown_from": grown_from,  # survives a crash while growing
                 "rows": rows,
                 "loss": loss.state_dict(),
                 "actor_opt": actor_opt.state_dict(),

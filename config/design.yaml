@@ -85,7 +85,7 @@ validation:               # SPEC §7 step 7 (issue 25): how the predicted top se
   shortfall: 2000.0       # (adopted) reward units below the prediction the validation must detect
   power: 0.8              # ...with this probability (at every top set's prediction)
   alpha: 0.05             # one-sided level of the shortfall test ("the set's mean is below its prediction")
-  max_replicants: 30      # cap on auto (per top set)
+  max_replicants: 9       # cap on auto (per top set): 3 blocks in the demo, 27 validation cells at most (study time)
 
 calibration:              # `hexpipe calibrate` in the workflow (issue 26): synthetic studies at this design and replication
   studies: 100            # per scenario (Monte-Carlo SE of a 5 % level about 0.5 %); each costs one `analyze`
@@ -130,3 +130,4 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     update_every: 1
     checkpoint_every: 25
     validation: {mode: reuse}     # the thesis's protocol (SPEC §7.7): its run 31 = solution 3 scored from the design cells
+    keep_end_state: false # (adopted) no <cell>.end/ (~0.7 GB a cell, 1e6-transition buffer); true lets episodes grow

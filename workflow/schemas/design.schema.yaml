@@ -184,3 +184,4 @@ properties:
             power: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "as validation.power, for this preset"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 0.5, description: "as validation.alpha, for this preset"}
             max_replicants: {type: integer, minimum: 1, description: "as validation.max_replicants, for this preset"}
+        keep_end_state: {type: boolean, description: "keep each finished cell's full training state in <cell>.end/ so that a raised episodes continues it (issue 25); default true"}

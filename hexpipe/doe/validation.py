@@ -79,7 +79,7 @@ class Settings:
     shortfall: float = 2000.0
     power: float = 0.8
     alpha: float = 0.05
-    max_replicants: int = 30
+    max_replicants: int = 9
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], preset_name: str | None = None) -> "Settings":

@@ -24,6 +24,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from hexpipe.rl.checkpoint import load_error_text
+
 HIDDEN = (400, 300)
 FINAL_INIT = 3e-3
 AGENT_FORMAT = 1  # version of the agent.pt layout
@@ -108,11 +110,17 @@ def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no agent file at {path}")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - truncated zip, corrupt pickle, unsafe global, I/O error
+        raise ValueError(f"{path}: unreadable agent file ({load_error_text(exc)}); retrain the cell") from None
     if not isinstance(payload, dict) or payload.get("format") != AGENT_FORMAT:
         raise ValueError(f"{path}: not a hexpipe agent file (format {AGENT_FORMAT})")
-    actor = Actor(payload["obs_dim"], payload["act_dim"], tuple(payload["hidden"]))
-    actor.load_state_dict(payload["state_dict"])
+    try:
+        actor = Actor(payload["obs_dim"], payload["act_dim"], tuple(payload["hidden"]))
+        actor.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as exc:  # a missing field, or weights of other shapes
+        raise ValueError(f"{path}: damaged agent file ({type(exc).__name__}: {load_error_text(exc)})") from None
     actor.eval()
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return actor, meta

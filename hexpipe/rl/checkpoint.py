@@ -20,6 +20,43 @@ class CheckpointError(RuntimeError):
     """A checkpoint file that cannot be read (moved aside), or a checkpoint that cannot be written."""
 
 
+class UnsafeCheckpointError(ValueError):
+    """A checkpoint file holding types outside :func:`safe_globals`: not loaded, and left where it is."""
+
+
+def safe_globals() -> list:
+    """The only classes and functions a checkpoint file may name beyond torch.load's weights_only
+    defaults (tensors, containers of Python scalars and strings): a replay-buffer chunk is a TensorDict,
+    pickled by tensordict as ``_make_td(TensorDict, state)``. ``state.pt`` needs none: it holds tensors,
+    optimiser state dicts, the numpy bit-generator state (a dict of Python ints) and rows of Python
+    floats."""
+    from tensordict._reductions import _make_td
+    from tensordict._td import TensorDict
+
+    return [_make_td, TensorDict]
+
+
+def load_error_text(exc: BaseException) -> str:
+    """A torch.load error in one line: its cause (the weights_only wrapper states it last, after advice to
+    load unsafely that does not apply here), else its first line."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    cause = [ln for ln in lines if ln.startswith("WeightsUnpickler error:")]
+    text = cause[0].removeprefix("WeightsUnpickler error:").strip() if cause else (lines[0] if lines else "")
+    return text or type(exc).__name__
+
+
+def _unsafe_globals(path: Path, allowed: list) -> list[str]:
+    """The globals ``path`` names beyond the weights_only defaults and ``allowed``; [] for an unreadable
+    file (a truncated zip, a corrupt pickle) or one that names none."""
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(allowed):
+            return list(torch.serialization.get_unsafe_globals_in_checkpoint(path))
+    except Exception:  # noqa: BLE001 - unreadable: the caller moves it aside
+        return []
+
+
 class Checkpointer:
     """Training state in ``DIR.ckpt``: ``state.pt`` plus replay-buffer chunks ``buffer-<start>-<end>.pt``.
 
@@ -106,12 +143,22 @@ class Checkpointer:
     def _load_file(self, path: Path):
         import torch
 
+        allowed = safe_globals()
         try:
-            return torch.load(path, map_location="cpu", weights_only=False)
+            with torch.serialization.safe_globals(allowed):
+                return torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # noqa: BLE001 - any unreadable file: truncated zip, bad pickle, I/O error
+            unsafe = _unsafe_globals(path, allowed)
+            if unsafe:  # readable, but not safely: left in place, never moved aside or trained over
+                raise UnsafeCheckpointError(
+                    f"{path}: holds types outside the checkpoint allowlist ({', '.join(unsafe)}), so it was "
+                    f"not loaded (it could run code): written by an older hexpipe or elsewhere? Remove "
+                    f"{self.path} to train the cell afresh"
+                ) from None
             self.quarantine(path)
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise CheckpointError(f"{path} is unreadable ({first}); moved aside as {path.name}.bad") from exc
+            raise CheckpointError(
+                f"{path} is unreadable ({load_error_text(exc)}); moved aside as {path.name}.bad"
+            ) from exc
 
     def quarantine(self, path: Path) -> None:
         if path.exists():

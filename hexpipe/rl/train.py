@@ -626,14 +626,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_out_path(out: Path, force: bool) -> None:
-    """Refuse output paths that are files, sit under files, or already hold a complete cell."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a directory")
+    """Refuse output paths that are files, sit under files, cannot be written (the cell directory, its
+    checkpoint ``<cell>.ckpt`` and end state ``<cell>.end`` beside it, or the nearest existing parent
+    that would hold them), or already hold a complete cell: before any episode is trained."""
+    for d in (out, checkpoint_dir(out), end_state_dir(out)):
+        if d.exists() and not d.is_dir():
+            raise ValueError(f"--out {out}: {d} exists and is not a directory")
+        if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+            raise ValueError(f"--out {out}: {d} is not writable")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise ValueError(f"--out {out}: {parent} is not a directory")
-            if not os.access(parent, os.W_OK):
+            if not os.access(parent, os.W_OK | os.X_OK):
                 raise ValueError(f"--out {out}: {parent} is not writable")
             break
     if (out / "cell.json").exists() and not force:

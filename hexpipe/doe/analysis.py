@@ -1226,7 +1226,8 @@ def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
     from hexpipe.atomic import write_json, write_parquet
 
     out = Path(out)
-    expected = {Path(t).stem for t in layout.analysis_tables(result.settings.transform)}
+    # the transform actually applied: scale none means none whatever analysis.transform says
+    expected = {Path(t).stem for t in layout.analysis_tables("exp" if result.scale is not None else "none")}
     if set(result.tables()) != expected:  # the workflow declares exactly these files (hexpipe/results.py)
         raise RuntimeError(
             f"analysis tables {sorted(result.tables())} differ from the results layout's "
@@ -1348,7 +1349,9 @@ def _cov_matrix(cov_params: Mapping[str, Mapping[str, float]], terms: list[str],
 
 
 def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cells", required=True, help="cells table (Parquet): observations, replicant, reward")
+    parser.add_argument(
+        "--cells", required=True, help="cells table (Parquet): observations, replicant, final_average_reward"
+    )
     parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument(
@@ -1362,7 +1365,10 @@ def run_analyze(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     if args.scale is not None:
-        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=_parse_scale_option(args.scale, allow_search=True))
+        scale = _parse_scale_option(args.scale, allow_search=True)
+        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=scale)
+        if scale == "none":  # no transformation, whatever analysis.transform says
+            cfg["analysis"]["transform"] = "none"
     design = design_from_config(cfg["design"], runs=args.runs)
     cells_path = Path(args.cells)
     if not cells_path.is_file():

@@ -41,6 +41,17 @@ def write_parquet(df, path: str | os.PathLike) -> None:
         df.to_parquet(tmp, index=False)
 
 
+def read_json(path: str | os.PathLike) -> Any:
+    """A JSON file's content; a file that is not valid JSON is a ValueError naming it and the line."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}, line {exc.lineno}, column {exc.colno}: not valid JSON: {exc.msg}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+
+
 def write_json(obj: Any, path: str | os.PathLike) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")

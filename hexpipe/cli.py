@@ -8,8 +8,13 @@ chosen subcommand is imported, so ``hexpipe design`` does not pay for importing 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import importlib
+import math
+import os
 import sys
+from typing import Iterator
 
 from hexpipe.startup import collector_paused
 
@@ -53,6 +58,10 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. A user error (bad arguments, a missing or unreadable input, an unwritable
+    output) is one line on stderr, ``hexpipe COMMAND: error: ...``, and exit status 2; anything else is
+    one ``internal error`` line and exit status 1 (``HEXPIPE_TRACEBACK=1`` re-raises it, for the
+    traceback). No Python traceback reaches a user."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = argv[0] if argv and argv[0] in COMMANDS else None
     with collector_paused():  # the stage module's imports: hexpipe.startup
@@ -61,10 +70,67 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help()
             return 2
+        for dest, value in vars(args).items():  # argparse's float() takes nan and inf; no option wants them
+            values = value if isinstance(value, list) else [value]
+            if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+                option = dest.replace("_", "-")
+                print(
+                    f"hexpipe {args.command}: error: --{option} must be a finite number, got {value}", file=sys.stderr
+                )
+                return 2
         mod = importlib.import_module(COMMANDS[args.command][0])
     runner = getattr(mod, f"run_{args.command}", None) or mod.run
+    name = f"hexpipe {args.command}"
     try:
-        return int(runner(args) or 0)
-    except (CLIError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"hexpipe {args.command}: error: {exc}", file=sys.stderr)
+        with named_parquet_errors():
+            return int(runner(args) or 0)
+    except (CLIError, ValueError, OSError) as exc:  # OSError: missing, unreadable or unwritable files
+        print(f"{name}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a bug, not a user error: one line unless asked for more
+        if os.environ.get("HEXPIPE_TRACEBACK"):
+            raise
+        print(
+            f"{name}: internal error: {type(exc).__name__}: {one_line(exc)} "
+            "(rerun with HEXPIPE_TRACEBACK=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (an OSError's names its file: ``[Errno 30] ...: 'path'``)."""
+    text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return text or type(exc).__name__
+
+
+@contextlib.contextmanager
+def named_parquet_errors() -> Iterator[None]:
+    """While a subcommand runs, an unreadable Parquet file (truncated, not Parquet at all) read through
+    ``pandas.read_parquet`` is a ValueError naming the file: pyarrow's own message names a buffer, not
+    the file. Only the reading is wrapped; what is read is unchanged."""
+    pd = sys.modules.get("pandas")
+    if pd is None:
+        yield
+        return
+    original = pd.read_parquet
+
+    @functools.wraps(original)
+    def read_parquet(path, *args, **kwargs):
+        try:
+            return original(path, *args, **kwargs)
+        except (FileNotFoundError, IsADirectoryError, PermissionError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - pyarrow's ArrowInvalid, OSError, ...
+            if not isinstance(path, (str, os.PathLike)):
+                raise
+            raise ValueError(f"{os.fspath(path)}: not a readable Parquet table ({one_line(exc)})") from None
+
+    pd.read_parquet = read_parquet
+    try:
+        yield
+    finally:
+        pd.read_parquet = original

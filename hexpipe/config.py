@@ -29,15 +29,37 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     path = Path(path) if path else DEFAULT_CONFIG
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    try:
-        cfg = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    cfg = read_yaml(path)
+    if cfg is not None and not isinstance(cfg, dict):
+        raise ConfigError(f"{path}: expected a mapping of settings at the top level, got a {type(cfg).__name__}")
     cfg = copy.deepcopy(cfg or {})
     cfg.update(overrides or {})
     fill_defaults(cfg)
     validate_config(cfg, source=str(path))
     return cfg
+
+
+def yaml_error_text(path: str | Path, exc: yaml.YAMLError) -> str:
+    """A YAML parse error in one line, naming the file and the line: ``FILE, line L, column C: not valid
+    YAML: <problem> (<context> at line K)``."""
+    mark = getattr(exc, "problem_mark", None)
+    where = f"{path}, line {mark.line + 1}, column {mark.column + 1}" if mark is not None else str(path)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    context, cmark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+    if context and cmark is not None and (mark is None or cmark.line != mark.line):
+        context = f"{context} at line {cmark.line + 1}"
+    return f"{where}: not valid YAML: {problem}" + (f" ({context})" if context else "")
+
+
+def read_yaml(path: str | Path) -> Any:
+    """``yaml.safe_load`` of a file; a parse error or an undecodable file is a one-line ConfigError naming
+    the file (and, for a parse error, the line)."""
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(yaml_error_text(path, exc)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
 
 
 def fill_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -73,7 +95,8 @@ def validate_config(cfg: dict[str, Any], source: str = "config") -> None:
     if reserved:  # flat is the thesis's world; results/<preset>-compare holds the comparison
         raise ConfigError(f"{source}: scenarios: {reserved[0]!r} is a reserved name (flat, compare)")
     if scenario != "flat" and scenario not in (cfg.get("scenarios") or {}):
-        raise ConfigError(f"{source}: scenario {scenario!r} is not one of {sorted(cfg.get('scenarios') or {})}")
+        valid = ["flat", *sorted(cfg.get("scenarios") or {})]
+        raise ConfigError(f"{source}: unknown scenario {scenario!r}; valid scenarios: {', '.join(valid)}")
 
 
 def preset(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:

@@ -1267,10 +1267,9 @@ def load_coefficients(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"coefficient file not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    from hexpipe.atomic import read_json
+
+    doc = read_json(path)
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a JSON object of term -> coefficient")
     if "coefficients" not in doc:
@@ -1476,13 +1475,13 @@ def _predict_costs(
     """``hexpipe predict --costs``: print the Pareto front and the cheapest set within the margin of the
     best. The file's ``design:`` block, when it has one, says which sets were trained (design runs); its
     ``base_seed`` seeds the Monte Carlo of the critical values."""
-    import yaml
+    from hexpipe.config import read_yaml
 
     if not path.is_file():
         raise FileNotFoundError(f"costs file not found: {path}")
     if not 0 < alpha < 1:
         raise ValueError(f"--alpha must be in (0, 1), got {alpha}")
-    doc = yaml.safe_load(path.read_text()) or {}
+    doc = read_yaml(path) or {}
     block = doc.get("costs", doc) if isinstance(doc, dict) else None
     if not isinstance(block, dict) or "groups" not in block:
         raise ValueError(f"{path}: needs a costs: block with groups: {{letter: cost}} (and optionally unit:)")

@@ -17,7 +17,6 @@ count from ``--replicants``. A missing or incomplete cell is an error that names
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import pandas as pd
@@ -54,7 +53,7 @@ def collect(root: str | Path, sets: list[str], replicants: int) -> tuple[pd.Data
             meta_file = d / "cell.json"
             if not meta_file.is_file():
                 raise FileNotFoundError(f"cell {set_dirname(obs)}/rep{rep} is not complete: {meta_file} missing")
-            meta = json.loads(meta_file.read_text())
+            meta = atomic.read_json(meta_file)
             row = {
                 "observations": obs,
                 "replicant": rep,

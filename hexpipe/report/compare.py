@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import base64
-import json
 from pathlib import Path
 
 import numpy as np
@@ -43,10 +42,10 @@ RESPONSE = "final_average_reward"
 
 def study_config(results: Path) -> dict:
     """A results directory's effective config (``{}`` when it has none)."""
-    import yaml
+    from hexpipe.config import read_yaml
 
     path = results / L.CONFIG
-    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+    return (read_yaml(path) or {}) if path.is_file() else {}
 
 
 def main_effects(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
@@ -67,7 +66,7 @@ def load_scenario(results: Path) -> dict:
     missing = [rel for rel in need if not (results / rel).is_file()]
     if missing:
         raise FileNotFoundError(f"{results}: no {', '.join(missing)} (run the study there first)")
-    model = json.loads((results / L.MODEL).read_text())
+    model = atomic.read_json(results / L.MODEL)
     return {
         "scenario": scenario_of(study_config(results))[0],
         "results": str(results),

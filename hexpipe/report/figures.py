@@ -24,7 +24,6 @@ interrupted run never leaves a manifest that names a figure that is not there.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,7 +102,7 @@ class Results:
         for rel in (L.DESIGN, L.CELLS_TABLE, L.MODEL):
             if not (self.root / rel).is_file():
                 raise FileNotFoundError(f"{self.root / rel} not found (run the pipeline up to this stage first)")
-        self.model: dict[str, Any] = json.loads((self.root / L.MODEL).read_text())
+        self.model: dict[str, Any] = atomic.read_json(self.root / L.MODEL)
         self.design = pd.read_parquet(self.root / L.DESIGN)
         self.design["observations"] = [self._canon(o) for o in self.design["observations"]]
         self.run_of: dict[str, int] = dict(zip(self.design["observations"], self.design["run"].astype(int)))
@@ -1803,7 +1802,7 @@ def load_manifest(directory: str | Path) -> list[dict[str, Any]]:
     p = d / Path(L.MANIFEST).name
     if not p.is_file():
         raise FileNotFoundError(f"figure manifest not found: {p} (run `hexpipe figures` first)")
-    manifest = json.loads(p.read_text())
+    manifest = atomic.read_json(p)
     for entry in manifest:
         for key in ("png", "svg"):
             if not (d / entry[key]).is_file():

@@ -517,7 +517,7 @@ class Report:
                 '<h3>Calibration</h3><p class="note">Not calibrated: run <code>hexpipe calibrate</code> '
                 "(the workflow's <code>calibrate</code> rule) for the error rates at this study's shape.</p>"
             )
-        summary = json.loads(path.read_text())
+        summary = atomic.read_json(path)
         levels = self.res.table(f"{L.CALIBRATION}/levels.parquet")
         coverage = self.res.table(f"{L.CALIBRATION}/coverage.parquet")
         selection = self.res.table(f"{L.CALIBRATION}/selection.parquet")
@@ -1112,7 +1112,7 @@ class Report:
         info = ""
         fj = r.root / L.FOLLOW_META
         if fj.is_file():
-            meta = json.loads(fj.read_text())
+            meta = atomic.read_json(fj)
             info = (
                 f" The agent is the best validation cell, <code>{esc(meta.get('cell', '?'))}</code> "
                 f"(observations {obs_label(meta.get('observations', ''))})."

@@ -39,10 +39,12 @@ def safe_globals() -> list:
 def load_error_text(exc: BaseException) -> str:
     """A torch.load error in one line: its cause (the weights_only wrapper states it last, after advice to
     load unsafely that does not apply here), else its first line."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    cause = [ln for ln in lines if ln.startswith("WeightsUnpickler error:")]
-    text = cause[0].removeprefix("WeightsUnpickler error:").strip() if cause else (lines[0] if lines else "")
-    return text or type(exc).__name__
+    text = str(exc)
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        text = text.split(marker, 1)[1].split("Check the documentation of torch.load", 1)[0]
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return (lines[0] if lines else "") or type(exc).__name__
 
 
 def _unsafe_globals(path: Path, allowed: list) -> list[str]:

@@ -239,7 +239,8 @@ def scenario_of(cfg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     name = str(cfg.get("scenario") or "flat")
     scenarios = cfg.get("scenarios") or {}
     if name != "flat" and name not in scenarios:
-        raise ValueError(f"scenario {name!r} is not one of the config's scenarios {sorted(scenarios)}")
+        valid = ", ".join(["flat", *sorted(scenarios)])
+        raise ValueError(f"unknown scenario {name!r}; valid scenarios (flat and the config's): {valid}")
     return name, dict(scenarios.get(name) or {})
 
 

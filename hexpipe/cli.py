@@ -45,11 +45,35 @@ class CLIError(Exception):
     """A user error: printed as one line, exit status 2, nothing written."""
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in ``--help``, except where the help already states it or there is none
+    (a required option, an unset optional one, an off flag)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if action.required or action.default in (None, False, [], argparse.SUPPRESS) or "default" in text:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def package_version() -> str:
+    """hexpipe's version from the installed package's metadata (the source tree's when not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("hexpipe")
+    except PackageNotFoundError:
+        from hexpipe import __version__
+
+        return f"{__version__} (not installed)"
+
+
 def build_parser(command: str | None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hexpipe", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=DefaultsHelpFormatter)
         if name == command:
             mod = importlib.import_module(module)
             adder = getattr(mod, f"add_{name}_arguments", None) or mod.add_arguments

@@ -350,3 +350,23 @@ def test_truncated_checkpoint_is_still_moved_aside(tmp_path):
     with pytest.raises(CheckpointError, match="unreadable"):
         Checkpointer(ck).load()
     assert (ck / "state.pt.bad").is_file()
+
+
+# ---------------------------------------------------------------------------------------------- help
+
+
+def test_version_and_defaults_in_help(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0 and capsys.readouterr().out.strip() == f"hexpipe {version('hexpipe')}"
+    with pytest.raises(SystemExit):
+        main(["sim", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "simulated time (s) (default: 30.0)" in text and "CPG gait at the start (default: tripod)" in text
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: None)" not in text and "(default: False)" not in text
+    assert "(default: design)" not in text  # its help states it already: not repeated

@@ -84,8 +84,8 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand. A user error (bad arguments, a missing or unreadable input, an unwritable
     output) is one line on stderr, ``hexpipe COMMAND: error: ...``, and exit status 2; anything else is
-    one ``internal error`` line and exit status 1 (``HEXPIPE_TRACEBACK=1`` re-raises it, for the
-    traceback). No Python traceback reaches a user."""
+    one ``internal error`` line naming a file that holds the traceback, and exit status 1
+    (``HEXPIPE_TRACEBACK=1`` re-raises it instead). No Python traceback reaches a user's terminal."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = argv[0] if argv and argv[0] in COMMANDS else None
     with collector_paused():  # the stage module's imports: hexpipe.startup
@@ -117,12 +117,29 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - a bug, not a user error: one line unless asked for more
         if os.environ.get("HEXPIPE_TRACEBACK"):
             raise
+        saved = save_traceback(args.command)
+        where = f"traceback in {saved}; " if saved else ""
         print(
-            f"{name}: internal error: {type(exc).__name__}: {one_line(exc)} "
-            "(rerun with HEXPIPE_TRACEBACK=1 for the traceback)",
+            f"{name}: internal error: {type(exc).__name__}: {one_line(exc)} ({where}HEXPIPE_TRACEBACK=1 prints it)",
             file=sys.stderr,
         )
         return 1
+
+
+def save_traceback(command: str) -> str | None:
+    """Write the exception being handled, with its traceback, to a file in the temporary directory (so
+    a bug in a long run can still be reported); its path, or None when it cannot be written."""
+    import tempfile
+    import traceback
+
+    try:
+        with tempfile.NamedTemporaryFile(
+            "w", prefix=f"hexpipe-{command}-", suffix=".traceback.txt", delete=False
+        ) as fh:
+            traceback.print_exc(file=fh)
+        return fh.name
+    except OSError:
+        return None
 
 
 def one_line(exc: BaseException) -> str:

@@ -193,7 +193,8 @@ def test_entry_point_prints_no_traceback(files):
 
 
 def test_internal_error_is_one_line_unless_asked(monkeypatch, capsys):
-    """A bug (not a user error) is one 'internal error' line, status 1; HEXPIPE_TRACEBACK=1 re-raises."""
+    """A bug (not a user error) is one 'internal error' line naming a file with the traceback, status 1;
+    HEXPIPE_TRACEBACK=1 re-raises."""
     import hexpipe.config
 
     def broken(args):
@@ -202,8 +203,16 @@ def test_internal_error_is_one_line_unless_asked(monkeypatch, capsys):
     monkeypatch.setattr(hexpipe.config, "run", broken)
     monkeypatch.delenv("HEXPIPE_TRACEBACK", raising=False)
     rc, err = run_cli(capsys, "config")
-    assert rc == 1 and TRACEBACK not in err
-    assert "hexpipe config: internal error: KeyError: 'oops'" in err and "HEXPIPE_TRACEBACK=1" in err
+    assert rc == 1 and TRACEBACK not in err and len(err.strip().splitlines()) == 1
+    assert (
+        err.startswith("hexpipe config: internal error: KeyError: 'oops' (traceback in ")
+        and "HEXPIPE_TRACEBACK=1" in err
+    )
+    saved = Path(err.split("traceback in ", 1)[1].split(";", 1)[0])
+    try:
+        assert TRACEBACK in saved.read_text() and "def broken" not in err and "in broken" in saved.read_text()
+    finally:
+        saved.unlink()
     monkeypatch.setenv("HEXPIPE_TRACEBACK", "1")
     with pytest.raises(KeyError, match="oops"):
         main(["config"])

@@ -56,7 +56,7 @@ def test_a_scenario_cell_trains_in_its_env_with_a_cell_seeded_terrain():
         hyperparameters_from_config({**cfg, "scenario": "noisy"}, observations="BCD", replicant=0)
     ).unwrapped
     assert noisy.sensor_noise["body_tilt"] == cfg["scenarios"]["noisy"]["sensor_noise"]["body_tilt"]
-    with pytest.raises(ValueError, match="not one of"):
+    with pytest.raises(ValueError, match="unknown scenario 'moon'; valid scenarios .*: flat, "):
         hyperparameters_from_config({**cfg, "scenario": "moon"}, observations="E", replicant=0)
 
 

@@ -8,8 +8,13 @@ chosen subcommand is imported, so ``hexpipe design`` does not pay for importing 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import importlib
+import math
+import os
 import sys
+from typing import Iterator
 
 from hexpipe.startup import collector_paused
 
@@ -40,11 +45,35 @@ class CLIError(Exception):
     """A user error: printed as one line, exit status 2, nothing written."""
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in ``--help``, except where the help already states it or there is none
+    (a required option, an unset optional one, an off flag)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if action.required or action.default in (None, False, [], argparse.SUPPRESS) or "default" in text:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def package_version() -> str:
+    """hexpipe's version from the installed package's metadata (the source tree's when not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("hexpipe")
+    except PackageNotFoundError:
+        from hexpipe import __version__
+
+        return f"{__version__} (not installed)"
+
+
 def build_parser(command: str | None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hexpipe", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=DefaultsHelpFormatter)
         if name == command:
             mod = importlib.import_module(module)
             adder = getattr(mod, f"add_{name}_arguments", None) or mod.add_arguments
@@ -53,6 +82,10 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. A user error (bad arguments, a missing or unreadable input, an unwritable
+    output) is one line on stderr, ``hexpipe COMMAND: error: ...``, and exit status 2; anything else is
+    one ``internal error`` line naming a file that holds the traceback, and exit status 1
+    (``HEXPIPE_TRACEBACK=1`` re-raises it instead). No Python traceback reaches a user's terminal."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = argv[0] if argv and argv[0] in COMMANDS else None
     with collector_paused():  # the stage module's imports: hexpipe.startup
@@ -61,10 +94,84 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help()
             return 2
+        for dest, value in vars(args).items():  # argparse's float() takes nan and inf; no option wants them
+            values = value if isinstance(value, list) else [value]
+            if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+                option = dest.replace("_", "-")
+                print(
+                    f"hexpipe {args.command}: error: --{option} must be a finite number, got {value}", file=sys.stderr
+                )
+                return 2
         mod = importlib.import_module(COMMANDS[args.command][0])
     runner = getattr(mod, f"run_{args.command}", None) or mod.run
+    name = f"hexpipe {args.command}"
     try:
-        return int(runner(args) or 0)
-    except (CLIError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"hexpipe {args.command}: error: {exc}", file=sys.stderr)
+        with named_parquet_errors():
+            return int(runner(args) or 0)
+    except (CLIError, ValueError, OSError) as exc:  # OSError: missing, unreadable or unwritable files
+        print(f"{name}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a bug, not a user error: one line unless asked for more
+        if os.environ.get("HEXPIPE_TRACEBACK"):
+            raise
+        saved = save_traceback(args.command)
+        where = f"traceback in {saved}; " if saved else ""
+        print(
+            f"{name}: internal error: {type(exc).__name__}: {one_line(exc)} ({where}HEXPIPE_TRACEBACK=1 prints it)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def save_traceback(command: str) -> str | None:
+    """Write the exception being handled, with its traceback, to a file in the temporary directory (so
+    a bug in a long run can still be reported); its path, or None when it cannot be written."""
+    import tempfile
+    import traceback
+
+    try:
+        with tempfile.NamedTemporaryFile(
+            "w", prefix=f"hexpipe-{command}-", suffix=".traceback.txt", delete=False
+        ) as fh:
+            traceback.print_exc(file=fh)
+        return fh.name
+    except OSError:
+        return None
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (an OSError's names its file: ``[Errno 30] ...: 'path'``)."""
+    text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return text or type(exc).__name__
+
+
+@contextlib.contextmanager
+def named_parquet_errors() -> Iterator[None]:
+    """While a subcommand runs, an unreadable Parquet file (truncated, not Parquet at all) read through
+    ``pandas.read_parquet`` is a ValueError naming the file: pyarrow's own message names a buffer, not
+    the file. Only the reading is wrapped; what is read is unchanged."""
+    pd = sys.modules.get("pandas")
+    if pd is None:
+        yield
+        return
+    original = pd.read_parquet
+
+    @functools.wraps(original)
+    def read_parquet(path, *args, **kwargs):
+        try:
+            return original(path, *args, **kwargs)
+        except (FileNotFoundError, IsADirectoryError, PermissionError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - pyarrow's ArrowInvalid, OSError, ...
+            if not isinstance(path, (str, os.PathLike)):
+                raise
+            raise ValueError(f"{os.fspath(path)}: not a readable Parquet table ({one_line(exc)})") from None
+
+    pd.read_parquet = read_parquet
+    try:
+        yield
+    finally:
+        pd.read_parquet = original

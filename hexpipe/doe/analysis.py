@@ -1226,7 +1226,8 @@ def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
     from hexpipe.atomic import write_json, write_parquet
 
     out = Path(out)
-    expected = {Path(t).stem for t in layout.analysis_tables(result.settings.transform)}
+    # the transform actually applied: scale none means none whatever analysis.transform says
+    expected = {Path(t).stem for t in layout.analysis_tables("exp" if result.scale is not None else "none")}
     if set(result.tables()) != expected:  # the workflow declares exactly these files (hexpipe/results.py)
         raise RuntimeError(
             f"analysis tables {sorted(result.tables())} differ from the results layout's "
@@ -1266,10 +1267,9 @@ def load_coefficients(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"coefficient file not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    from hexpipe.atomic import read_json
+
+    doc = read_json(path)
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected a JSON object of term -> coefficient")
     if "coefficients" not in doc:
@@ -1348,7 +1348,9 @@ def _cov_matrix(cov_params: Mapping[str, Mapping[str, float]], terms: list[str],
 
 
 def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cells", required=True, help="cells table (Parquet): observations, replicant, reward")
+    parser.add_argument(
+        "--cells", required=True, help="cells table (Parquet): observations, replicant, final_average_reward"
+    )
     parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument(
@@ -1362,7 +1364,10 @@ def run_analyze(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     if args.scale is not None:
-        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=_parse_scale_option(args.scale, allow_search=True))
+        scale = _parse_scale_option(args.scale, allow_search=True)
+        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=scale)
+        if scale == "none":  # no transformation, whatever analysis.transform says
+            cfg["analysis"]["transform"] = "none"
     design = design_from_config(cfg["design"], runs=args.runs)
     cells_path = Path(args.cells)
     if not cells_path.is_file():
@@ -1470,13 +1475,13 @@ def _predict_costs(
     """``hexpipe predict --costs``: print the Pareto front and the cheapest set within the margin of the
     best. The file's ``design:`` block, when it has one, says which sets were trained (design runs); its
     ``base_seed`` seeds the Monte Carlo of the critical values."""
-    import yaml
+    from hexpipe.config import read_yaml
 
     if not path.is_file():
         raise FileNotFoundError(f"costs file not found: {path}")
     if not 0 < alpha < 1:
         raise ValueError(f"--alpha must be in (0, 1), got {alpha}")
-    doc = yaml.safe_load(path.read_text()) or {}
+    doc = read_yaml(path) or {}
     block = doc.get("costs", doc) if isinstance(doc, dict) else None
     if not isinstance(block, dict) or "groups" not in block:
         raise ValueError(f"{path}: needs a costs: block with groups: {{letter: cost}} (and optionally unit:)")

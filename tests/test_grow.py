@@ -121,12 +121,40 @@ def test_a_crash_while_growing_resumes_the_grown_run(tmp_path):
     hp = tiny_hp(episodes=4)
     train_cell(hp, tmp_path / "c", quiet=True)
     new = dataclasses.replace(hp, episodes=8)
+    before = digest(end_state_dir(tmp_path / "c"))
     assert train_cell(new, tmp_path / "c", quiet=True, stop_after_episodes=6) is None  # killed after ep 6
-    assert not end_state_dir(tmp_path / "c").exists() and checkpoint_dir(tmp_path / "c").exists()
+    # the grow worked on a (hard-linked) copy: the finished cell's end state is as it was
+    assert digest(end_state_dir(tmp_path / "c")) == before and checkpoint_dir(tmp_path / "c").exists()
+    shutil.copytree(tmp_path / "c", tmp_path / "abandoned")
+    shutil.copytree(checkpoint_dir(tmp_path / "c"), checkpoint_dir(tmp_path / "abandoned"))
+    shutil.copytree(end_state_dir(tmp_path / "c"), end_state_dir(tmp_path / "abandoned"))
     res = train_cell(new, tmp_path / "c", quiet=True)
     assert (res.resumed_from, res.grown_from) == (6, 4)
     train_cell(new, tmp_path / "ref", quiet=True)
     assert_same_cell(tmp_path / "ref", tmp_path / "c")
+    # a grow abandoned (its checkpoint removed, the budget back at 4): the 4-episode cell, from its end state
+    shutil.rmtree(checkpoint_dir(tmp_path / "abandoned"))
+    res = train_cell(hp, tmp_path / "abandoned", quiet=True)
+    assert res.grown_from == 4
+    train_cell(hp, tmp_path / "ref4", quiet=True)
+    assert_same_cell(tmp_path / "ref4", tmp_path / "abandoned")
+
+
+def test_force_retrains_from_the_start(tmp_path):
+    """--force means retrain: neither the end state nor a checkpoint is continued."""
+    args = ("train", "--env", "Pendulum-v1", "--observations", "none", "--replicant", "0", "--preset", "tiny")
+    cfg = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    cfg["presets"]["tiny"] = dict(TINY, episodes=3)
+    path = tmp_path / "design.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "c"
+    assert cli(*args, "--config", str(path), "--out", str(out)).returncode == 0
+    assert end_state_dir(out).is_dir()
+    r = cli(*args, "--config", str(path), "--out", str(out), "--force")
+    assert r.returncode == 0, r.stderr
+    assert f"--force: removing {end_state_dir(out)}" in r.stderr
+    meta = cell_json(out)
+    assert meta.get("grown_from_episode") is None and meta["resumed_from_episode"] is None
 
 
 def test_keep_end_state_false_leaves_none(tmp_path):

@@ -176,6 +176,14 @@ class CellResult:
     grown_from: int | None = None  # the episodes of the end state this cell continued (issue 25)
 
 
+def _link_or_copy(src: str, dst: str) -> None:
+    """A hard link where the file system allows one, else a copy."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def end_state_episode(end: Checkpointer, key: dict) -> int | str | None:
     """The episode count of the end state in ``end`` if it continues under continuation key ``key``;
     ``"other"`` for one of another configuration (or format), None for none (an unreadable state file is
@@ -278,7 +286,10 @@ def train_cell(
         )
     elif end_episode is not None and not ckpt.generations():
         shutil.rmtree(ckpt.path, ignore_errors=True)  # nothing readable in it (moved-aside files at most)
-        os.replace(end.path, ckpt.path)
+        # a copy, not a move, so that a grow interrupted and then abandoned leaves the finished cell's
+        # end state as it was; hard links cost no space and are safe: chunks are written once and state
+        # files are replaced (os.replace), never rewritten in place
+        shutil.copytree(end.path, ckpt.path, copy_function=_link_or_copy)
         grown_from, end_episode = end_episode, None
     beyond = isinstance(end_episode, int) and end_episode > hp.episodes  # a longer end state, left alone
     rows: list[dict] = []
@@ -615,7 +626,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: config, else 1)")
     parser.add_argument("--env", default=ENV_ID, help=f"gymnasium env id (default {ENV_ID})")
-    parser.add_argument("--force", action="store_true", help="retrain even if --out holds a complete cell")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="retrain from the start even if --out holds a complete cell (its end state and checkpoint are removed)",
+    )
     parser.add_argument(
         "--stream",
         choices=seeding.CELL_STREAMS,
@@ -662,6 +677,11 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     check_out_path(out, args.force)
+    if args.force:  # retrain means from the start: neither an end state nor a checkpoint is continued
+        for d in (checkpoint_dir(out), end_state_dir(out)):
+            if d.exists():
+                print(f"--force: removing {d}", file=sys.stderr, flush=True)
+                shutil.rmtree(d)
     keep_end_state = bool(get_preset(cfg, args.preset).get("keep_end_state", True))
     import_dependencies(DEPENDENCIES)
     try:

@@ -59,11 +59,12 @@ def occupancy(bench_root: Path, cores: int) -> dict:
         return {"jobs": 0}
     t0, t1 = min(j[0] for j in jobs), max(j[1] for j in jobs)
     events = sorted([(j[0], 1) for j in jobs] + [(j[1], -1) for j in jobs])
-    under, running, last = 0.0, 0, t0
+    under, running, last, most = 0.0, 0, t0, 0
     for t, d in events:
         if running < cores:
             under += t - last
         running += d
+        most = max(most, running)
         last = t
     busy = sum(j[2] for j in jobs)
     span = t1 - t0
@@ -75,6 +76,7 @@ def occupancy(bench_root: Path, cores: int) -> dict:
         "idle_slot_s": cores * span - busy,
         "idle_share": 1 - busy / (cores * span),
         "under_cores_s": under,
+        "max_running": most,
         "job_cpu_s": sum(j[3] for j in jobs),
         "last_jobs": [j[4] for j in sorted(jobs, key=lambda j: j[1])[-4:]],
     }

@@ -6,6 +6,8 @@ STAMP   := $(VENV)/.installed
 PRESET  ?= demo
 SCENARIO ?= flat
 JOBS    ?= 2
+# as profiles/local (issue 27): the greedy scheduler, no one-second re-evaluation timers
+SCHEDULE := --scheduler greedy --max-jobs-per-timespan 1000/10s
 # rules call `hexpipe ...`: the venv's bin must be on PATH for snakemake and every job it starts
 export PATH := $(abspath $(BIN)):$(PATH)
 
@@ -21,11 +23,11 @@ $(STAMP): environment.lock pyproject.toml
 venv: $(STAMP)
 
 report: $(STAMP)
-	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) scenario=$(SCENARIO) -- report
+	snakemake -j$(JOBS) $(SCHEDULE) --rerun-incomplete --config preset=$(PRESET) scenario=$(SCENARIO) -- report
 
 # the finished scenarios' studies side by side, with their top sets run in every scenario (issue 17)
 compare: $(STAMP)
-	snakemake -j$(JOBS) --rerun-incomplete --config preset=$(PRESET) -- compare
+	snakemake -j$(JOBS) $(SCHEDULE) --rerun-incomplete --config preset=$(PRESET) -- compare
 
 # `make test`: everything but the live SLURM cluster (~9 min on 2 cores from a fresh clone);
 # `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.

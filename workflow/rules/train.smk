@@ -14,6 +14,7 @@ rule train_cell:
         out=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         train=train_params,
     threads: 1
+    priority: 1  # all cells train before their test paths: the longest jobs first, the short ones fill the end (issue 27)
     resources:
         runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,

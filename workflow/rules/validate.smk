@@ -40,6 +40,7 @@ rule train_validation_cell:
         out=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
         train=lambda wc: train_params(wc, "validation"),
     threads: 1
+    priority: 1  # as train_cell (issue 27)
     resources:
         runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,

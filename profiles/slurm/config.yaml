@@ -19,8 +19,6 @@ keep-going: true              # one failed cell does not stop the other 319
 printshellcmds: true
 retries: 2                    # each failed job (a group of cells) is resubmitted twice
 keep-incomplete: true         # a failed group keeps the outputs its finished cells wrote (see docs)
-scheduler: greedy             # as profiles/local (issue 27): one-CPU jobs, nothing for the ILP to optimise
-max-jobs-per-timespan: 1000/10s   # the default 100/1s re-evaluates every second per finished job (docs/decisions.md)
 
 # --- executor settings (snakemake-executor-plugin-slurm 2.8.0 option names) -------------------
 # With job accounting (slurmdbd) on, DELETE the status-command line: the plugin then uses sacct.

@@ -212,6 +212,12 @@ def test_settings_from_config_take_the_presets_override():
         va.Settings.from_config({"validation": {"mode": "sometimes"}})
     with pytest.raises(ValueError, match="unknown key"):
         va.Settings.from_config({"validation": {"replicant": 3}})
+    # a count that is not a multiple of the preset's replicants fails at start, not after the analysis
+    with pytest.raises(ValueError, match="must be a multiple of the preset 'demo'"):
+        va.Settings.from_config({**cfg, "validation": {**cfg["validation"], "replicants": 4}}, "demo")
+    assert (
+        va.Settings.from_config({**cfg, "validation": {**cfg["validation"], "replicants": 6}}, "demo").replicants == 6
+    )
 
 
 # ------------------------------------------------------------------------------- one-scale comparison

@@ -100,6 +100,19 @@ class Settings:
             raise ValueError(f"validation: need 0 < alpha < 0.5 and alpha < power < 1, got {s.alpha}, {s.power}")
         if s.shortfall <= 0 or s.max_replicants < 1:
             raise ValueError("validation.shortfall must be > 0 and validation.max_replicants >= 1")
+        block = (cfg.get("presets") or {}).get(name, {}).get("replicants")
+        if (
+            s.mode == "fresh"
+            and s.replicants != "auto"
+            and isinstance(block, int)
+            and block > 0
+            and s.replicants % block
+        ):
+            # checked at start, not hours later after the analysis checkpoint (plan_replicants checks it too)
+            raise ValueError(
+                f"validation.replicants {s.replicants} must be a multiple of the preset {name!r}'s {block} replicants "
+                "per run (validation cells are trimmed in blocks of that size, as the design runs are)"
+            )
         return s
 
 

@@ -110,6 +110,7 @@ presets:                  # budgets (and an optional control_dt): the DDPG algor
     checkpoint_every: 2
     test_seconds: 5.0     # test paths shortened: smoke checks the plumbing, not the science
     validation: {replicants: 2}   # one block of fresh replicants: plumbing, not power
+    calibration: {studies: 10}    # a few synthetic studies: plumbing, not levels (demo/thesis: calibration.studies)
   demo:                   # the default (issue 14): 32 runs x 3 replicants x 60 episodes; trimming drops 1 per run
     replicants: 3
     episodes: 60          # body tilt and all-observation sets learn by 40-60 episodes (docs/demo-results.md)

@@ -165,3 +165,18 @@ def test_iqm_model_intervals_use_satterthwaite_df():
     se = np.std(new, ddof=1) / np.sqrt(len(new))
     assert abs(np.mean(new) - 0.90) <= 3 * se + 0.005
     assert np.mean(pooled) < 0.90 - 3 * se
+
+
+def test_a_preset_overrides_the_calibration_settings():
+    """The smoke preset runs a few synthetic studies (plumbing); demo and thesis take calibration.studies."""
+    import argparse
+
+    from hexpipe.config import load_config
+
+    cfg = load_config()
+    parser = argparse.ArgumentParser()
+    cal.add_arguments(parser)
+    args = parser.parse_args(["--config", "c.yaml", "--out", "o"])
+    studies = {p: cal.options_from_args(args, {**cfg, "preset": p}).studies for p in ("smoke", "demo", "thesis")}
+    assert studies == {"smoke": 10, "demo": cfg["calibration"]["studies"], "thesis": cfg["calibration"]["studies"]}
+    assert cfg["calibration"]["studies"] != 10

@@ -547,6 +547,8 @@ def options_from_args(
     args: argparse.Namespace, cfg: Mapping[str, Any] | None = None, cells: pd.DataFrame | None = None
 ) -> Options:
     block = dict((cfg or {}).get("calibration") or {})
+    preset = ((cfg or {}).get("presets") or {}).get((cfg or {}).get("preset"), {}) or {}
+    block.update(preset.get("calibration") or {})  # a preset's own calibration settings (smoke: a few studies)
     scen = args.scenarios if args.scenarios is not None else block.get("scenarios", Options.scenarios)
     if isinstance(scen, str):
         scen = scen.split(",")

@@ -12,7 +12,7 @@ rule calibrate:
         P(f"{L.BENCHMARKS}/calibrate.tsv"),
     params:
         out=P(L.CALIBRATION),
-        calibration=config.get("calibration", {}),
+        calibration=[config.get("calibration", {}), config["presets"][PRESET].get("calibration", {})],
         analysis=config["analysis"],
     threads: 1
     shell:

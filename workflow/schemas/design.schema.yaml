@@ -184,4 +184,12 @@ properties:
             power: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "as validation.power, for this preset"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 0.5, description: "as validation.alpha, for this preset"}
             max_replicants: {type: integer, minimum: 1, description: "as validation.max_replicants, for this preset"}
+        calibration:
+          description: "this preset's own calibration settings: any key of calibration, overriding it"
+          type: object
+          additionalProperties: false
+          properties:
+            studies: {type: integer, minimum: 2, description: "as calibration.studies, for this preset"}
+            bootstrap_reps: {type: integer, minimum: 10, description: "as calibration.bootstrap_reps, for this preset"}
+            scenarios: {type: array, minItems: 1, items: {enum: ["null", sparse, lack_of_fit, learn_fail]}, description: "as calibration.scenarios, for this preset"}
         keep_end_state: {type: boolean, description: "keep each finished cell's full training state in <cell>.end/ so that a raised episodes continues it (issue 25); default true"}

@@ -44,6 +44,7 @@ from hexpipe.observations import label  # noqa: E402
 
 #: Report sections, in the order the report shows them.
 SECTIONS = {
+    "design": "Design and alias structure",
     "experiment": "Designed experiment results",
     "learning": "Learning curves and test paths",
     "analysis": "Regression analysis",
@@ -1840,3 +1841,8 @@ def run(args: argparse.Namespace) -> int:
     manifest = draw_all(res, out, cpg=not args.no_cpg)
     print(f"hexpipe figures: {len(manifest)} figures in {time.perf_counter() - t0:.1f} s -> {out}/figures.json")
     return 0
+
+
+# The thesis's chapter-3 figures and tables (robot, mapping, reward, normalisations, networks; issue 30)
+# register themselves here, after the registry exists.
+from hexpipe.report import figures_model as _figures_model  # noqa: E402, F401

@@ -148,6 +148,33 @@ def pm(v: Any) -> str:
 # ----------------------------------------------------------------------------------------------------
 
 
+#: Chapter-3 figures of the "cpg" section in the thesis's order (those not drawn are skipped; the rest follow).
+CPG_ORDER = (
+    "fig02_control_loop",
+    "fig03_pipeline",
+    "fig04_robot",
+    "table_robot_parameters",
+    "fig05_hip_range",
+    "fig06_leg_range",
+    "fig07_joint_filter",
+    "fig08_09_hopf_omega",
+    "fig10_11_hopf_mu",
+    "fig12_14_hopf_beta",
+    "fig15_gait_transition",
+    "fig16_transition_delta10",
+    "fig17_transition_delta2",
+    "table04_mapping_ranges",
+    "table07_reward_factors",
+    "fig18_offset_normalisation",
+    "fig19_torque_normalisation",
+    "fig20_height_normalisation",
+    "fig21_vertical_motion",
+    "fig22_actor_network",
+    "fig23_critic_network",
+    "fig24_start_offsets",
+)
+
+
 class Report:
     """Builds the HTML page from a :class:`hexpipe.report.figures.Results` and its figure manifest."""
 
@@ -358,7 +385,11 @@ class Report:
             cols = {"term": "term", "in_model": "in model", "chain": "alias chain"}
             tables.append(table(al, cols, text_cols=["term", "chain"], caption="Alias structure (thesis Appendix A)"))
         text += self.fold_text()
-        self.add("design", "Design and alias structure", text + '<div class="cols">' + "".join(tables) + "</div>")
+        self.add(
+            "design",
+            "Design and alias structure",
+            text + '<div class="cols">' + "".join(tables) + "</div>" + self.rest_of("design"),
+        )
 
     def fold_text(self) -> str:
         """A folded design (issue 18): what the fold resolved, and how the final model changed."""
@@ -1132,6 +1163,9 @@ class Report:
             "<p>The controller underneath: six Hopf oscillators (one per leg, leader–follower coupled), mapping "
             "functions from oscillator states to joint angles whose 30 parameters the agent sets, and the servo "
             "model. These figures reproduce the thesis's characterisation (§3.5–3.7) with hexpipe's code.</p>",
+            # thesis order: control loop and pipeline, the robot, filtering, CPG, mapping, reward, normalisations,
+            # networks, start offsets
+            self.figures(CPG_ORDER),
             self.rest_of("cpg"),
         ]
         self.add("cpg", "Central pattern generator and environment", "\n".join(body))

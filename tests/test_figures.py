@@ -31,6 +31,20 @@ def _manifest(root: Path) -> list[dict]:
 
 SECTIONS_ORDER = {name: i for i, name in enumerate(SECTIONS)}
 EXPECTED = {
+    "fig02_control_loop",
+    "fig03_pipeline",
+    "fig04_robot",
+    "fig05_hip_range",
+    "fig06_leg_range",
+    "table_robot_parameters",
+    "table04_mapping_ranges",
+    "table07_reward_factors",
+    "table15_factors",
+    "fig19_torque_normalisation",
+    "fig20_height_normalisation",
+    "fig21_vertical_motion",
+    "fig22_actor_network",
+    "fig23_critic_network",
     "fig07_joint_filter",
     "fig08_09_hopf_omega",
     "fig10_11_hopf_mu",

@@ -18,7 +18,28 @@ from typing import Any
 
 import numpy as np
 
-from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt
+
+def choose_gl_backend() -> str | None:
+    """Set MUJOCO_GL to headless ``egl`` where libEGL loads and the user chose no backend; return the
+    backend in effect (None: MuJoCo's default). MuJoCo reads the variable when it is first imported, and
+    an unloadable backend (e.g. osmesa where it is not installed) breaks that import, so egl is only chosen
+    where its library is present; otherwise rendering fails later, in :func:`offscreen_renderer`, and the
+    figure says so."""
+    if "MUJOCO_GL" not in os.environ:
+        import ctypes
+
+        try:
+            ctypes.CDLL("libEGL.so.1")
+        except OSError:
+            return None
+        os.environ["MUJOCO_GL"] = "egl"
+    return os.environ["MUJOCO_GL"]
+
+
+# the figures process imports mujoco only after this module
+choose_gl_backend()
+
+from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt  # noqa: E402
 
 # ----------------------------------------------------------------------------------------------------
 # Shared helpers
@@ -688,13 +709,14 @@ def fig_pipeline(res, graph=None) -> Drawn:
 def offscreen_renderer(model, height: int, width: int):
     """A ``mujoco.Renderer``; MUJOCO_GL is set to egl (headless) unless the user chose a backend. Raises
     RuntimeError with the reason when no OpenGL context can be made."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
     try:
         return mujoco.Renderer(model, height, width)
     except Exception as e:  # no EGL/OSMesa/display: the caller draws the reason instead
-        raise RuntimeError(f"MuJoCo offscreen rendering (MUJOCO_GL={os.environ['MUJOCO_GL']}) failed: {e}") from e
+        raise RuntimeError(
+            f"MuJoCo offscreen rendering (MUJOCO_GL={os.environ.get('MUJOCO_GL', 'unset')}) failed: {e}"
+        ) from e
 
 
 def _standing(robot):

@@ -18,28 +18,7 @@ from typing import Any
 
 import numpy as np
 
-
-def choose_gl_backend() -> str | None:
-    """Set MUJOCO_GL to headless ``egl`` where libEGL loads and the user chose no backend; return the
-    backend in effect (None: MuJoCo's default). MuJoCo reads the variable when it is first imported, and
-    an unloadable backend (e.g. osmesa where it is not installed) breaks that import, so egl is only chosen
-    where its library is present; otherwise rendering fails later, in :func:`offscreen_renderer`, and the
-    figure says so."""
-    if "MUJOCO_GL" not in os.environ:
-        import ctypes
-
-        try:
-            ctypes.CDLL("libEGL.so.1")
-        except OSError:
-            return None
-        os.environ["MUJOCO_GL"] = "egl"
-    return os.environ["MUJOCO_GL"]
-
-
-# the figures process imports mujoco only after this module
-choose_gl_backend()
-
-from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt  # noqa: E402
+from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt
 
 # ----------------------------------------------------------------------------------------------------
 # Shared helpers
@@ -707,8 +686,9 @@ def fig_pipeline(res, graph=None) -> Drawn:
 
 
 def offscreen_renderer(model, height: int, width: int):
-    """A ``mujoco.Renderer``; MUJOCO_GL is set to egl (headless) unless the user chose a backend. Raises
-    RuntimeError with the reason when no OpenGL context can be made."""
+    """A ``mujoco.Renderer`` (headless: ``import hexpipe`` sets MUJOCO_GL=egl unless the user chose a backend,
+    before MuJoCo is first imported). Raises RuntimeError with the reason when no OpenGL context can be made;
+    the figures then draw that reason in their place."""
     import mujoco
 
     try:
@@ -856,7 +836,7 @@ def fig_leg_range(res, robot=None, n: int = 21) -> Drawn:
     ):  # fmt: skip
         pts = chain(qk, qa)
         ax.plot(pts[:, 0], pts[:, 1], "-o", color=col, lw=2 if lab == "nominal" else 1, ms=3, label=lab)
-    ax.axhline(-p.stand_height() + p.tip_radius, color="k", lw=1, ls="--", label="floor (nominal stance)")
+    ax.axhline(-p.stand_height(), color="k", lw=1, ls="--", label="floor (nominal stance)")
     ax.set_aspect("equal")
     ax.set_xlabel("outward from the hip (m)")
     ax.set_ylabel("height relative to the hip (m)")

@@ -203,6 +203,11 @@ def test_smoke_figures_and_report_contain_them(results):
     for i in NEW:
         number = re.findall(r"\d+", manifest[i]["thesis"])[-1]
         assert re.search(rf"thesis .*\b{number}\)", manifest[i]["title"]), i  # "(thesis Fig. 19)", "(... Table 3)"
+    try:  # where MuJoCo can render offscreen (EGL here), Fig. 4 is the renders, not the message
+        M.offscreen_renderer(M._standing(RobotParams())[0], 48, 64).close()
+        assert not manifest["fig04_robot"]["title"].endswith("not drawn")
+    except RuntimeError:
+        assert manifest["fig04_robot"]["title"].endswith("not drawn")
     from hexpipe.cli import main
 
     out = results / "report_model.html"

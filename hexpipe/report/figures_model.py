@@ -722,8 +722,11 @@ def _camera(lookat, distance: float, azimuth: float, elevation: float):
 
 @figure("fig04_robot", "cpg", "Figure 4")
 def fig_robot(res, robot=None, renderer=offscreen_renderer) -> Drawn:
-    """Fig. 4: the model rendered offscreen from fixed cameras (perspective and top)."""
-    from hexpipe.sim.robot import RobotParams
+    """Fig. 4: the model rendered offscreen from fixed cameras (perspective and top), and the top view with
+    every hip at its limits and the nominal pose, blended (each hip's range of motion, thesis Fig. 5)."""
+    import mujoco
+
+    from hexpipe.sim.robot import LEG_NAMES, RobotParams
 
     p = robot if robot is not None else RobotParams()
     title = "The simulated hexapod (thesis Fig. 4)"
@@ -736,19 +739,31 @@ def fig_robot(res, robot=None, renderer=offscreen_renderer) -> Drawn:
     images = []
     for _, dist, az, el in views:
         r.update_scene(d, camera=_camera(d.qpos[:3], dist, az, el))
-        images.append(r.render().copy())
+        images.append(r.render().astype(float))
+    hips = [m.joint(f"{leg}_hip").qposadr[0] for leg in LEG_NAMES]
+    swept = []
+    for q in (-p.joint_range[0], 0.0, p.joint_range[0]):  # every hip at -range, nominal, +range
+        d.qpos[hips] = q
+        mujoco.mj_forward(m, d)
+        r.update_scene(d, camera=_camera(d.qpos[:3], *views[1][1:]))
+        swept.append(r.render().astype(float))
     r.close()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
-    for ax, img, (name, *_) in zip(axes, images, views):
-        ax.imshow(img)
-        ax.set_title(f"({'ab'[views.index(next(v for v in views if v[0] == name))]}) {name} view", fontsize=10)
+    images.append(np.mean(swept, axis=0))
+    names = [f"(a) {views[0][0]} view", f"(b) {views[1][0]} view", f"(c) hips swept ±{p.joint_range[0]:g} rad"]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.0))
+    for ax, img, name in zip(axes, images, names):
+        ax.imshow(np.clip(img, 0, 255).astype(np.uint8))
+        ax.set_title(name, fontsize=10)
         ax.axis("off")
     fig.tight_layout()
     caption = (
         f"The MuJoCo model (hexpipe.sim.robot, nominal pose, standing at {p.stand_height() * 1000:.0f} mm) rendered "
         f"offscreen: a {p.body_length * 1000:g} × {p.body_width * 1000:g} mm body and six legs of "
         f"{p.coxa * 1000:g} + {p.femur * 1000:g} + {p.tibia * 1000:g} mm, front and rear legs "
-        f"{math.degrees(p.corner_leg_angle):g}° from sideways; only the orange tips touch the ground (thesis Fig. 4)."
+        f"{math.degrees(p.corner_leg_angle):g}° from sideways; only the spheres at the leg tips touch the ground "
+        f"(thesis Fig. 4). (c) Top view rendered with every hip at −{p.joint_range[0]:g} rad, 0 and "
+        f"+{p.joint_range[0]:g} rad and the three images averaged: the ghosted legs are each hip's range of motion "
+        "(thesis Fig. 5; the next figure draws it from forward kinematics)."
     )
     return Drawn(fig, title, caption)
 

@@ -159,6 +159,15 @@ def test_control_loop_numbers_come_from_the_env():
     assert "Ts = 0.05 s" in text and "20 steps per Ts" in text and "τ = 0.05 s" in text and "dt = 0.0025 s" in text
 
 
+def test_rule_graph_touches_no_results_tree():
+    """Parsing the workflow writes results/<preset>/config.yaml: rule_graph runs on a copy, so the
+    repository's results/ is left as it was."""
+    before = sorted(p.relative_to(ROOT) for p in (ROOT / "results").rglob("*"))
+    rules, edges = M.rule_graph()
+    assert {"all", "report", "figures", "train_cell", "analyze"} <= set(rules) and ("figures", "report") in edges
+    assert sorted(p.relative_to(ROOT) for p in (ROOT / "results").rglob("*")) == before
+
+
 def test_pipeline_draws_a_rule_graph_or_says_why(monkeypatch):
     d = M.fig_pipeline(None, graph=(["design", "train", "report"], [("design", "train"), ("train", "report")]))
     assert "design → train → report" in d.caption and "3 rules and 2 dependencies" in d.caption

@@ -614,19 +614,29 @@ def fig_control_loop(res) -> Drawn:
 
 
 def rule_graph(timeout: float = 120.0) -> tuple[list[str], list[tuple[str, str]]]:
-    """The workflow's rules and dependencies (``snakemake --rulegraph`` of target ``all``, parsed)."""
+    """The workflow's rules and dependencies (``snakemake --rulegraph`` of target ``all``, parsed).
+
+    Snakemake runs on a copy of the Snakefile, workflow/ and config/ in a temporary directory: parsing the
+    workflow writes the preset's effective config (results/<preset>/config.yaml), which must not touch a
+    real results tree."""
     import re
+    import shutil
     import subprocess
     import sys
+    import tempfile
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     if not (root / "Snakefile").is_file():
         raise RuntimeError(f"no Snakefile at {root}")
-    out = subprocess.run(
-        [sys.executable, "-m", "snakemake", "--rulegraph", "-n", "--nolock", "--quiet", "all"],
-        cwd=root, capture_output=True, text=True, timeout=timeout, check=False,
-    )  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="hexpipe-rulegraph-") as tmp:
+        shutil.copy2(root / "Snakefile", tmp)
+        for sub in ("workflow", "config"):
+            shutil.copytree(root / sub, Path(tmp) / sub)
+        out = subprocess.run(
+            [sys.executable, "-m", "snakemake", "--rulegraph", "-n", "--nolock", "--quiet", "all"],
+            cwd=tmp, capture_output=True, text=True, timeout=timeout, check=False,
+        )  # fmt: skip
     labels = dict(re.findall(r'^\s*(\d+)\[label = "([^"]+)"', out.stdout, re.M))
     edges = [(labels[a], labels[b]) for a, b in re.findall(r"^\s*(\d+) -> (\d+)", out.stdout, re.M)]
     if out.returncode != 0 or not labels:

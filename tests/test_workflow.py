@@ -25,6 +25,17 @@ from workflow_common import BIN, CONFIG, ENV, REPO, SMALL_DESIGN, snakemake
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
+def finished_trains(log: str) -> list[tuple[str, str]]:
+    """(set, replicant) of every design train_cell job a Snakemake log reports as finished."""
+    wildcards = {
+        m.group(1): (m.group(2), m.group(3))
+        for m in re.finditer(
+            r"rule train_cell:\n(?:[^\n]+\n)*?\s+jobid: (\d+)\n(?:[^\n]+\n)*?\s+wildcards: obs=(\w+), rep=(\d+)", log
+        )
+    }
+    return [wildcards[j] for j in re.findall(r"Finished jobid: (\d+) \(Rule: train_cell\)", log) if j in wildcards]
+
+
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     """(workdir, mtimes of the cells finished before the kill) after a killed and a completed run.
@@ -54,17 +65,17 @@ def smoke(tmp_path_factory):
     p = subprocess.Popen(cmd, env=ENV, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     cells = work / "results" / "smoke" / "cells"
     deadline = time.time() + 600
-    while time.time() < deadline and len(list(cells.glob("*/rep*/paths.parquet"))) < 4:
+    while time.time() < deadline and len(finished_trains((work / "run1.log").read_text())) < 4:
         time.sleep(0.5)
     os.killpg(p.pid, signal.SIGKILL)  # snakemake and its running jobs, mid-run
     p.wait()
     log.close()
-    # a cell whose evaluation had started was certainly recorded as trained: its training outputs
-    # must survive the rerun (an evaluation cut off by the kill may legitimately be redone)
+    # a train job Snakemake logged as finished was recorded as complete: its outputs must survive the
+    # rerun (the train rules have priority, so no evaluation starts before the last cells train)
     finished = {
         str(f.relative_to(work)): f.stat().st_mtime_ns
-        for d in (done.parent for done in cells.glob("*/rep*/paths.parquet"))
-        for f in (d / "cell.json", d / "agent.pt", d / "episodes.parquet")
+        for obs, rep in finished_trains((work / "run1.log").read_text())
+        for f in (cells / obs / f"rep{rep}" / n for n in ("cell.json", "agent.pt", "episodes.parquet"))
     }
     assert finished, (work / "run1.log").read_text()[-3000:]
     # a killed snakemake leaves its directory lock behind: --unlock, as the README says

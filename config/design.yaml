@@ -76,6 +76,8 @@ analysis:
   pi_reference: main_effects  # run-mean PI's variance of a run mean: from the main-effects model's residual
                           # (never eliminated, so not shrunk by the selection; conservative when real
                           # interactions exist) or "reduced" (the final model's own; exact for a fixed model)
+  selection: worst_case    # (adopted, issue 26) hexpipe's intervals after elimination count each kept interaction's
+                          # variance κ = E[T² | |T| ≥ c] times (5.6 at α 0.05): none = as if the model were fixed
 
 validation:               # SPEC §7 step 7 (issue 25): how the predicted top sets are tested; docs/decisions.md, "Validation"
   mode: fresh             # fresh: new replicants of every top set from the validation seed stream (R/validation/);

@@ -82,12 +82,14 @@ def test_the_cheapest_set_as_good_as_the_best_needs_both_true_effects(known):
 
 
 def test_the_comparison_with_the_best_matches_statsmodels(known):
-    """Untransformed, the SE of θ̂_best − θ̂_j is statsmodels' for the contrast x_best − x_j."""
+    """Untransformed, the SE of θ̂_best − θ̂_j is statsmodels' for the contrast x_best − x_j, with Cov(b)
+    counting the terms elimination kept κ times (analysis.selection: worst_case)."""
     fit, t = known.final, known.costs
     X = an.model_matrix(t, fit.terms).to_numpy()
     b = int(t["fit"].idxmax())
+    assert fit.selected and not np.allclose(fit.selection_cov(), fit.cov)  # the case the test is about
     for j in (1, 5, 17, 64, 127):
-        res = fit.result.t_test((X[b] - X[j])[None, :])
+        res = fit.result.t_test((X[b] - X[j])[None, :], cov_p=fit.selection_cov())
         assert t.loc[j, "se_diff"] == pytest.approx(float(np.asarray(res.sd).ravel()[0]), rel=1e-9)
         assert t.loc[j, "diff_vs_best"] == pytest.approx(float(np.asarray(res.effect).ravel()[0]), rel=1e-9)
     assert t.loc[b, "diff_vs_best"] == 0 and t.loc[b, "as_good"]

@@ -141,7 +141,7 @@ def test_run_mean_pi_is_sane_on_textbook_data(etch):
     narrower than the one-etch PI. With the default ``main_effects`` reference the large, real AC counts as
     lack of fit (df 4): the interval is then conservative, wider than the one-observation PI."""
     c = config_for("ABC")
-    c["analysis"]["pi_reference"] = "reduced"
+    c["analysis"].update(pi_reference="reduced", selection="none")  # the textbook's model, as if fixed in advance
     result = an.analyze(cells_of(ETCH), c)
     pred = result.predictions
     assert (pred["pi_mean_lower"] < pred["ci_lower"]).all() and (pred["pi_mean_upper"] > pred["ci_upper"]).all()
@@ -156,6 +156,10 @@ def test_run_mean_pi_is_sane_on_textbook_data(etch):
     frame = sm.OLS(means.to_numpy(), X).fit().get_prediction(X).summary_frame(alpha=0.10)
     mine = pred.set_index("observations").loc[means.index]
     assert np.allclose(mine["pi_mean_lower"], frame["obs_ci_lower"])
+    # the elimination chose AC: counted κ times (selection: worst_case), the interval is wider
+    selected = an.analyze(cells_of(ETCH), {**c, "analysis": {**c["analysis"], "selection": "worst_case"}})
+    assert selected.final.selected == ("AC",)
+    assert (selected.predictions["pi_mean_upper"] > pred["pi_mean_upper"]).all()
     default = etch.predictions
     assert etch.final.error_components.df_lack_of_fit == 4
     assert (default["pi_mean_upper"] - default["fit"] > pred["pi_mean_upper"].max() - pred["fit"].max()).all()

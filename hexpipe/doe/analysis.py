@@ -51,7 +51,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import pandas as pd
 import statsmodels.api as sm
-from scipy import optimize, stats
+from scipy import integrate, optimize, stats
 
 from hexpipe.doe import robust
 from hexpipe.doe.costs import Rule as CostRule
@@ -90,6 +90,7 @@ class Settings:
     iqm_confidence: float = 0.95
     budgets: Any = "auto"  # read by hexpipe.doe.budgets (the anytime analysis), not by analyze
     pi_reference: str = "main_effects"  # the run-mean PI's run-mean variance: main_effects | reduced
+    selection: str = "worst_case"  # hexpipe's intervals after elimination: worst_case (inflate kept terms) | none
     seed: int = 0
 
     @classmethod
@@ -100,6 +101,8 @@ class Settings:
         s = cls(seed=int(cfg.get("base_seed", 0)), **a)
         if s.pi_reference not in ("main_effects", "reduced"):
             raise ValueError(f"analysis.pi_reference must be main_effects or reduced, got {s.pi_reference!r}")
+        if s.selection not in ("worst_case", "none"):
+            raise ValueError(f"analysis.selection must be worst_case or none, got {s.selection!r}")
         lo, hi = s.scale_bounds
         if not 0 < lo < hi:
             raise ValueError(f"analysis.scale_bounds must be 0 < low < high, got {list(s.scale_bounds)}")
@@ -400,6 +403,28 @@ class Fit:
             frame["pi_mean_upper"] = fit + q * np.sqrt(var)
         return frame
 
+    #: terms that backward elimination tested and kept (:func:`backward_eliminate`; empty for a model fixed in
+    #: advance): hexpipe's own intervals inflate their variances by :func:`selection_inflation` (issue 26)
+    selected: tuple[str, ...] = ()
+
+    def selection_factor(self, cov: np.ndarray | None = None) -> np.ndarray:
+        """Per term, the factor on its variance in ``cov`` (default Cov(b)) after selection: κ of
+        :func:`selection_inflation` for the :attr:`selected` terms, at the elimination's threshold c
+        expressed in ``cov``'s standard errors (c·SE_test/SE_cov: a term kept at |b| ≥ c·SE_test is
+        kept at |b| ≥ c′·SE_cov), 1 for every other term."""
+        se_test = np.sqrt(np.diag(self.cov))
+        se_cov = se_test if cov is None else np.sqrt(np.diag(np.asarray(cov, float)))
+        c = float(stats.norm.isf(self.alpha / 2) if self.test_df is None else stats.t.isf(self.alpha / 2, self.test_df))
+        return np.array(
+            [selection_inflation(c * a / b, self.test_df) if t in self.selected and b > 0 else 1.0
+             for t, a, b in zip(self.terms, se_test, se_cov, strict=True)]
+        )  # fmt: skip
+
+    def selection_cov(self, cov: np.ndarray | None = None) -> np.ndarray:
+        """``cov`` (default Cov(b)) with each selected term's variance times κ (:meth:`selection_factor`)."""
+        cov = np.array(self.cov if cov is None else cov, dtype=float)
+        return cov + np.diag(np.diag(cov) * (self.selection_factor(cov) - 1.0))
+
     #: the fit whose residual gives the run-mean variance (:func:`error_components`): None = this fit;
     #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
     pi_reference: "Fit | None" = None
@@ -414,12 +439,16 @@ class Fit:
         a_i = c_i² + 1/N, the new run's variance taken as mean(v)), each with the Welch–Satterthwaite
         df = (Σ a_i v_i)² / Σ (a_i v_i)²/df_i. A prediction at a design run of the saturated model rests on
         that run's variance alone (df_i), which a pooled df would overstate (issue 26)."""
-        c = X0 @ np.linalg.inv(self.X.T @ self.X) @ self.X.T
+        L = np.linalg.inv(self.X.T @ self.X) @ self.X.T  # b = L y
+        c = X0 @ L
+        # after selection a kept term's Var(b_j) = Σ_i L_ji² v_i counts κ_j times (selection_inflation)
+        extra = (X0**2 * (self.selection_factor() - 1.0)) @ L**2
         v, d = self.run_variance, self.run_df
         fit = frame["fit"].to_numpy()
         q = (1 + confidence) / 2
         out = frame.copy()
-        for name, a in (("ci", c**2), ("pi", c**2 + 1.0 / len(v))):
+        out["se_fit"] = np.sqrt((c**2 + extra) @ v)
+        for name, a in (("ci", c**2 + extra), ("pi", c**2 + extra + 1.0 / len(v))):
             var = a @ v
             df = var**2 / ((a * v) ** 2 / d).sum(axis=1)
             half = stats.t.ppf(q, df) * np.sqrt(var)
@@ -513,7 +542,45 @@ def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
     for j in range(n_runs):
         xz[:, j] = fit.X[inverse == j].sum(axis=0)
     cov = pe * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
+    cov = fit.selection_cov(cov)  # the terms elimination kept count κ times (selection_inflation)
     return ErrorComponents(pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov)
+
+
+@functools.lru_cache(maxsize=1024)
+def _selection_inflation(c: float, df: float | None) -> float:
+    if df is None:
+        return 1.0 + c * float(stats.norm.pdf(c)) / float(stats.norm.sf(c))
+    w = stats.chi2(df, scale=1.0 / df)  # σ̂²/σ², independent of b
+    lo, hi = w.ppf(1e-10), w.isf(1e-10)
+
+    def kept(u: float) -> float:  # P(|Z| ≥ c√u)/2
+        return float(stats.norm.sf(c * np.sqrt(u)))
+
+    def square(u: float) -> float:  # E[Z²; |Z| ≥ c√u]/2
+        return c * np.sqrt(u) * float(stats.norm.pdf(c * np.sqrt(u))) + kept(u)
+
+    num = integrate.quad(lambda u: w.pdf(u) * square(u), lo, hi)[0]
+    den = integrate.quad(lambda u: w.pdf(u) * kept(u), lo, hi)[0]
+    return float(num / den)
+
+
+def selection_inflation(c: float, df: float | None = None) -> float:
+    """κ = E[Z² | |Z| ≥ c·√W], Z = (b − 0)/SE_b ~ N(0, 1), W = σ̂²/σ² ~ χ²_df/df independent of Z
+    (W ≡ 1 when ``df`` is None: then κ = 1 + c·φ(c)/(1 − Φ(c)), 5.58 at c = 1.96).
+
+    Backward elimination keeps an interaction when |t| = |b|/SE_b̂ ≥ c (the two-sided α critical value
+    of the test's t(df)). For a term whose true coefficient is zero its kept estimate is no longer
+    b ~ N(0, Var b) but that draw conditioned on being kept, whose mean square is κ·Var b (5.45 at
+    df 64, 5.23 at df 24 for α 0.05). Over the true coefficient μ, E[(b − μ)² | kept] is largest at
+    μ = 0 (for an orthogonal design, where each term's t does not depend on which others are kept), so
+    κ·Var b bounds the kept term's error whatever its truth: exact for a spurious term, conservative for
+    a real one (whose error is ~Var b). When the interval's variance is larger than the test's (the
+    run-mean PI under lack of fit, where the cell-level test understates Var b), the same event is
+    |b| ≥ c′·SE with c′ = c·SE_test/SE (:meth:`Fit.selection_factor`). hexpipe's intervals after
+    elimination (run-mean PI, IQM CI and PI, the MCB cost answer) count it (``analysis.selection:
+    worst_case``; issue 26; docs/analysis.md, "Intervals after elimination")."""
+    c = round(abs(float(c)), 9)
+    return _selection_inflation(c, None if df is None or not math.isfinite(df) else float(df))
 
 
 def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame, m: int | float) -> np.ndarray:
@@ -782,6 +849,7 @@ def backward_eliminate(
         current.remove(worst)
         fit = fitter(current)
         steps.append(_step_row(model, len(steps), worst, p[worst], fit))
+    fit.selected = tuple(removable_terms(current))  # each passed the test p ≤ α: chosen by the data
     return fit, pd.DataFrame(steps)
 
 
@@ -1036,6 +1104,13 @@ class AnalysisResult:
             "cov_params": {
                 a: dict(zip(f.terms, row, strict=True)) for a, row in zip(f.terms, f.cov.tolist(), strict=True)
             },
+            # issue 26: the terms elimination chose and Cov(b) with their variances counted κ times
+            # (selection_inflation), which the cost answer's MCB uses (hexpipe predict --costs too)
+            "selected_terms": list(f.selected),
+            "cov_params_selection": {
+                a: dict(zip(f.terms, row, strict=True))
+                for a, row in zip(f.terms, f.selection_cov().tolist(), strict=True)
+            },
             "stages": self.stages.to_dict(orient="records"),
             # issue 26: the residual split into pure error and lack of fit (model's response scale) and
             # Cov(b) with both, for the variance of a new run's mean (new_run_mean_variance)
@@ -1142,6 +1217,8 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
 
     fits["iqm_full"] = fit_iqm(terms, "iqm_full")
     fits["iqm_reduced"], iqm_steps = backward_eliminate(fit_iqm, terms, a, "iqm")
+    if settings.selection == "none":  # intervals as if the final models had been fixed in advance
+        fits["reduced"].selected = fits["iqm_reduced"].selected = ()
 
     kept_n = sorted(set(kept.groupby("run").size()))
     # a validation run is scored as the mean of its kept replicants: the run-mean PI uses that many (the
@@ -1216,8 +1293,9 @@ def fit_cost_table(
     and the simultaneous comparison with the best (MCB) judged against ``rule.margin`` in reward units
     (:func:`hexpipe.doe.costs.cost_table`); ``scale`` is the s of the fit's Y' = exp(Y/s) (None: Y)."""
     return cost_table(
-        predictions, lambda lv: model_matrix(lv, fit.terms).to_numpy(), fit.cov, fit.test_df, costs, rule, scale
-    )
+        predictions, lambda lv: model_matrix(lv, fit.terms).to_numpy(), fit.selection_cov(), fit.test_df, costs, rule,
+        scale,
+    )  # fmt: skip
 
 
 def write_outputs(result: AnalysisResult, out: str | Path) -> list[Path]:
@@ -1456,6 +1534,8 @@ def run_predict(args: argparse.Namespace) -> int:
     cols = ["rank", "observations", "fit", "reward"] + [c for c in ("reward_ci_lower", "reward_ci_upper") if c in shown]
     print(shown[cols].assign(observations=shown.observations.replace("", "(none)")).to_string(index=False))
     if args.costs:
+        if doc.get("cov_params_selection") is not None:  # the analysis's MCB counts the selection (issue 26)
+            ranking.attrs["cov"] = _cov_matrix(doc["cov_params_selection"], ranking.attrs["terms"], factors)
         ranking = _predict_costs(
             ranking, Path(args.costs), factors or ranking.attrs["factors"], args.alpha, args.margin, scale
         )

@@ -101,6 +101,7 @@ properties:
       bootstrap_reps: {type: integer, minimum: 10, description: "stratified bootstrap replicates of the IQM intervals"}
       iqm_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "level of the IQM bootstrap intervals (rliable's default 0.95)"}
       budgets: {oneOf: [{const: auto}, {type: array, items: {type: integer, minimum: 1}, minItems: 2, uniqueItems: true}], description: "anytime analysis (hexpipe budgets): episode counts at which the study is re-analysed from its curves; auto = multiples of the preset's window up to its episodes, at most 6 (demo 20, 40, 60)"}
+      selection: {enum: [worst_case, none], description: "hexpipe's intervals after backward elimination (run-mean PI, IQM CI/PI, MCB): worst_case counts each kept interaction's variance κ = E[T²| |T| ≥ c] times; none treats the final model as fixed in advance"}
       pi_reference: {enum: [main_effects, reduced], description: "where the run-mean PI's variance of a run mean comes from: the main-effects model's residual (not shrunk by elimination) or the final reduced model's"}
   calibration:
     description: "hexpipe calibrate in the workflow (issue 26): every test's level and interval's coverage measured on synthetic studies of this design and replication"

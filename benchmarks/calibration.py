@@ -7,8 +7,9 @@
 Each run is ``hexpipe calibrate`` (:func:`hexpipe.doe.calibrate.calibrate`) at the config's design and
 analysis with that many replicants — null, sparse and lack-of-fit truths with the default settings
 (s searched), the null truth again with ``analysis.scale: profile`` (written to ``OUT/profile``), and the null and
-lack-of-fit truths with ``analysis.pi_reference: reduced`` (``OUT/reduced_pi``; ``--reduced-pi-only``) —
-and ``--print`` puts the shapes side by side: rate ± Monte-Carlo SE.
+lack-of-fit truths with ``analysis.pi_reference: reduced`` (``OUT/reduced_pi``; ``--reduced-pi-only``), the
+three truths with ``analysis.selection: none`` (``OUT/no_selection``) — and ``--print`` puts the shapes
+side by side: rate ± Monte-Carlo SE.
 """
 
 from __future__ import annotations
@@ -55,6 +56,17 @@ def run(replicants: int, studies: int, reps: int, out: Path) -> None:
     opts = cal.Options(studies=studies, bootstrap_reps=reps, replicants=replicants, scenarios=("null",))
     cal.write_outputs(cal.calibrate(prof, opts), out / "profile")
     run_reduced_pi(replicants, studies, reps, out)
+    run_no_selection(replicants, studies, reps, out)
+
+
+def run_no_selection(replicants: int, studies: int, reps: int, out: Path) -> None:
+    """The intervals with ``analysis.selection: none`` (the final models as if fixed in advance)."""
+    cfg = load_config()
+    cfg["analysis"]["selection"] = "none"
+    opts = cal.Options(
+        studies=studies, bootstrap_reps=reps, replicants=replicants, scenarios=("null", "sparse", "lack_of_fit")
+    )
+    cal.write_outputs(cal.calibrate(cfg, opts), out / "no_selection")
 
 
 def run_reduced_pi(replicants: int, studies: int, reps: int, out: Path) -> None:
@@ -78,6 +90,8 @@ def load(root: Path) -> dict:
     out["profile"] = pd.read_parquet(prof / "levels.parquet") if prof.is_dir() else None
     red = root / "reduced_pi" / "coverage.parquet"
     out["reduced_pi"] = pd.read_parquet(red) if red.is_file() else None
+    nosel = root / "no_selection" / "coverage.parquet"
+    out["no_selection"] = pd.read_parquet(nosel) if nosel.is_file() else None
     out["profile_summary"] = json.loads((prof / "summary.json").read_text()) if prof.is_dir() else None
     return out
 
@@ -139,15 +153,22 @@ def print_tables(roots: list[Path]) -> None:
     print("| interval | " + " | ".join(f"{sc}, {s}" for sc in scen for s in shapes) + " |")
     print("|---" * (1 + len(scen) * len(data)) + "|")
     rows = list(INTERVALS)
+    if all(d["no_selection"] is not None for d in data):
+        rows.insert(
+            rows.index(("iqm_model_ci", "IQM model CI")) + 1,
+            ("no_selection:iqm_model_ci", "IQM model CI, selection: none"),
+        )
+        rows.insert(3, ("no_selection:run_mean_pi", "run-mean PI, selection: none"))
     if all(d["reduced_pi"] is not None for d in data):
-        rows.insert(3, ("reduced:run_mean_pi", "run-mean PI, pi_reference: reduced"))
+        rows.insert(3, ("reduced_pi:run_mean_pi", "run-mean PI, pi_reference: reduced"))
     for key, name in rows:
         cells = []
         for sc in scen:
             for d in data:
                 cv = d["coverage"]
-                if key.startswith("reduced:"):
-                    cv, key_ = d["reduced_pi"], key.split(":", 1)[1]
+                if ":" in key:
+                    source, key_ = key.split(":", 1)
+                    cv = d[source]
                     c = cv[(cv.scenario == sc) & (cv.interval == key_)]
                     if c.empty:
                         cells.append("—")

@@ -67,6 +67,22 @@ def test_run_mean_pi_covers_under_lack_of_fit_and_the_old_formula_does_not(calib
     assert abs(null.rate - 0.90) <= 3 * null.mc_se + 0.01
 
 
+def test_the_validation_verdict_is_calibrated_on_every_top_set(calibration):
+    """Each study validates its top 3 on a fresh run by the shortfall test: every top set is counted;
+    under the null the predictions of the top sets overshoot (the winner's curse: the top set is the one
+    predicted highest), so the test rejects more often than its level, while the sets truly at or above
+    their prediction (the level's denominator) are rarely rejected."""
+    sel = calibration["selection"]
+    for sc in ("null", "lack_of_fit"):
+        assert row(sel, scenario=sc, measure="validation_rejected", model="final")["count"] == 24 * 3
+    rejected = row(sel, scenario="null", measure="validation_rejected", model="final")
+    assert rejected.rate > 0.05 + 3 * rejected.mc_se
+    level = sel[(sel.measure == "validation_level") & (sel["count"] > 0)]
+    assert (level["rate"] <= 0.05 + 0.1).all()
+    s = calibration["summary"]["headline"]
+    assert s["validation_rejected_null"]["rate"] == pytest.approx(rejected.rate)
+
+
 def test_iqm_interval_at_three_replicants_is_students_t(calibration):
     cv = calibration["coverage"]
     r = row(cv, scenario="null", interval="iqm_run_interval", where="all")
@@ -139,6 +155,7 @@ def test_report_states_the_calibrated_rates(results, tmp_path):
     assert main(["report", "--results", str(root), "--config", cfg, "--out", str(root / "report.html")]) == 0
     html = (root / "report.html").read_text()
     assert "Calibrated error rates at this study" in html and "run-mean PI covers a new run" in html
+    assert "validation rejects a top set (any)" in html
     rate = pd.read_parquet(out / "levels.parquet").query("scenario == 'null' and stage == 'iqm_full'")["rate"]
     assert f"{100 * rate.iloc[0]:.1f} %" in html
 

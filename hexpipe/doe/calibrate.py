@@ -283,6 +283,9 @@ def study(
         fac = res.iqm_factors
         cover("iqm_factor_difference", fac["difference_lower"], fac["difference_upper"], 0.0, split=False)
 
+    # -- the validation verdict (issue 25's shortfall test on a fresh run of each top set) -----------
+    validation_verdict(out, truth, res, pred, new_kept_mean, m, cfg, n, rng)
+
     # -- selection and costs ------------------------------------------------------------------------
     if truth.planted:
         best_value = truth.mean.max()
@@ -307,12 +310,63 @@ def study(
 _KEPT_REFERENCE: dict[tuple[int, int, int], np.ndarray] = {}
 
 
+def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.ndarray, m: int, cfg, n: int, rng):
+    """The fresh-seed validation of the top sets as ``hexpipe validate`` judges it: for each top set, one
+    new run of ``n`` replicants (the simulated ``new_mean``, kept and on the model's scale) against ŷ′ by
+    the one-sided shortfall test, t = (mean Y′ − ŷ′)/√V with V the run-mean PI's variance
+    (:func:`hexpipe.doe.analysis.new_run_mean_variance`, t with ``df_run_mean_pi``), rejected at
+    ``validation.alpha``. Counted: every top set (``validation_rejected``); the top sets whose true
+    expected kept mean is at or above the prediction (``validation_level``: rejecting one is a false
+    alarm, the test's level); those truly ``validation.shortfall`` reward units or more below it
+    (``validation_power``). One block of replicants, whatever ``validation.replicants`` says."""
+    from scipy import stats
+
+    from hexpipe.doe.validation import Settings as ValidationSettings
+    from hexpipe.doe.validation import shortfall_on_model_scale
+
+    vs = ValidationSettings.from_config(cfg)
+    target = kept_mean_target(truth, res.settings, res.scale, n)
+    f = res.final
+    df = f.error_components.df_run_mean_pi
+    pos = {o: i for i, o in enumerate(truth.combos["observations"])}
+    model = {"transform": "exp" if res.scale is not None else "none", "s": res.scale}
+    for key in ("validation_rejected", "validation_level", "validation_power"):
+        out.setdefault((key, "final"), [0, 0])
+    for o in res.top_k["observations"]:
+        j = pos[o]
+        fit = float(pred.at[o, "fit"])
+        v = float(an.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
+        if not (v > 0 and np.isfinite(fit)):
+            continue
+        rejected = int(stats.t.cdf((new_mean[j] - fit) / math.sqrt(v), df) < vs.alpha)
+        groups = ["validation_rejected"]
+        if target is not None and target[j] >= fit:
+            groups.append("validation_level")
+        if target is not None and target[j] <= fit - shortfall_on_model_scale(fit, vs.shortfall, model):
+            groups.append("validation_power")
+        for g in groups:
+            hits, count = out[(g, "final")]
+            out[(g, "final")] = [hits + rejected, count + 1]
+
+
+def kept_mean_target(truth: Truth, settings: an.Settings, scale: float | None, n: int) -> np.ndarray | None:
+    """E[mean of a new run's kept cells] of every set on the model's scale, for the normal-noise truths
+    (null, sparse, lack of fit: the set's own mean, its lack of fit included): as :func:`ci_target`."""
+    if truth.name not in ("null", "sparse", "lack_of_fit"):
+        return None
+    return _kept_mean(truth, settings, scale, n)
+
+
 def ci_target(truth: Truth, settings: an.Settings, scale: float | None, n: int, rng) -> np.ndarray | None:
     """The true mean response the CI of the mean is for: E[mean of a run's kept cells] on the model's
     scale, for the normal-noise truths (null, sparse): mean(exp((μ + σZ)/s)) over a fixed reference
     sample of kept standard-normal sets Z (200 000 runs, seeded), i.e. exp(μ/s)·E[mean exp(σZ/s)]."""
     if truth.name not in ("null", "sparse"):
         return None
+    return _kept_mean(truth, settings, scale, n)
+
+
+def _kept_mean(truth: Truth, settings: an.Settings, scale: float | None, n: int) -> np.ndarray:
     key = (n, settings.trim_worst, settings.trim_min_keep)
     if key not in _KEPT_REFERENCE:
         z = np.random.default_rng([26, n, *key]).standard_normal((200_000, n))
@@ -423,7 +477,8 @@ def calibrate(cfg: Mapping[str, Any], opts: Options, cells: pd.DataFrame | None 
     levels.insert(3, "nominal", np.where(levels["measure"] == "false_positive", settings.alpha, np.nan))
     coverage = table[table["measure"] == "coverage"].rename(columns={"what": "interval"}).drop(columns="measure")
     coverage.insert(2, "nominal", coverage["interval"].map(nominal))
-    selection = table[table["measure"].isin(["top_k_hit", "top_1_hit"])].rename(columns={"what": "model"})
+    verdicts = ["validation_rejected", "validation_level", "validation_power"]
+    selection = table[table["measure"].isin(["top_k_hit", "top_1_hit", *verdicts])].rename(columns={"what": "model"})
     selection = selection.drop(columns="where")
     costs = table[table["measure"].str.startswith("as_good")].rename(columns={"what": "model"}).drop(columns="where")
     seconds = time.perf_counter() - t0
@@ -481,6 +536,9 @@ def headline(levels: pd.DataFrame, coverage: pd.DataFrame, selection: pd.DataFra
         for where, tag in (("design sets", "design"), ("other sets", "other")):
             out[f"run_mean_pi_{sc}_{tag}"] = pick(coverage, scenario=sc, interval="run_mean_pi", where=where)
     out["top_k_hit"] = pick(selection, scenario="sparse", measure="top_k_hit", model="final")
+    for sc in ("null", "sparse", "lack_of_fit"):
+        for measure in ("validation_level", "validation_power", "validation_rejected"):
+            out[f"{measure}_{sc}"] = pick(selection, scenario=sc, measure=measure, model="final")
     return out
 
 

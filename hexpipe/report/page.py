@@ -590,6 +590,21 @@ class Report:
                     rows.append({"claim": f"top {k} contain a true best set", "nominal": float("nan"),
                                  "rate": d["rate"].iloc[0], "mc_se": d["mc_se"].iloc[0],
                                  "truth": sc.replace("_", "/")})  # fmt: skip
+            verdicts = {
+                "validation_level": "validation rejects a top set whose true mean is at or above its prediction",
+                "validation_power": "validation rejects a top set truly the stated shortfall or more below it",
+                "validation_rejected": "validation rejects a top set (any)",
+            }
+            alpha_v = float((self.res.cfg.get("validation") or {}).get("alpha", summary["alpha"]))
+            for measure, what in verdicts.items():
+                for sc in ("null", "sparse", "lack_of_fit"):
+                    d = selection[(selection["scenario"] == sc) & (selection["measure"] == measure)]
+                    d = d[(d["model"] == "final") & (d["count"] > 0)]
+                    if len(d):
+                        rows.append({"claim": f"{what} (one block of fresh replicants)",
+                                     "nominal": alpha_v if measure == "validation_level" else float("nan"),
+                                     "rate": d["rate"].iloc[0], "mc_se": d["mc_se"].iloc[0],
+                                     "truth": sc.replace("_", " ")})  # fmt: skip
         head = summary.get("headline", {})
         intro = (
             f"<h3>Calibration</h3><p>How often the analysis's claims are wrong at this study's shape "

@@ -37,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "follow": ("hexpipe.rl.follow", "path following with the best agent (alternating lines, sweeping turn)"),
     "figures": ("hexpipe.report.figures", "draw the thesis figures"),
     "report": ("hexpipe.report.page", "assemble the HTML report"),
+    "status": ("hexpipe.status", "a running study's cells (done, training, stalled, failed, pending), ETA, curves"),
     "compare": ("hexpipe.report.compare", "compare the studies of several scenarios side by side"),
 }
 

@@ -142,6 +142,17 @@ def checkpoint_dir(cell: str | Path) -> Path:
     return cell.parent / f"{cell.name}{CHECKPOINT_SUFFIX}"
 
 
+PROGRESS_SUFFIX = ".progress.json"
+
+
+def progress_file(cell: str | Path) -> Path:
+    """``<cell>.progress.json``: a training cell's progress while it trains (episode, return, running
+    average, rate, the curve so far), rewritten atomically every few seconds and removed when the cell
+    completes; ``hexpipe status`` reads it (issue 29)."""
+    cell = Path(cell)
+    return cell.parent / f"{cell.name}{PROGRESS_SUFFIX}"
+
+
 def end_state_dir(cell: str | Path) -> Path:
     """``<cell>.end``: a finished cell's full training state (networks, optimisers, replay buffer, RNG
     states, episode rows) in checkpoint form; raising ``episodes`` continues from it (issue 25)."""

@@ -241,9 +241,19 @@ def clip_per_parameter_(params: list, max_norm: float) -> None:
     torch._foreach_mul_(grads, list(scale.unbind()))
 
 
+def quiet_torchrl() -> None:
+    """TorchRL logs an INFO line to stdout whenever a storage is initialised; a cell's log keeps its own
+    lines and TorchRL's warnings (issue 29)."""
+    import logging
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
 def make_replay_buffer(hp: Hyperparameters, seed: int):
     torch = _lazy_torch()
     from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
+
+    quiet_torchrl()
 
     gen = torch.Generator().manual_seed(seed)
     return ReplayBuffer(
@@ -330,6 +340,8 @@ def transition_writer(rb, obs_dim: int, act_dim: int):
     torch = _lazy_torch()
     from tensordict import TensorDict
     from torchrl.data import LazyTensorStorage, RandomSampler, RoundRobinWriter
+
+    quiet_torchrl()
 
     columns: list = []  # NumPy views of the storage's tensors, once the storage exists
     direct = (

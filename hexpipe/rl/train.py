@@ -63,6 +63,7 @@ import numpy as np
 from hexpipe import ENV_ID, seeding
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
+from hexpipe.results import progress_file
 from hexpipe.rl.checkpoint import CHECKPOINT_FORMAT, Checkpointer, CheckpointError, checkpoint_dir, end_state_dir
 from hexpipe.rl.ddpg import (
     OUNoise,
@@ -213,6 +214,38 @@ def _progress(
     )
 
 
+def write_progress(path: Path, hp: Hyperparameters, rows: list[dict], steps: int, rate: float, eta: float,
+                   started: float) -> None:  # fmt: skip
+    """The cell's progress so far, atomically (``<cell>.progress.json``, :func:`hexpipe.results.progress_file`):
+    what ``hexpipe status`` shows of a running cell. Rates in environment steps per second, times in
+    seconds (``updated``/``started``: Unix time). A failure to write it is a warning, never the cell's end."""
+    from hexpipe.atomic import write_json
+
+    doc = {
+        "observations": hp.observations,
+        "replicant": hp.replicant,
+        "stream": hp.stream,
+        "preset": hp.preset,
+        "episodes": hp.episodes,
+        "episodes_done": len(rows),
+        "steps": steps,
+        "steps_per_second": rate,
+        "eta_seconds": eta if math.isfinite(eta) else None,
+        "return": rows[-1]["return"],
+        "running_average": rows[-1]["running_average"],
+        "returns": [float(r["return"]) for r in rows],
+        "running_averages": [float(r["running_average"]) for r in rows],
+        "pid": os.getpid(),
+        "host": platform.node(),
+        "started": started,
+        "updated": time.time(),
+    }
+    try:
+        write_json(doc, path)
+    except OSError as exc:
+        print(f"warning: cannot write progress {path}: {exc}", file=sys.stderr, flush=True)
+
+
 def train_cell(
     hp: Hyperparameters,
     out: str | Path,
@@ -265,6 +298,7 @@ def train_cell(
 
     ckpt = Checkpointer(checkpoint_dir(out))
     end = Checkpointer(end_state_dir(out))
+    progress, started = progress_file(out), time.time()
     key = hp.continuation_key()
     # a finished cell's end state (issue 25): continued when it is not beyond this budget and no
     # checkpoint of an interrupted run comes first, by becoming the checkpoint this run resumes from
@@ -511,11 +545,13 @@ def train_cell(
             }
         )
         now = time.perf_counter()
-        if not quiet and (now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode):
+        if now - last_print >= progress_seconds or ep + 1 == hp.episodes or ep == start_episode:
             last_print = now
             rate = (steps - steps_at_start) / max(now - t_start, 1e-9)
             eta = (hp.episodes - ep - 1) * (steps / (ep + 1)) / rate if rate > 0 else math.inf
-            _progress(hp, ep + 1, steps, rate, eta, ret, rows[-1]["running_average"])
+            if not quiet:
+                _progress(hp, ep + 1, steps, rate, eta, ret, rows[-1]["running_average"])
+            write_progress(progress, hp, rows, steps, rate, eta, started)
         if (ep + 1) % hp.checkpoint_every == 0 and ep + 1 < hp.episodes:
             save_checkpoint(ep + 1, wall)
     env.close()
@@ -542,6 +578,7 @@ def train_cell(
             print(f"warning: {exc}; {out} keeps no end state", file=sys.stderr, flush=True)
             keep = False
     write_outputs(out, hp, result, loss.actor)
+    progress.unlink(missing_ok=True)  # cell.json says it is done
     if keep:
         shutil.rmtree(end.path, ignore_errors=True)  # one of another configuration, or a stale one
         os.replace(ckpt.path, end.path)

@@ -19,7 +19,9 @@ def _register_env() -> None:
     import gymnasium
 
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="hexpipe.sim.env:HexapodTrajectoryEnv", disable_env_checker=True)
+        # the passive env checker on; no max_episode_steps: the env's time limit is in seconds at a
+        # preset-dependent control_dt (hexpipe.sim.env docstring, "Registration")
+        gymnasium.register(id=ENV_ID, entry_point="hexpipe.sim.env:HexapodTrajectoryEnv", disable_env_checker=False)
 
 
 _register_env()

@@ -52,7 +52,8 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if action.required or action.default in (None, False, [], argparse.SUPPRESS) or "default" in text:
+        d = action.default  # identity, not ==: a default of 0 or 0.0 is shown (0 == False)
+        if action.required or d is None or d is False or d == [] or d is argparse.SUPPRESS or "default" in text:
             return action.help
         return super()._get_help_string(action)
 

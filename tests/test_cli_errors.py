@@ -163,6 +163,9 @@ CASES = [
      ["{truncated}", "not a readable Parquet table"]),
     ("figures", ["--results", "{dir}/none"], ["{dir}/none"]),
     ("report", ["--results", "{dir}/none"], ["{dir}/none"]),
+    ("status", ["--results", "{dir}/none"], ["no results directory", "{dir}/none"]),
+    ("status", ["--results", "{dir}", "--jobs", "0"], ["--jobs"]),
+    ("sim", ["--heading", "30", "--out", "{dir}/sim"], ["--heading-rad 0.523599"]),
     ("compare", ["--results", "{dir}/none", "{dir}/none2", "--out", "{dir}/cmp"], ["{dir}/none"]),
 ]  # fmt: skip
 COVERED = {c[0] for c in CASES}

@@ -63,3 +63,34 @@ def test_atomic_writes_replace_whole_files_with_normal_permissions(tmp_path):
         pass
     assert target.read_text().strip().startswith("{") and '"a": 1' in target.read_text()
     assert [p.name for p in tmp_path.iterdir()] == ["t.json"]  # no temporary left behind
+
+
+def test_headings_are_radians_everywhere_and_the_degree_flag_is_refused(tmp_path, capsys):
+    """Issue 29: `hexpipe sim` took degrees while the env's reset option takes radians; the flag now
+    names its unit, and the old `--heading` is refused with the value it meant, not read as radians."""
+    assert main(["sim", "--seconds", "0.5", "--heading", "30", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "--heading-rad 0.523599" in err and "Traceback" not in err and not (tmp_path / "a").exists()
+    assert main(["sim", "--seconds", "0.5", "--heading-rad", "0.5236", "--out", str(tmp_path / "b")]) == 0
+    trace = pd.read_parquet(tmp_path / "b" / "trace.parquet")
+    assert abs(trace["yaw"].iloc[0] - 0.5236) < 0.05  # the start heading, in radians, as given
+    assert "(default: 0.0)" in main_help("sim")
+
+
+def main_help(command: str) -> str:
+    out = subprocess.run([sys.executable, "-m", "hexpipe", command, "--help"], capture_output=True, text=True)
+    return " ".join(out.stdout.split())
+
+
+def test_the_registered_env_has_the_checker_and_no_step_limit():
+    import gymnasium
+
+    import hexpipe
+
+    env = gymnasium.make(hexpipe.ENV_ID)
+    chain, e = [], env
+    while hasattr(e, "env"):
+        chain.append(type(e).__name__)
+        e = e.env
+    env.close()
+    assert "PassiveEnvChecker" in chain and "TimeLimit" not in chain

@@ -107,6 +107,28 @@ the length; ``gait_schedule`` [(t_s, "tripod" | "wave"), ...] switches the CPG g
 - **Damaged leg**: frozen = its three joints held at the nominal pose after every physics step (a locked
   gearbox; the servo commands to it are ignored); limp = its servos' stiffness and damping scaled down.
 - **Payload**: the torso's mass, centre of mass and (diagonal) inertia include the point mass.
+
+## Registration
+``gymnasium.make("hexpipe/HexapodTrajectory-v0", ...)`` (registered on ``import hexpipe``) wraps the env in
+Gymnasium's passive env checker (on since issue 29: it checks the first reset and step against the
+spaces, then passes calls through) and in no ``TimeLimit``: the registry's ``max_episode_steps`` is a step
+count, but the episode's length is ``episode_seconds`` (per env and per ``reset`` option: path following
+runs longer episodes) at a ``control_dt`` that differs between presets (0.025 s thesis, 0.1 s demo), so a
+registered step limit would be right for one of them and cut the others short. The env truncates itself
+at ``episode_seconds`` and reports it as ``truncated``.
+
+## Version history
+The id stays ``-v0``; what changes what an agent sees or earns is versioned in the numbers stored with
+every trained agent (``agent.pt``: ``behaviour``, ``normalisation``) and cell (``cell.json``), and
+evaluation refuses an agent trained under another one:
+
+- behaviour 1 (to commit 376d912): the reward's terms weighted by Ts (``reward_form: ts_weighted``); E
+  and the reward's h from the torso centre (observation normalisation 1).
+- behaviour 2 (issue 14): the reward in [48]'s form (SPEC §4, ``reward_form: thesis``, k = Ts/0.025); E
+  and h from the centre of the body's underside (normalisation 2, ``NOMINAL_UNDERSIDE_HEIGHT``);
+  training flushes subnormal floats to zero; dead-unit diagnostics in the episode rows.
+- scenarios (issue 17: sensor noise, start heading, rough ground, damaged leg, payload): off by default
+  and then bit-identical, so no version change; a cell's scenario is part of its fingerprint.
 """
 
 from __future__ import annotations

@@ -24,7 +24,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gait", default="tripod", choices=["tripod", "wave"], help="CPG gait at the start")
     p.add_argument("--seconds", type=float, default=30.0, help="simulated time (s)")
     p.add_argument("--start-offset", type=float, default=0.0, help="start offset from the goal line (m)")
-    p.add_argument("--heading", type=float, default=0.0, help="start heading relative to the goal line (deg)")
+    p.add_argument(
+        "--heading-rad",
+        type=float,
+        default=0.0,
+        help="start heading relative to the goal line (rad, as the env's reset option)",
+    )
+    # the old flag took degrees: refused with a pointer, so that `--heading 30` is not read as 30 rad
+    p.add_argument("--heading", type=float, default=None, help=argparse.SUPPRESS)
     p.add_argument(
         "--switch-at",
         type=float,
@@ -110,10 +117,13 @@ def plot_trace(trace: pd.DataFrame, title: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.heading is not None:
+        raise ValueError(
+            f"--heading is gone: it took degrees while the env takes radians; give --heading-rad "
+            f"{math.radians(args.heading):.6g} for {args.heading:g}°"
+        )
     t0 = time.perf_counter()
-    trace = simulate(
-        args.gait, args.seconds, args.start_offset, math.radians(args.heading), args.switch_at, args.observations
-    )
+    trace = simulate(args.gait, args.seconds, args.start_offset, args.heading_rad, args.switch_at, args.observations)
     wall = time.perf_counter() - t0
     out: Path = args.out
     atomic.write_parquet(trace, out / "trace.parquet")

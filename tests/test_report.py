@@ -327,3 +327,17 @@ def test_a_folded_study_reports_what_the_fold_resolved(tmp_path):
     assert "Fold-over on factor C" in design and "becomes I + ABDEG (resolution V)" in design
     assert "CE = FG" in design and "The half's final model alone" in design
     assert "Y′ = " in text and " Block" in text  # the block term is in the model equation, not as B·l·o·c·k
+
+
+def test_report_prints_no_nan_and_marks_a_study_too_short_to_conclude(report):
+    """Issue 29: no `nan` anywhere a reader sees (a missing number says why), and the smoke study's 6
+    episodes are flagged at the top as unable to support conclusions."""
+    import re
+
+    text = report.read_text()
+    visible = re.sub(r'src="data:[^"]*"', "", text)
+    visible = re.sub(r"<[^>]+>", " ", visible)
+    hits = [visible[max(0, m.start() - 60) : m.end() + 20] for m in re.finditer(r"\b(nan|NaN)\b", visible)]
+    assert hits == [], hits[:5]
+    summary = text[text.index('id="summary"') :]
+    assert summary.index("cannot support conclusions") < summary.index("A MuJoCo hexapod walks")

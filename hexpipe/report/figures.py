@@ -1374,13 +1374,19 @@ def fig_reward_vs_success(res: Results) -> Drawn:
     fig.tight_layout()
     from scipy import stats
 
-    rho = stats.spearmanr(s["best_mean"], s["successes"]).statistic if s["successes"].nunique() > 1 else float("nan")
+    if s["successes"].nunique() > 1 and s["best_mean"].nunique() > 1:
+        rho = stats.spearmanr(s["best_mean"], s["successes"]).statistic
+        corr = f"Spearman rank correlation between best-replicant reward and successes: {rho:.2f}"
+    else:  # a constant has no rank correlation: say why instead of printing nan
+        col, what = ("successes", "number of successful test paths")
+        if s["successes"].nunique() > 1:
+            col, what = ("best_mean", "best-replicant reward")
+        corr = f"No rank correlation: every run has the same {what} ({s[col].iloc[0]:g})"
     caption = (
         "For each design run, sorted by the mean final average reward of its best replicants: that mean (blue), "
         "the mean over all replicants (green, left axis) and the number of its test paths that reached the "
-        f"success area (orange, right axis). Spearman rank correlation between best-replicant reward and "
-        f"successes: {rho:.2f} — the thesis found the curves follow the same shape, so the reward measures "
-        "the behaviour wanted."
+        f"success area (orange, right axis). {corr} — the thesis found the curves follow the same shape, so the "
+        "reward measures the behaviour wanted."
     )
     return Drawn(fig, "Reward versus successful test paths across runs (thesis Fig. 48)", caption)
 
@@ -1633,6 +1639,43 @@ def fig_budget_terms(res: Results) -> Drawn:
 # ----------------------------------------------------------------------------------------------------
 
 
+#: a goal line counts as reached when the body comes within this lateral distance of it (m): a quarter of
+#: the alternating scenario's 1 m lane spacing, about a third of the body's length
+REACHED_M = 0.25
+
+
+def tracking_table(path: pd.DataFrame, goals: pd.DataFrame) -> pd.DataFrame:
+    """Per goal segment the path followed (m, s): its duration, the mean and largest distance of the body
+    from that segment's goal line, the signed lateral offset at the segment's end (+ = left of the line's
+    direction) and whether the body came within :data:`REACHED_M` of it. Segments never reached have no
+    row."""
+    rows = []
+    for seg, d in path.sort_values("t").groupby("segment", sort=True):
+        goal = goals.loc[goals["segment"] == seg].iloc[0]
+        c, s_ = math.cos(goal["direction"]), math.sin(goal["direction"])
+        lateral = (d["y"] - goal["point_y"]) * c - (d["x"] - goal["point_x"]) * s_
+        rows.append({
+            "segment": int(seg), "seconds": float(d["t"].iloc[-1] - d["t"].iloc[0]),
+            "mean_abs_offset": float(lateral.abs().mean()), "max_abs_offset": float(lateral.abs().max()),
+            "final_offset": float(lateral.iloc[-1]), "reached": bool((lateral.abs() <= REACHED_M).any()),
+        })  # fmt: skip
+    cols = ["segment", "seconds", "mean_abs_offset", "max_abs_offset", "final_offset", "reached"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def tracking_sentence(track: pd.DataFrame, upper: str, lower_case: bool) -> str:
+    """The caption's facts: each segment's mean distance from its goal line and the final offset."""
+    if track.empty:
+        return "The path has no points."
+    names = [(upper[i].lower() if lower_case else upper[i]) for i in track["segment"]]
+    per = ", ".join(f"{n} {v:.2f} m" for n, v in zip(names, track["mean_abs_offset"], strict=True))
+    last = track.iloc[-1]
+    return (
+        f"Mean distance from the goal line per segment: {per}; {int(track['reached'].sum())} of {len(track)} "
+        f"segments reached (within {REACHED_M:g} m of their line); final lateral offset {last['final_offset']:+.2f} m."
+    )
+
+
 @figure(
     "fig49_follow_alternating",
     "deployment",
@@ -1712,15 +1755,24 @@ def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
     fig.tight_layout()
     n_sw = int(g["switch_x"].iloc[1:].notna().sum())
     dur = float(p["t"].iloc[-1]) if len(p) else 0.0
+    track = tracking_table(p, g)
+    facts = tracking_sentence(track, upper, lower_case=scenario == "sweep")
     if scenario == "alternating":
         lanes = sorted(set(np.round(g["point_y"], 3)))
+        # "weaves" only when the body reached at least two successive goal lines of different lanes
+        lane_of = dict(zip(g["segment"], np.round(g["point_y"], 3), strict=True))
+        reached = [lane_of[int(sg)] for sg in track.loc[track["reached"], "segment"]]
+        weaves = any(a != b for a, b in zip(reached, reached[1:], strict=False))
+        verdict = (
+            "The body reached lines of both lanes in turn: it weaves between them."
+            if weaves
+            else "It did not reach lines of both lanes in turn, so it does not weave between them."
+        )
         caption = (
             "The trained agent follows a goal line that alternates between "
             f"y = {' and y = '.join(f'{v:g} m' for v in lanes)} "
             f"(dashed). Red points mark where a goal was set: A at the start and C, E, … to line 1, B, D, … to "
-            f"line 2 ({n_sw} switches, by position along x, in {dur:.0f} s). "
-            + ("The path weaves between the lines like a robot avoiding obstacles." if n_sw >= 2 else
-               "The agent did not get far enough along x to weave between the lines.")
+            f"line 2 ({n_sw} switches, by position along x, in {dur:.0f} s). {facts} {verdict}"
         )  # fmt: skip
         title = f"Path following: alternating goal lines (thesis Fig. {fig_no})"
     else:
@@ -1728,7 +1780,7 @@ def fig_follow(res: Results, scenario: str, fig_no: int) -> Drawn:
             f"A counter-clockwise sweeping turn split into {len(g)} straight goal segments (dashed, in order a, b, …); "
             f"the goal switched {n_sw} times when the body passed the end of its segment (points, coloured like the "
             f"goal they switch to) in {dur:.0f} s. Unlike the thesis, switching is by position along the path, not "
-            "time." + ("" if n_sw else " The agent never reached the end of the first segment.")
+            f"time. {facts}" + ("" if n_sw else " The agent never reached the end of the first segment.")
         )
         title = f"Path following: a sweeping turn as goal segments (thesis Fig. {fig_no})"
     return Drawn(fig, title, caption)

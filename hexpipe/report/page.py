@@ -259,6 +259,7 @@ class Report:
         n_cells = len(r.cells)
         reps = r.cells.groupby("observations").size()
         parts = [
+            self.conclusions_warning(),
             f"<p>A MuJoCo hexapod walks with a central pattern generator; a DDPG agent modulates the gait to walk "
             f"onto and along a goal line. Seven observation groups A–G were switched on and off by a "
             f"{esc(m.get('design', r.design_obj.describe()))} design: {len(s)} runs × {reps.max()} replicants = "
@@ -268,6 +269,41 @@ class Report:
             "<ul>" + "".join(f"<li>{x}</li>" for x in self.findings()) + "</ul>",
         ]
         self.add("summary", "Summary of findings", "\n".join(parts))
+
+    def limits(self) -> list[str]:
+        """Why this study cannot support conclusions (issue 29): a training budget below the default
+        study's, or a final model that predicts worse than the mean (predicted R² < 0). Empty: no such
+        reason (which does not make its answer right: the calibration and validation sections say how far)."""
+        r, m = self.res, self.res.model
+        out = []
+        default = str(r.cfg.get("default_preset", "demo"))
+        presets = r.cfg.get("presets", {})
+        here = presets.get(r.cfg.get("preset"), {}).get("episodes")
+        ref = presets.get(default, {}).get("episodes")
+        if here is not None and ref is not None and int(here) < int(ref):
+            out.append(
+                f"each cell trained {int(here)} episodes, below the default study's {int(ref)} (preset "
+                f"{esc(default)}): at this budget agents have barely begun to learn, so the factors' effects are "
+                "those of the first episodes"
+            )
+        stages = {row.get("stage"): row for row in m.get("stages", []) if isinstance(row, dict)}
+        r2p = stages.get("reduced", {}).get("r2_pred")
+        if r2p is not None and np.isfinite(float(r2p)) and float(r2p) < 0:
+            out.append(
+                f"the final model's predicted R² is {100 * float(r2p):.1f} %: it predicts a left-out run worse "
+                "than the mean of all runs does"
+            )
+        return out
+
+    def conclusions_warning(self) -> str:
+        reasons = self.limits()
+        if not reasons:
+            return ""
+        return (
+            '<p class="warn"><b>This study cannot support conclusions about which sensors a hexapod needs:</b> '
+            + "; ".join(reasons)
+            + ". Read it as a test of the pipeline.</p>"
+        )
 
     def scenario_note(self) -> str:
         """Which world the study ran in (issue 17): the thesis's flat one, or a named scenario's settings."""

@@ -75,3 +75,20 @@ def test_a_study_that_cannot_support_conclusions_says_so_at_the_top():
     both = limits("smoke", -0.2)
     assert len(both) == 2 and "predicted R² is -20.0 %" in both[1]
     assert limits("demo", float("nan")) == []
+
+
+def test_uncertainty_helpers_are_the_textbook_quantities():
+    from hexpipe.report import figures_uncertainty as U
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=50)
+    assert U.probability_of_improvement(x, x, rng)[0] == 0.5  # ties count one half
+    p, lo, hi = U.probability_of_improvement(x + 100, x, rng)
+    assert p == 1.0 and lo == 1.0
+    p, lo, hi = U.probability_of_improvement(x + 0.5, x, rng)
+    assert lo < p < hi and 0.6 < p < 0.8
+    curves = rng.normal(size=(40, 5)) + np.arange(5)
+    mid, lo, hi = U.bootstrap_band(curves, rng)
+    assert np.allclose(mid, U.iqm(curves, axis=0)) and (lo < mid).all() and (mid < hi).all()
+    _, lo4, hi4 = U.bootstrap_band(np.repeat(curves, 4, axis=0), rng)  # 4× the cells: about half the width
+    assert ((hi4 - lo4) < 0.7 * (hi - lo)).all()

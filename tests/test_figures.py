@@ -81,6 +81,8 @@ EXPECTED = {
     "costs_pareto",
     "fig49_follow_alternating",
     "fig50_follow_sweep",
+    "curves_bands_factor",
+    "performance_profile_top",
 }
 
 

@@ -1897,3 +1897,6 @@ def run(args: argparse.Namespace) -> int:
 # The thesis's chapter-3 figures and tables (robot, mapping, reward, normalisations, networks; issue 30)
 # register themselves here, after the registry exists.
 from hexpipe.report import figures_model as _figures_model  # noqa: E402, F401
+
+# rliable-style uncertainty: bootstrap bands on learning curves, a performance profile (issue 29)
+from hexpipe.report import figures_uncertainty as _figures_uncertainty  # noqa: E402, F401

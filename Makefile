@@ -29,16 +29,16 @@ report: $(STAMP)
 compare: $(STAMP)
 	snakemake -j$(JOBS) $(SCHEDULE) --rerun-incomplete --config preset=$(PRESET) -- compare
 
-# `make test`: everything but the live SLURM cluster (~9 min on 2 cores from a fresh clone);
-# `make test-cluster`: that one (installs SLURM from Debian if missing). CI (.ci/run) runs both.
+# `make test`: everything but the live SLURM cluster and the kill-anywhere studies (~9 min on 2 cores from
+# a fresh clone); `make test-cluster`: those two (installs SLURM from Debian if missing). CI (.ci/run) runs both.
 # two pytest workers, one test file each at a time (module fixtures such as the smoke workflow run once),
 # in tests/conftest.py's order (xdist would otherwise sort the files by their number of tests)
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not cluster" -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15 $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -m "not cluster and not endurance" -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=15 $(PYTEST_ARGS)
 
 test-cluster: $(STAMP)
-	$(BIN)/python -m pytest -q -m cluster $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -m "cluster or endurance" $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check hexpipe tests benchmarks

@@ -88,10 +88,17 @@ def main() -> None:
                 if hasattr(row, "predicted_pi_lower")
                 else ""
             )
+            test = ""
+            if getattr(row, "shortfall_p", None) is not None and pd.notna(row.shortfall_p):
+                test = (
+                    f"; {row.source}, {row.n} replicants ({row.n_best} kept), on the model's scale "
+                    f"{row.mean_model_scale:.0f}: shortfall p {row.shortfall_p:.3g}, rejected {bool(row.rejected)}, "
+                    f"power {row.power:.2f} against {row.stated_shortfall:.0f}, detects {row.detectable_shortfall:.0f}"
+                )
             print(
                 f"  solution {int(row.solution)} {row.observations or 'none'}: best-k mean {row.best_mean:.0f}, rank "
                 f"{row.rank} of {len(v)}; predicted {row.predicted:.0f} CI [{row.predicted_lower:.0f}, "
-                f"{row.predicted_upper:.0f}]{pi}"
+                f"{row.predicted_upper:.0f}]{pi}{test}"
             )
         best = v[v["source"] == "design"].iloc[0]
         print(f"  best design run: {best['label']} at {best['best_mean']:.0f}")

@@ -29,14 +29,38 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     path = Path(path) if path else DEFAULT_CONFIG
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    cfg = read_yaml(path)
+    return _checked(read_yaml(path), str(path), overrides)
+
+
+def load_config_json(text: str, source: str = "--config-json") -> dict[str, Any]:
+    """A configuration given as JSON text (what the workflow passes its cell stages, :func:`config_json`),
+    validated and with its defaults filled as :func:`load_config` does a file's."""
+    try:
+        cfg = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{source}: not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})") from None
+    return _checked(cfg, source)
+
+
+def _checked(cfg: Any, source: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     if cfg is not None and not isinstance(cfg, dict):
-        raise ConfigError(f"{path}: expected a mapping of settings at the top level, got a {type(cfg).__name__}")
+        raise ConfigError(f"{source}: expected a mapping of settings at the top level, got a {type(cfg).__name__}")
     cfg = copy.deepcopy(cfg or {})
     cfg.update(overrides or {})
     fill_defaults(cfg)
-    validate_config(cfg, source=str(path))
+    validate_config(cfg, source=source)
     return cfg
+
+
+def config_json(cfg: dict[str, Any]) -> str:
+    """A configuration as one line of JSON with sorted keys: the same config always gives the same text
+    (the workflow's params for the effective config, and the text its cell stages get with --config-json)."""
+    return json.dumps(cfg, sort_keys=True, ensure_ascii=False)
+
+
+def config_yaml(cfg: dict[str, Any]) -> str:
+    """The effective configuration file's text (results/<preset>/config.yaml): YAML with sorted keys."""
+    return yaml.safe_dump(cfg, sort_keys=True)
 
 
 def yaml_error_text(path: str | Path, exc: yaml.YAMLError) -> str:
@@ -180,15 +204,51 @@ def reference_markdown(cfg: dict[str, Any] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def add_config_options(p: argparse.ArgumentParser, help: str = "config file (default config/design.yaml)") -> None:
+    """``--config FILE`` or ``--config-json TEXT``: the configuration a subcommand reads (:func:`config_from_args`)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--config", type=Path, default=None, help=help)
+    g.add_argument(
+        "--config-json",
+        metavar="JSON",
+        default=None,
+        help="the configuration as JSON text instead of a file (the workflow passes its cell stages the "
+        "effective config this way, see docs/decisions.md 'The effective config')",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The configuration named by :func:`add_config_options`' options, loaded and validated."""
+    if getattr(args, "config_json", None) is not None:
+        return load_config_json(args.config_json)
+    return load_config(args.config)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, default=None, help="config file (default config/design.yaml)")
-    p.add_argument("--markdown", action="store_true", help="print the configuration reference (docs/config.md)")
+    add_config_options(p)
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--markdown", action="store_true", help="print the configuration reference (docs/config.md)")
+    out.add_argument(
+        "--write",
+        type=Path,
+        metavar="FILE",
+        default=None,
+        help="write the effective configuration (defaults filled, keys sorted) to FILE atomically, instead of "
+        "printing it: the workflow's results/<preset>/config.yaml",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
+    cfg = config_from_args(args)
     if args.markdown:
         sys.stdout.write(reference_markdown(cfg))
+    elif args.write is not None:
+        from hexpipe.atomic import write_text
+
+        if args.write.is_dir():
+            raise ConfigError(f"--write {args.write}: is a directory")
+        write_text(config_yaml(cfg), args.write)
+        print(f"effective configuration (preset {cfg['preset']}, scenario {cfg['scenario']}) -> {args.write}")
     else:
         sys.stdout.write(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
     return 0

@@ -86,3 +86,24 @@ def test_docs_config_md_is_current():
     ).stdout
     assert out == reference_markdown()
     assert "| `ddpg.tau` | number > 0 ≤ 1 | 0.005 |" in out
+
+
+def test_config_write_and_config_json_give_the_workflow_the_same_config(tmp_path, capsys):
+    """Issue 29: `hexpipe config --write` writes the effective config (defaults filled, keys sorted)
+    atomically, as the workflow's effective_config job does from --config-json; the cell stages get that
+    JSON text, and reading it back gives the config the file holds."""
+    from hexpipe.cli import main
+    from hexpipe.config import config_json, config_yaml, load_config_json
+
+    cfg = load_config()
+    cfg["preset"] = "smoke"
+    out = tmp_path / "results" / "smoke" / "config.yaml"
+    assert main(["config", "--config-json", config_json(cfg), "--write", str(out)]) == 0
+    assert str(out) in capsys.readouterr().out
+    assert out.read_text() == config_yaml(cfg) and yaml.safe_load(out.read_text()) == cfg
+    assert load_config_json(config_json(cfg)) == cfg == load_config(out)
+    assert [p.name for p in out.parent.iterdir()] == ["config.yaml"]  # no temporary file left beside it
+    assert main(["config", "--config", str(out), "--write", str(out)]) == 0  # a file's own config: unchanged
+    assert out.read_text() == config_yaml(cfg)
+    with pytest.raises(ConfigError, match="--config-json: presets.smoke: 3 is not of type 'object'"):
+        load_config_json(config_json({**cfg, "presets": {**cfg["presets"], "smoke": 3}}))

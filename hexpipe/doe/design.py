@@ -479,7 +479,9 @@ def design_from_config(design_cfg: Mapping, runs: int | None = None) -> Design:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default=None, help="study configuration (default config/design.yaml)")
+    from hexpipe.config import add_config_options
+
+    add_config_options(parser, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory for design.parquet, aliases.parquet")
     parser.add_argument(
         "--runs",
@@ -497,9 +499,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hexpipe.atomic import write_parquet
-    from hexpipe.config import load_config
+    from hexpipe.config import config_from_args
 
-    cfg = load_config(args.config)
+    cfg = config_from_args(args)
     design = design_from_config(cfg["design"], runs=args.runs)
     order = int(cfg["design"].get("model_order", 3))
     out = Path(args.out)

@@ -137,9 +137,11 @@ def evaluate_cell(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from hexpipe.config import add_config_options
+
     parser.add_argument("--cell", required=True, help="a complete cell directory (from `hexpipe train`)")
     parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
-    parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
+    add_config_options(parser, help="study config (default: config/design.yaml)")
     parser.add_argument("--env", default=None, help="env id (default: the one the cell was trained on)")
     parser.add_argument(
         "--seconds",
@@ -156,9 +158,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hexpipe.atomic import write_parquet
-    from hexpipe.config import load_config
+    from hexpipe.config import config_from_args
 
-    cfg = load_config(args.config)
+    cfg = config_from_args(args)
     cell = Path(args.cell)
     if not (cell / "cell.json").is_file() or not (cell / "agent.pt").is_file():
         raise ValueError(f"--cell {cell}: not a complete cell (needs cell.json and agent.pt)")

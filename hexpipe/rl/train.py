@@ -652,6 +652,8 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from hexpipe.config import add_config_options
+
     parser.add_argument(
         "--observations",
         required=True,
@@ -660,7 +662,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replicant", type=int, required=True, help="replicant number (>= 0)")
     parser.add_argument("--preset", default=None, help="budget preset (default: the config's `preset`)")
     parser.add_argument("--out", required=True, help="cell directory to write")
-    parser.add_argument("--config", default=None, help="study config (default: config/design.yaml)")
+    add_config_options(parser, help="study config (default: config/design.yaml)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: config, else 1)")
     parser.add_argument("--env", default=ENV_ID, help=f"gymnasium env id (default {ENV_ID})")
     parser.add_argument(
@@ -698,10 +700,10 @@ def check_out_path(out: Path, force: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.config import load_config
+    from hexpipe.config import config_from_args
     from hexpipe.config import preset as get_preset
 
-    cfg = load_config(args.config)
+    cfg = config_from_args(args)
     threads = args.threads if args.threads is not None else cfg.get("threads", 1)
     hp = hyperparameters_from_config(
         cfg,

@@ -4,7 +4,13 @@
 configfile: "config/design.yaml"
 
 
+# `snakemake --report results/demo/snakemake-report.html` after a study: this description, then every output
+# flagged report() with its caption (workflow/report/).
+report: "workflow/report/workflow.rst"
+
+
 include: "workflow/rules/common.smk"
+include: "workflow/rules/config.smk"
 include: "workflow/rules/design.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/evaluate.smk"

@@ -4,7 +4,9 @@ Every stage's paths, relative to the preset's results directory R. The workflow 
 the readers (:mod:`hexpipe.report.figures`, :mod:`hexpipe.report.page`) take them from here, so a file moves by
 changing one line::
 
-    R/config.yaml                      the effective configuration every stage reads
+    R/config.yaml                      the effective configuration (written by the workflow's effective_config
+                                       rule; the analysis, figures and report read it, the cell stages get
+                                       the same text with --config-json)
     R/design/design.parquet            the design (runs in standard order) and its alias table
     R/cells/<set>/rep<k>/              one training cell: cell.json (written last), episodes.parquet,
                                        agent.pt, paths.parquet (its test paths); <set> "none" = empty
@@ -192,3 +194,19 @@ def calibration_files() -> list[str]:
 def path(results: str | Path, rel: str) -> Path:
     """``results / rel`` as a Path."""
     return Path(results) / rel
+
+
+def root_of(file: str | Path, rel: str) -> str:
+    """The results directory R of ``file``, which is ``R/rel`` (a ValueError if it is not): how a
+    workflow rule derives a directory from its own input or output files rather than hard-coding it."""
+    file, rel = Path(file).as_posix(), Path(rel).as_posix()
+    if file == rel:
+        return "."
+    if not file.endswith("/" + rel):
+        raise ValueError(f"{file} is not {rel} of a results directory")
+    return file[: -len(rel) - 1]
+
+
+def sibling(file: str | Path, rel: str, target: str) -> str:
+    """Layout path ``target`` in the results directory of ``file`` (= ``R/rel``, :func:`root_of`)."""
+    return f"{root_of(file, rel)}/{target}"

@@ -160,8 +160,8 @@ def test_control_loop_numbers_come_from_the_env():
 
 
 def test_rule_graph_touches_no_results_tree():
-    """Parsing the workflow writes results/<preset>/config.yaml: rule_graph runs on a copy, so the
-    repository's results/ is left as it was."""
+    """rule_graph runs Snakemake on a copy of the workflow, so the repository's results/ is left as it was
+    (parsing writes no results since issue 29; the copy also keeps Snakemake's .snakemake/ out)."""
     before = sorted(p.relative_to(ROOT) for p in (ROOT / "results").rglob("*"))
     rules, edges = M.rule_graph()
     assert {"all", "report", "figures", "train_cell", "analyze"} <= set(rules) and ("figures", "report") in edges

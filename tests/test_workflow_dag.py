@@ -1,5 +1,6 @@
-"""The Snakemake workflow's DAG (issues 5, 14, 16): dry runs of the thesis preset and the SLURM profile,
-config errors at start, and which cells a changed setting retrains."""
+"""The Snakemake workflow's DAG (issues 5, 14, 16, 29): dry runs of the thesis preset and the SLURM
+profile, config errors at start, which cells a changed setting retrains, Snakemake's lint, a DAG that
+writes nothing while it is parsed, the effective config as a job's output, and Snakemake's report."""
 
 from __future__ import annotations
 
@@ -60,6 +61,84 @@ def test_a_config_typo_fails_at_start_naming_the_key(tmp_path):
     assert r.returncode != 0 and "base_sed" in (r.stdout + r.stderr)
     r = snakemake(tmp_path, "-n", "--config", "preset=huge", "--", "report")
     assert r.returncode != 0 and "huge" in (r.stdout + r.stderr)
+
+
+# --------------------------------------------------------------------- Snakemake's standards (issue 29)
+def _files_under(path: Path) -> list[str]:
+    return sorted(str(p.relative_to(path)) for p in path.rglob("*") if p.is_file()) if path.exists() else []
+
+
+def test_snakemake_lint_is_clean(tmp_path):
+    """`snakemake --lint` finds nothing: every rule has a log and its software (conda:), no path prefix is
+    hard-coded in params, no shell command reads a global, functions live apart from rules."""
+    r = snakemake(tmp_path, "--lint")
+    assert r.returncode == 0 and "Lints for" not in r.stdout + r.stderr, (r.stdout + r.stderr)[-5000:]
+
+
+def test_parsing_the_dag_writes_nothing(tmp_path):
+    """A dry run and the lint on a fresh working directory leave no file under results/ (the effective
+    config used to be written while the DAG was parsed)."""
+    for args in (["-n", "--config", "preset=smoke", "--", "report"], ["-n", "--", "report"], ["--lint"]):
+        r = snakemake(tmp_path, *args, configfiles=CONFIG)
+        assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+        assert _files_under(tmp_path / "results") == [], args
+    r = snakemake(tmp_path, "-n", "--config", "preset=smoke", "--", "report", configfiles=CONFIG)
+    assert re.search(r"^effective_config\s+1$", r.stdout, re.M), r.stdout[-3000:]  # a job writes it instead
+
+
+def test_the_effective_config_is_a_job_rerun_only_when_the_config_changes(tmp_path):
+    """results/<preset>/config.yaml comes from the effective_config job (`hexpipe config --write`): an
+    unchanged rerun touches nothing, a changed analysis setting rewrites it but not the design (whose
+    params are its own block), and a changed design block reruns the design."""
+    import yaml
+
+    from hexpipe import results as L
+
+    (tmp_path / "overlay.yaml").write_text("preset: smoke\n")
+    files = [*CONFIG, str(tmp_path / "overlay.yaml")]
+    cfg, design = "results/smoke/config.yaml", "results/smoke/design/design.parquet"
+    r = snakemake(tmp_path, "-j1", "--", cfg, design, configfiles=files)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    written = yaml.safe_load((tmp_path / cfg).read_text())
+    assert written["preset"] == "smoke" and written["design"]["runs"] == 8  # the overlays, merged
+    assert "tau" in written["ddpg"]  # and the training defaults filled in
+    assert (tmp_path / "results/smoke" / L.LOGS / "effective_config.log").is_file()
+    mtimes = {f: (tmp_path / f).stat().st_mtime_ns for f in (cfg, design)}
+
+    def jobs(overlay: str) -> set[str]:
+        (tmp_path / "change.yaml").write_text(overlay)
+        r = snakemake(tmp_path, "-n", "--", cfg, design, configfiles=[*files, str(tmp_path / "change.yaml")])
+        assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+        return set(re.findall(r"^rule (\w+):", r.stdout, re.M))
+
+    assert jobs("{}\n") == set()
+    assert jobs("analysis:\n  alpha: 0.1\n") == {"effective_config"}
+    assert jobs("design:\n  model_order: 2\n") == {"effective_config", "design"}
+    r = snakemake(tmp_path, "-j1", "--", cfg, design, configfiles=files)  # the unchanged config: nothing runs
+    assert r.returncode == 0 and "Nothing to be done" in r.stdout + r.stderr, (r.stdout + r.stderr)[-3000:]
+    assert {f: (tmp_path / f).stat().st_mtime_ns for f in (cfg, design)} == mtimes
+
+
+def test_the_conda_env_pins_exactly_environment_lock():
+    """workflow/envs/hexpipe.yaml (each rule's conda:, for --sdm conda) is the environment `make venv`
+    builds: environment.lock's pins, no more and no fewer, and hexpipe itself from its post-deploy script."""
+    import yaml
+
+    env = yaml.safe_load((REPO / "workflow" / "envs" / "hexpipe.yaml").read_text())
+    pip = next(d["pip"] for d in env["dependencies"] if isinstance(d, dict))
+    lock = [
+        line.strip()
+        for line in (REPO / "environment.lock").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    assert pip == lock
+    assert "python=3.11" in env["dependencies"]
+    deploy = (REPO / "workflow" / "envs" / "hexpipe.post-deploy.sh").read_text()
+    assert 'pip install --quiet --no-deps --no-build-isolation -e "${HEXPIPE_SOURCE' in deploy
+    assert (
+        'os.environ.setdefault("HEXPIPE_SOURCE", workflow.basedir)'
+        in (REPO / "workflow" / "rules" / "common.smk").read_text()
+    )
 
 
 # ------------------------------------------------------------------------------------- no stale cells
@@ -129,7 +208,7 @@ def _finished_analysis(work: Path, overlay: dict, top_k: list[str]) -> None:
 
     (work / "overlay.yaml").write_text(yaml.safe_dump({"preset": "smoke", **overlay}))
     files = [*CONFIG, str(work / "overlay.yaml")]
-    r = snakemake(work, "-n", "--", "results/smoke/tables/cells.parquet", configfiles=files)  # writes config.yaml
+    r = snakemake(work, "-j1", "--", "results/smoke/config.yaml", configfiles=files)  # the effective_config job
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     cfg = load_config(CONFIG[0])
     cfg["design"].update(generators="minitab", runs=8)
@@ -183,3 +262,44 @@ def test_fresh_validation_trains_new_cells_and_reuse_the_thesis_ones(tmp_path):
     # an integer number of replicants (a multiple of the design's 2) overrides the preset's
     _finished_analysis(counted, {"presets": {"smoke": {"validation": {"replicants": 4}}}}, top)
     assert _validation_jobs(counted)[1] == {f"{o}/rep{k}" for o in top for k in range(4)}
+
+
+# --------------------------------------------------------------------- Snakemake's report (issue 29)
+def _report_results(html: str) -> dict:
+    """The results table Snakemake's HTML report embeds (``var results = {...}``): path -> record."""
+    import json
+
+    m = re.search(r"var results = (?=\{)", html)
+    assert m, "no results table in the report"
+    return json.JSONDecoder().raw_decode(html[m.end() :])[0]
+
+
+@pytest.mark.timeout(900)
+def test_snakemake_report_has_a_description_and_a_caption_for_every_flagged_output(tmp_path):
+    """`snakemake --report` on a study whose every output exists (a smoke study's files, faked after the
+    analysis checkpoint): the workflow description (workflow/report/workflow.rst) heads it, every file
+    flagged report() has its caption and labels, and Parquet files have Parquet's media type."""
+    sets = _finished_analysis(tmp_path, {}, [])
+    _finished_analysis(tmp_path, {}, [sets[3], "ABCDEF", "BC"])
+    files = [*CONFIG, str(tmp_path / "overlay.yaml")]
+    r = snakemake(tmp_path, "-n", "--", "report", configfiles=files)  # the rest of the DAG's outputs
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    for line in re.findall(r"^\s+output: (.+)$", r.stdout, re.M):
+        for f in line.split(", "):
+            (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / f).write_text("")
+    out = tmp_path / "snakemake-report.html"
+    r = snakemake(tmp_path, "--report", str(out), configfiles=files)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    html = out.read_text(errors="replace")
+    assert "which sensors does an RL-controlled hexapod need?" in html  # the description's title
+    results = _report_results(html)
+    flagged = {Path(p).name for p in results}
+    assert {"config.yaml", "design.parquet", "cells.parquet", "model.json", "validation.parquet"} <= flagged
+    assert "report.html" in flagged
+    for path, rec in results.items():
+        assert rec["caption"].strip() and rec["labels"], f"{path}: no caption or labels"
+        if path.endswith(".parquet"):
+            assert rec["mime_type"] == "application/vnd.apache.parquet", path
+    captions = sorted((REPO / "workflow" / "report").glob("*.rst"))
+    assert len(captions) == len(results) + 1  # one per flagged output, and the description

@@ -616,9 +616,9 @@ def fig_control_loop(res) -> Drawn:
 def rule_graph(timeout: float = 120.0) -> tuple[list[str], list[tuple[str, str]]]:
     """The workflow's rules and dependencies (``snakemake --rulegraph`` of target ``all``, parsed).
 
-    Snakemake runs on a copy of the Snakefile, workflow/ and config/ in a temporary directory: parsing the
-    workflow writes the preset's effective config (results/<preset>/config.yaml), which must not touch a
-    real results tree."""
+    Snakemake runs on a copy of the Snakefile, workflow/ and config/ in a temporary directory. Parsing the
+    workflow writes no results (issue 29: the effective config is a job's output), but Snakemake keeps its
+    own state (.snakemake/) where it runs, which stays out of the repository this way."""
     import re
     import shutil
     import subprocess

@@ -6,15 +6,22 @@ checkpoint analyze:
         design=P(L.DESIGN),
         cfg=CFG,
     output:
-        model=report(P(L.MODEL), category="Analysis"),
+        model=report(
+            P(L.MODEL),
+            caption="../report/model.rst",
+            category="Analysis",
+            labels={"file": "model.json", "content": "the fitted model and its top sets", "format": "JSON"},
+        ),
         tables=ANALYSIS_TABLES,
     log:
         P(f"{L.LOGS}/analyze.log"),
     benchmark:
         P(f"{L.BENCHMARKS}/analyze.tsv"),
     params:
-        out=P(L.ANALYSIS),
+        out=lambda wildcards, output: L.sibling(output.model, L.MODEL, L.ANALYSIS),
         analysis={k: v for k, v in config["analysis"].items() if k != "budgets"},  # budgets: budgets.smk only
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe analyze --cells {input.cells} --config {input.cfg} --out {params.out} > {log} 2>&1"

@@ -1,8 +1,5 @@
 # The anytime analysis (issue 25): the study re-analysed at several training budgets (analysis.budgets) from
 # its own learning curves; a cell's first e episodes are a cell trained for e episodes, so nothing retrains.
-BUDGET_TABLES = [P(t) for t in L.budget_tables()]
-
-
 rule budgets:
     input:
         cells=P(L.CELLS_TABLE),
@@ -16,8 +13,10 @@ rule budgets:
     benchmark:
         P(f"{L.BENCHMARKS}/budgets.tsv"),
     params:
-        out=P(L.BUDGETS),
+        out=lambda wildcards, output: L.sibling(output.tables[0], L.budget_tables()[0], L.BUDGETS),
         analysis=config["analysis"],
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe budgets --cells {input.cells} --curves {input.curves} --config {input.cfg} --out {params.out} > {log} 2>&1"

@@ -5,15 +5,17 @@ rule calibrate:
         cells=P(L.CELLS_TABLE),
         cfg=CFG,
     output:
-        [P(f) for f in L.calibration_files()],
+        files=[P(f) for f in L.calibration_files()],
     log:
         P(f"{L.LOGS}/calibrate.log"),
     benchmark:
         P(f"{L.BENCHMARKS}/calibrate.tsv"),
     params:
-        out=P(L.CALIBRATION),
+        out=lambda wildcards, output: L.sibling(output.files[0], L.calibration_files()[0], L.CALIBRATION),
         calibration=[config.get("calibration", {}), config["presets"][PRESET].get("calibration", {})],
         analysis=config["analysis"],
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe calibrate --config {input.cfg} --cells {input.cells} --out {params.out} > {log} 2>&1"

@@ -1,17 +1,24 @@
 rule design:
     output:
-        design=report(P(L.DESIGN), category="Design"),
+        design=report(
+            P(L.DESIGN),
+            caption="../report/design.rst",
+            category="Design",
+            labels={"file": "design.parquet", "content": "runs in standard order", "format": "Parquet"},
+        ),
         aliases=P(L.ALIASES),
     log:
         P(f"{L.LOGS}/design.log"),
     benchmark:
         P(f"{L.BENCHMARKS}/design.tsv"),
     params:
-        cfg=CFG,
-        out=P("design"),
+        config=whole_config,
+        out=lambda wildcards, output: os.path.dirname(output.design),
         # the design's settings: changing the generators, runs, model order or fold rewrites the design
-        # (and so everything downstream); the effective config file is a param, not an input, by design
+        # (and so everything downstream); the rest of the config does not
         design=json.dumps(config["design"], sort_keys=True),
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe design --config {params.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe design --config-json {params.config:q} --out {params.out} > {log} 2>&1"

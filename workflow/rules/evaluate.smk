@@ -10,14 +10,16 @@ rule evaluate_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/evaluate/{{obs}}_rep{{rep}}.tsv"),
     params:
-        cfg=CFG,
+        config=whole_config,
         cell=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],
         # a preset may shorten the test paths (smoke: plumbing only); otherwise test_paths.seconds
         seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --seconds {params.seconds}"
+        "hexpipe evaluate --cell {params.cell} --config-json {params.config:q} --seconds {params.seconds}"
         " --out {output} > {log} 2>&1"
 
 
@@ -28,7 +30,12 @@ rule collect_cells:
         episodes=cell_files(DESIGN_SETS, L.CELL_EPISODES),
         paths=cell_files(DESIGN_SETS, L.CELL_PATHS),
     output:
-        cells=report(P(L.CELLS_TABLE), category="Cells"),
+        cells=report(
+            P(L.CELLS_TABLE),
+            caption="../report/cells.rst",
+            category="Cells",
+            labels={"file": "cells.parquet", "content": "one row per design cell", "format": "Parquet"},
+        ),
         curves=P(L.CURVES_TABLE),
         paths=P(L.PATHS_TABLE),
     log:
@@ -36,8 +43,11 @@ rule collect_cells:
     benchmark:
         P(f"{L.BENCHMARKS}/collect_cells.tsv"),
     params:
+        root=lambda wildcards, input: L.sibling(input.design, L.DESIGN, L.CELLS),
         replicants=REPLICANTS,
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe collect --root {CELLS} --design {input.design} --replicants {params.replicants}"
+        "hexpipe collect --root {params.root} --design {input.design} --replicants {params.replicants}"
         " --out {output.cells} --curves {output.curves} --paths {output.paths} > {log} 2>&1"

@@ -19,7 +19,10 @@ rule figures:
     benchmark:
         P(f"{L.BENCHMARKS}/figures.tsv"),
     params:
-        out=P(L.FIGURES),
+        out=lambda wildcards, output: L.sibling(output.manifest, L.MANIFEST, L.FIGURES),
+        results=lambda wildcards, input: L.root_of(input.cfg, L.CONFIG),
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe figures --results {R} --config {input.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe figures --results {params.results} --config {input.cfg} --out {params.out} > {log} 2>&1"

@@ -17,11 +17,20 @@ rule report:
         meta=cell_files(DESIGN_SETS, L.CELL_META),
         validation_meta=validation_files(L.CELL_META),
     output:
-        report(P(L.REPORT), category="Report"),
+        report(
+            P(L.REPORT),
+            caption="../report/report.rst",
+            category="Report",
+            labels={"file": "report.html", "content": "the study's own report", "format": "HTML"},
+        ),
     log:
         P(f"{L.LOGS}/report.log"),
     benchmark:
         P(f"{L.BENCHMARKS}/report.tsv"),
+    params:
+        results=lambda wildcards, input: L.root_of(input.cfg, L.CONFIG),
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe report --results {R} --config {input.cfg} --out {output} > {log} 2>&1"
+        "hexpipe report --results {params.results} --config {input.cfg} --out {output} > {log} 2>&1"

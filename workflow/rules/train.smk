@@ -9,15 +9,17 @@ rule train_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),
     params:
-        cfg=CFG,
+        config=whole_config,
         preset=PRESET,
         out=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         train=train_params,
     threads: 1
+    conda:
+        ENV
     priority: 1  # all cells train before their test paths: the longest jobs first, the short ones fill the end (issue 27)
     resources:
         runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
     shell:
         "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
-        " --config {params.cfg} --threads {threads} --out {params.out} > {log} 2>&1"
+        " --config-json {params.config:q} --threads {threads} --out {params.out} > {log} 2>&1"

@@ -1,27 +1,5 @@
-# Validation (SPEC §7 item 7, issue 25). validation.mode fresh (the default): every top-k set trains
-# fresh replicants from the validation seed stream under R/validation/, so no prediction is scored from
-# the cells it was fitted to; their number (validation.replicants, `auto` = sized by the shortfall
-# test's power on the study's own variance) is read after the analysis checkpoint. validation.mode
-# reuse (the thesis's protocol, the thesis preset): the design's cells R/cells/, so a top set that is a
-# design run reuses its cells (cells are keyed by observation set, not by run number).
-FRESH = VALIDATION_CFG.mode == "fresh"
-VALIDATION_CELL = VCELL if FRESH else CELL
-VALIDATION_ROOT = P(L.cells_root("validation" if FRESH else "design"))
-
-
-def validation_sets(wildcards=None):
-    model = json.loads(open(checkpoints.analyze.get().output.model).read())
-    return [L.set_dirname(o) for o in model["top_k"]]
-
-
-def validation_replicants(wildcards=None):
-    """Validation replicants per top set (hexpipe.doe.validation.validation_replicants), after the analysis."""
-    checkpoints.analyze.get()
-    return plan_validation(config, P(L.ANALYSIS))
-
-
-def validation_files(name):
-    return lambda wc: cell_files(validation_sets(), name, validation_replicants(), VALIDATION_CELL)
+# Validation (SPEC §7 item 7, issue 25): the top sets' validation cells, read after the analysis
+# checkpoint (common.smk: FRESH, validation_files), their collection, the test and path following.
 
 
 # A validation cell: as train_cell, from the validation seed stream (its fingerprint names the stream).
@@ -35,18 +13,20 @@ rule train_validation_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
-        cfg=CFG,
+        config=whole_config,
         preset=PRESET,
         out=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
         train=lambda wc: train_params(wc, "validation"),
     threads: 1
+    conda:
+        ENV
     priority: 1  # as train_cell (issue 27)
     resources:
         runtime=lambda wc: {"smoke": 10, "demo": 30}.get(PRESET, 720),
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
     shell:
         "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
-        " --stream validation --config {params.cfg} --threads {threads} --out {params.out} > {log} 2>&1"
+        " --stream validation --config-json {params.config:q} --threads {threads} --out {params.out} > {log} 2>&1"
 
 
 rule evaluate_validation_cell:
@@ -60,13 +40,15 @@ rule evaluate_validation_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/evaluate_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
-        cfg=CFG,
+        config=whole_config,
         cell=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],
         seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
     threads: 1
+    conda:
+        ENV
     shell:
-        "hexpipe evaluate --cell {params.cell} --config {params.cfg} --seconds {params.seconds}"
+        "hexpipe evaluate --cell {params.cell} --config-json {params.config:q} --seconds {params.seconds}"
         " --out {output} > {log} 2>&1"
 
 
@@ -82,10 +64,12 @@ rule collect_validation:
     benchmark:
         P(f"{L.BENCHMARKS}/collect_validation.tsv"),
     params:
-        root=VALIDATION_ROOT,
+        root=lambda wildcards, output: L.sibling(output[0], L.VALIDATION_CELLS, L.cells_root(VALIDATION_STREAM)),
         sets=lambda wc: ",".join(validation_sets()),
         replicants=validation_replicants,
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe collect --root {params.root} --sets {params.sets} --replicants {params.replicants}"
         " --out {output} > {log} 2>&1"
@@ -99,14 +83,21 @@ rule validate:
         predictions=P(L.analysis_table("predictions")),
         cfg=CFG,
     output:
-        report(P(L.VALIDATION), category="Validation"),
+        report(
+            P(L.VALIDATION),
+            caption="../report/validation.rst",
+            category="Validation",
+            labels={"file": "validation.parquet", "content": "the top sets against their predictions", "format": "Parquet"},
+        ),
     log:
         P(f"{L.LOGS}/validate.log"),
     benchmark:
         P(f"{L.BENCHMARKS}/validate.tsv"),
     params:
-        analysis=P(L.ANALYSIS),
+        analysis=lambda wildcards, input: L.sibling(input.model, L.MODEL, L.ANALYSIS),
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe validate --cells {input.cells} --validation {input.validation} --analysis {params.analysis}"
         " --config {input.cfg} --out {output} > {log} 2>&1"
@@ -126,8 +117,10 @@ rule follow:
     benchmark:
         P(f"{L.BENCHMARKS}/follow.tsv"),
     params:
-        out=P(L.FOLLOW),
-        root=VALIDATION_ROOT,
+        out=lambda wildcards, output: L.sibling(output.paths, L.FOLLOW_PATHS, L.FOLLOW),
+        root=lambda wildcards, input: L.sibling(input.validation, L.VALIDATION_CELLS, L.cells_root(VALIDATION_STREAM)),
     threads: 1
+    conda:
+        ENV
     shell:
         "hexpipe follow --best-of {input.validation} --root {params.root} --out {params.out} > {log} 2>&1"

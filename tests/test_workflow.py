@@ -20,7 +20,7 @@ import time
 
 import pandas as pd
 import pytest
-from workflow_common import BIN, CONFIG, ENV, REPO, SMALL_DESIGN, snakemake
+from workflow_common import BIN, CONFIG, ENV, REPO, SMALL_DESIGN, report_results, snakemake
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
@@ -160,6 +160,13 @@ def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text(errors="replace")
     assert out.stat().st_size > 100_000 and "report.html" in text and "model.json" in text
+    # issue 29: the workflow's description, and a caption for every flagged output; Parquet named as such
+    assert "which sensors does an RL-controlled hexapod need?" in text
+    results = report_results(text)
+    assert len(results) == 6
+    for path, rec in results.items():
+        assert rec["caption"].strip() and rec["labels"], path
+        assert rec["mime_type"] == "application/vnd.apache.parquet" or not path.endswith(".parquet"), path
 
 
 def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):

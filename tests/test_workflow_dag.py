@@ -9,7 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from workflow_common import BIN, CONFIG, ENV, REPO, snakemake
+from workflow_common import BIN, CONFIG, ENV, REPO, report_results, snakemake
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
@@ -265,15 +265,6 @@ def test_fresh_validation_trains_new_cells_and_reuse_the_thesis_ones(tmp_path):
 
 
 # --------------------------------------------------------------------- Snakemake's report (issue 29)
-def _report_results(html: str) -> dict:
-    """The results table Snakemake's HTML report embeds (``var results = {...}``): path -> record."""
-    import json
-
-    m = re.search(r"var results = (?=\{)", html)
-    assert m, "no results table in the report"
-    return json.JSONDecoder().raw_decode(html[m.end() :])[0]
-
-
 @pytest.mark.timeout(900)
 def test_snakemake_report_has_a_description_and_a_caption_for_every_flagged_output(tmp_path):
     """`snakemake --report` on a study whose every output exists (a smoke study's files, faked after the
@@ -293,7 +284,7 @@ def test_snakemake_report_has_a_description_and_a_caption_for_every_flagged_outp
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     html = out.read_text(errors="replace")
     assert "which sensors does an RL-controlled hexapod need?" in html  # the description's title
-    results = _report_results(html)
+    results = report_results(html)
     flagged = {Path(p).name for p in results}
     assert {"config.yaml", "design.parquet", "cells.parquet", "model.json", "validation.parquet"} <= flagged
     assert "report.html" in flagged

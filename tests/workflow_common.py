@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -23,3 +25,11 @@ def snakemake(workdir: Path, *args: str, configfiles: list[str] | None = None, *
     files = configfiles or [str(REPO / "config" / "design.yaml")]
     cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "--configfile", *files, *args]
     return subprocess.run(cmd, env=ENV, capture_output=True, text=True, **kw)
+
+
+def report_results(html: str) -> dict:
+    """The results table Snakemake's HTML report embeds (``var results = {...}``): path -> record with
+    its caption, labels and mime_type."""
+    m = re.search(r"var results = (?=\{)", html)
+    assert m, "no results table in the report"
+    return json.JSONDecoder().raw_decode(html[m.end() :])[0]

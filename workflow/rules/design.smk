@@ -12,6 +12,9 @@ rule design:
     benchmark:
         P(f"{L.BENCHMARKS}/design.tsv"),
     params:
+        # unused by the command; kept so that the params a study recorded before issue 29 still match
+        # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
+        cfg=CFG,
         config=whole_config,
         out=lambda wildcards, output: os.path.dirname(output.design),
         # the design's settings: changing the generators, runs, model order or fold rewrites the design

@@ -10,6 +10,9 @@ rule evaluate_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/evaluate/{{obs}}_rep{{rep}}.tsv"),
     params:
+        # unused by the command; kept so that the params a study recorded before issue 29 still match
+        # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
+        cfg=CFG,
         config=whole_config,
         cell=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],

@@ -9,6 +9,9 @@ rule train_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),
     params:
+        # unused by the command; kept so that the params a study recorded before issue 29 still match
+        # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
+        cfg=CFG,
         config=whole_config,
         preset=PRESET,
         out=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),

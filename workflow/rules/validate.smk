@@ -13,6 +13,9 @@ rule train_validation_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
+        # unused by the command; kept so that the params a study recorded before issue 29 still match
+        # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
+        cfg=CFG,
         config=whole_config,
         preset=PRESET,
         out=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
@@ -40,6 +43,9 @@ rule evaluate_validation_cell:
     benchmark:
         P(f"{L.BENCHMARKS}/evaluate_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
+        # unused by the command; kept so that the params a study recorded before issue 29 still match
+        # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
+        cfg=CFG,
         config=whole_config,
         cell=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],

@@ -294,3 +294,14 @@ def test_snakemake_report_has_a_description_and_a_caption_for_every_flagged_outp
             assert rec["mime_type"] == "application/vnd.apache.parquet", path
     captions = sorted((REPO / "workflow" / "report").glob("*.rst"))
     assert len(captions) == len(results) + 1  # one per flagged output, and the description
+
+
+def test_the_workflow_profile_reruns_on_params_not_on_the_shell_string():
+    """profiles/default (applied to every run of the Snakefile) leaves out Snakemake's `code` trigger, so a
+    hexpipe upgrade that respells a rule's command does not retrain a finished study; `params` (the cells'
+    fingerprints) stays (docs/decisions.md, "Rerun triggers")."""
+    import yaml
+
+    prof = yaml.safe_load((REPO / "profiles" / "default" / "config.yaml").read_text())
+    assert "code" not in prof["rerun-triggers"] and {"params", "mtime", "input"} <= set(prof["rerun-triggers"])
+    assert prof["scheduler"] == "greedy"

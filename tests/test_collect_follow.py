@@ -101,3 +101,16 @@ def test_follow_runs_an_agent_along_the_goal_lines(tmp_path):
     first = goals[(goals["scenario"] == "alternating") & (goals["segment"] == 1)].iloc[0]
     assert first["switch_x"] == pytest.approx(1.5, abs=0.01)
     assert np.isfinite(paths[["x", "y", "yaw"]].to_numpy()).all()
+
+
+def test_collecting_cells_does_not_import_mujoco():
+    """Issue 28: `hexpipe collect` parses --sets with hexpipe.observations, not the env module."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from hexpipe.doe import collect; "
+        "print(collect.observation_sets(None, 'ba, none ,C')); print('mujoco' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[0] == "['AB', '', 'C']" and out[1] == "False"

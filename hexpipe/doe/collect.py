@@ -27,13 +27,13 @@ from hexpipe.results import cell_in, set_dirname
 
 def observation_sets(design: str | Path | None, sets: str | None) -> list[str]:
     """Observation sets from a design table and/or a comma-separated list (``none`` = empty set)."""
-    from hexpipe.sim.env import parse_observations
+    from hexpipe.observations import parse  # not hexpipe.sim.env: collecting cells needs no MuJoCo (issue 28)
 
     out: list[str] = []
     if design:
         out += [str(o) for o in pd.read_parquet(design)["observations"]]
     if sets:
-        out += [parse_observations(s.strip()) for s in sets.split(",") if s.strip() != ""]
+        out += [parse(s.strip()) for s in sets.split(",") if s.strip() != ""]
     seen, unique = set(), []
     for s in out:
         if s not in seen:

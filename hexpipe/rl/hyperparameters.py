@@ -160,6 +160,12 @@ class Hyperparameters:
         d["behaviour"] = BEHAVIOUR_VERSION
         return d
 
+    @property
+    def cell_seed(self) -> int:
+        """The cell's root seed (:func:`hexpipe.seeding.cell_seed` of its base seed, set, replicant, scenario
+        and stream): every random stream of its training and its terrain derive from it, in one place."""
+        return seeding.cell_seed(self.base_seed, self.observations, self.replicant, self.scenario, self.stream)
+
     def continuation_key(self) -> dict[str, Any]:
         """The fingerprint without its budget and bookkeeping keys (:data:`BUDGET_KEYS`): a cell's saved
         state (checkpoint or end state) continues under any budget whose continuation key is equal

@@ -141,8 +141,7 @@ def scenario_env_kwargs(hp: Hyperparameters) -> dict[str, Any]:
     """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
     kw = dict(hp.scenario_env)
     if terrain_requested(kw):
-        cell = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario, hp.stream)
-        kw.setdefault("terrain_seed", seeding.stream_seed(cell, "terrain"))
+        kw.setdefault("terrain_seed", seeding.stream_seed(hp.cell_seed, "terrain"))
     return kw
 
 
@@ -271,7 +270,7 @@ def train_cell(
     from hexpipe.rl.agent import flush_denormals
 
     flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
-    seed = seeding.cell_seed(hp.base_seed, hp.observations, hp.replicant, hp.scenario, hp.stream)
+    seed = hp.cell_seed
 
     env = make_env(hp)
     obs_dim = int(np.prod(env.observation_space.shape))

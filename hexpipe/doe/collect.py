@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from hexpipe import atomic
+from hexpipe import results as L
 from hexpipe.results import cell_in, set_dirname
 
 
@@ -50,7 +51,7 @@ def collect(root: str | Path, sets: list[str], replicants: int) -> tuple[pd.Data
     for obs in sets:
         for rep in range(replicants):
             d = cell_in(root, obs, rep)
-            meta_file = d / "cell.json"
+            meta_file = d / L.CELL_META
             if not meta_file.is_file():
                 raise FileNotFoundError(f"cell {set_dirname(obs)}/rep{rep} is not complete: {meta_file} missing")
             meta = atomic.read_json(meta_file)
@@ -64,11 +65,11 @@ def collect(root: str | Path, sets: list[str], replicants: int) -> tuple[pd.Data
                 "wall_seconds": float(meta["wall_seconds"]),
                 "stream": str(meta.get("stream", "design")),  # cells trained before issue 25 are design cells
             }
-            ep = pd.read_parquet(d / "episodes.parquet")
+            ep = pd.read_parquet(d / L.CELL_EPISODES)
             ep.insert(0, "replicant", rep)
             ep.insert(0, "observations", obs)
             curves.append(ep)
-            pfile = d / "paths.parquet"
+            pfile = d / L.CELL_PATHS
             if pfile.is_file():
                 p = pd.read_parquet(pfile)
                 per_path = p.groupby("offset")["success"].first()

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from hexpipe import results as L
 from hexpipe.startup import import_dependencies
 
 # imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
@@ -97,7 +98,7 @@ def evaluate_cell(
     torch.set_num_threads(1)
     flush_denormals()  # as in training
     cell = Path(cell)
-    actor, meta = load_actor(cell / "agent.pt")
+    actor, meta = load_actor(cell / L.CELL_AGENT)
     if scenario_env is not None:
         meta = dict(meta, scenario_env=scenario_env)
     env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"
@@ -162,9 +163,9 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     cell = Path(args.cell)
-    if not (cell / "cell.json").is_file() or not (cell / "agent.pt").is_file():
+    if not (cell / L.CELL_META).is_file() or not (cell / L.CELL_AGENT).is_file():
         raise ValueError(f"--cell {cell}: not a complete cell (needs cell.json and agent.pt)")
-    out = Path(args.out) if args.out else cell / "paths.parquet"
+    out = Path(args.out) if args.out else cell / L.CELL_PATHS
     if out.exists() and out.is_dir():
         raise ValueError(f"--out {out}: is a directory")
     test_paths = dict(cfg["test_paths"])

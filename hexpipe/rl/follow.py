@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from hexpipe import atomic
+from hexpipe import results as L
 from hexpipe.startup import import_dependencies
 
 # imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
@@ -175,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         if args.root is None:
             raise ValueError("--best-of needs --root (the cells directory)")
         args.cell = best_cell(args.best_of, args.root)
-    agent = args.cell / "agent.pt"
+    agent = args.cell / L.CELL_AGENT
     if not agent.is_file():
         raise FileNotFoundError(f"no trained agent at {agent}")
     import_dependencies(DEPENDENCIES)

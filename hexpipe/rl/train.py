@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from hexpipe import ENV_ID, seeding
+from hexpipe import results as L
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
 from hexpipe.results import progress_file
@@ -87,7 +88,7 @@ from hexpipe.rl.hyperparameters import (
 )
 from hexpipe.startup import import_dependencies
 
-OUTPUTS = ("episodes.parquet", "agent.pt", "cell.json")
+OUTPUTS = (L.CELL_EPISODES, L.CELL_AGENT, L.CELL_META)
 SATURATED = 0.99  # |tanh output| above this counts as a saturated actor output (episodes.actor_saturation)
 
 
@@ -596,11 +597,11 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     from hexpipe.rl.agent import save_actor
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "cell.json").unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
-    write_parquet(result.episodes, out / "episodes.parquet")
+    (out / L.CELL_META).unlink(missing_ok=True)  # the cell is incomplete until the new cell.json lands
+    write_parquet(result.episodes, out / L.CELL_EPISODES)
     save_actor(
         actor,
-        out / "agent.pt",
+        out / L.CELL_AGENT,
         observations=hp.observations,
         env_id=hp.env_id,
         normalisation=result.info["normalisation"],
@@ -642,7 +643,7 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
             "git_commit": git_commit(),
             "host": platform.node(),
         },
-        out / "cell.json",
+        out / L.CELL_META,
     )
 
 
@@ -694,7 +695,7 @@ def check_out_path(out: Path, force: bool) -> None:
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise ValueError(f"--out {out}: {parent} is not writable")
             break
-    if (out / "cell.json").exists() and not force:
+    if (out / L.CELL_META).exists() and not force:
         raise ValueError(f"--out {out} already holds a complete cell (cell.json); pass --force to retrain it")
 
 

@@ -111,7 +111,12 @@ def main() -> None:
         print(per.round(0).to_string())
         print(f"  all jobs: {t['s'].sum() / 3600:.2f} h of job wall time, {t['cpu_time'].sum() / 3600:.2f} h CPU")
     c = model.get("costs", {}).get("model")
-    if c:
+    if c and c.get("cheapest_as_good") is None:
+        print(
+            f"\ncosts: best {c['best']} ({c['best_cost']:g} {c['unit']}); no set is shown within {c['margin']:g} of it "
+            f"(MCB, {c.get('n_as_good', 0)} as good): the study cannot certify a cheaper set"
+        )
+    elif c:
         print(
             f"\ncosts: best {c['best']} ({c['best_cost']:g} {c['unit']}), cheapest within {c['margin']:g} of it "
             f"(MCB): {c['cheapest_as_good']} ({c['cheapest_cost']:g}, trained {c['cheapest_is_trained']}, lower bound "

@@ -15,6 +15,10 @@ rule calibrate:
         calibration=[config.get("calibration", {}), config["presets"][PRESET].get("calibration", {})],
         analysis=config["analysis"],
     threads: 1
+    # the longest job once the design cells are collected (~400 s at the demo's shape, a validation cell ~80 s):
+    # started first, beside the validation cells, it no longer runs alone at the end (issue 27; measured in
+    # session 13: 5.5 of the study's 5.6 idle core-minutes were this job alone in the tail)
+    priority: 2
     conda:
         ENV
     shell:

@@ -112,3 +112,33 @@ def test_a_cell_log_has_no_torchrl_info_line(tmp_path, capfd):
     train_cell(tiny_hp(episodes=2), tmp_path / "c", quiet=True)
     out, err = capfd.readouterr()
     assert "[torchrl][INFO]" not in out + err and "Initialized LazyTensorStorage" not in out + err
+
+
+def test_the_view_of_a_running_smoke_study(tmp_path):
+    """Issue 29: `hexpipe status` on a smoke study while snakemake trains one of its cells: the cell shows
+    as training (its progress file, written by the running job) and then done; nothing else is touched."""
+    import subprocess
+    import sys
+
+    from workflow_common import BIN, CONFIG, ENV, REPO
+
+    cmd = [str(BIN / "snakemake"), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "--configfile", *CONFIG,
+           "-j1", "--config", "preset=smoke", "--", "results/smoke/cells/ABD/rep0/cell.json"]  # fmt: skip
+    p = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    root = tmp_path / "results" / "smoke"
+    seen, deadline = set(), time.time() + 600
+    try:
+        while p.poll() is None and time.time() < deadline:
+            if (root / L.CONFIG).is_file():
+                out = subprocess.run([sys.executable, "-m", "hexpipe", "status", "--results", str(root)],
+                                     env=ENV, capture_output=True, text=True)  # fmt: skip
+                assert out.returncode == 0, out.stderr
+                if "training design ABD rep0" in out.stdout.replace("  ", " "):
+                    seen.add("training")
+            time.sleep(0.5)
+    finally:
+        p.wait(timeout=600)
+    assert p.returncode == 0 and "training" in seen
+    out = subprocess.run([sys.executable, "-m", "hexpipe", "status", "--results", str(root)], env=ENV,
+                         capture_output=True, text=True)  # fmt: skip
+    assert "1 done" in out.stdout and not L.progress_file(root / L.cell_dir("ABD", 0)).exists()

@@ -116,7 +116,7 @@ def test_a_cell_log_has_no_torchrl_info_line(tmp_path, capfd):
 
 def test_the_view_of_a_running_smoke_study(tmp_path):
     """Issue 29: `hexpipe status` on a smoke study while snakemake trains one of its cells: the cell shows
-    as training (its progress file, written by the running job) and then done; nothing else is touched."""
+    as training (its progress file, written by the running job) and then done."""
     import subprocess
     import sys
 
@@ -126,19 +126,23 @@ def test_the_view_of_a_running_smoke_study(tmp_path):
            "-j1", "--config", "preset=smoke", "--", "results/smoke/cells/ABD/rep0/cell.json"]  # fmt: skip
     p = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     root = tmp_path / "results" / "smoke"
+    import yaml
+
+    cfg = load_config()  # the study's config: the repository's with the small design, preset smoke
+    cfg["design"].update(yaml.safe_load(open(CONFIG[1]))["design"])
+    cfg["preset"] = "smoke"
     seen, deadline = set(), time.time() + 600
     try:
         while p.poll() is None and time.time() < deadline:
-            if (root / L.CONFIG).is_file():
-                out = subprocess.run([sys.executable, "-m", "hexpipe", "status", "--results", str(root)],
-                                     env=ENV, capture_output=True, text=True)  # fmt: skip
-                assert out.returncode == 0, out.stderr
-                if "training design ABD rep0" in out.stdout.replace("  ", " "):
-                    seen.add("training")
-            time.sleep(0.5)
+            # the view's own scan, polled fast: a smoke cell trains for a few seconds
+            table, _ = status.scan(root, cfg)
+            seen.update(table.loc[(table["observations"] == "ABD") & (table["replicant"] == 0), "state"])
+            time.sleep(0.05)
     finally:
         p.wait(timeout=600)
     assert p.returncode == 0 and "training" in seen
+    (root / L.CONFIG).write_text(yaml.safe_dump(cfg))  # as the effective_config job writes it in a whole run
     out = subprocess.run([sys.executable, "-m", "hexpipe", "status", "--results", str(root)], env=ENV,
                          capture_output=True, text=True)  # fmt: skip
-    assert "1 done" in out.stdout and not L.progress_file(root / L.cell_dir("ABD", 0)).exists()
+    assert "16 cells: 1 done, 15 pending" in out.stdout, out.stdout + out.stderr
+    assert not L.progress_file(root / L.cell_dir("ABD", 0)).exists()

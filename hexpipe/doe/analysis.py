@@ -414,7 +414,7 @@ class Fit:
         kept at |b| ≥ c′·SE_cov), 1 for every other term."""
         se_test = np.sqrt(np.diag(self.cov))
         se_cov = se_test if cov is None else np.sqrt(np.diag(np.asarray(cov, float)))
-        c = float(stats.norm.isf(self.alpha / 2) if self.test_df is None else stats.t.isf(self.alpha / 2, self.test_df))
+        c = self.quantile(1 - self.alpha)  # the elimination's two-sided α critical value
         return np.array(
             [selection_inflation(c * a / b, self.test_df) if t in self.selected and b > 0 else 1.0
              for t, a, b in zip(self.terms, se_test, se_cov, strict=True)]

@@ -319,10 +319,8 @@ def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.
     expected kept mean is at or above the prediction (``validation_level``: rejecting one is a false
     alarm, the test's level); those truly ``validation.shortfall`` reward units or more below it
     (``validation_power``). One block of replicants, whatever ``validation.replicants`` says."""
-    from scipy import stats
-
     from hexpipe.doe.validation import Settings as ValidationSettings
-    from hexpipe.doe.validation import shortfall_on_model_scale
+    from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test
 
     vs = ValidationSettings.from_config(cfg)
     target = kept_mean_target(truth, res.settings, res.scale, n)
@@ -338,7 +336,7 @@ def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.
         v = float(an.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
         if not (v > 0 and np.isfinite(fit)):
             continue
-        rejected = int(stats.t.cdf((new_mean[j] - fit) / math.sqrt(v), df) < vs.alpha)
+        rejected = int(shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
         groups = ["validation_rejected"]
         if target is not None and target[j] >= fit:
             groups.append("validation_level")

@@ -180,6 +180,13 @@ def _usable(var: Any, df: Any) -> bool:
         return False
 
 
+def shortfall_test(mean_prime: float, fit: float, v: float, df: float) -> tuple[float, float]:
+    """(t, p) of the one-sided test of "the set's mean is below its prediction": t = (mean Y′ − ŷ′)/√V,
+    p = P(T_df ≤ t) (V, df from :func:`run_mean_variance`)."""
+    t = (float(mean_prime) - float(fit)) / math.sqrt(v)
+    return t, float(stats.t.cdf(t, df))
+
+
 def shortfall_on_model_scale(fit: float, shortfall: float, model: Mapping[str, Any]) -> float:
     """A shortfall of ``shortfall`` reward units below the back-transformed prediction s·ln ŷ', on the Y'
     scale: ŷ'(1 − exp(−Δ/s)) with exp, Δ itself with ``transform: none``."""
@@ -471,8 +478,7 @@ def _test(table: pd.DataFrame, pred: pd.DataFrame, model: Mapping[str, Any], set
             for k in ("t", "df", "p", "rej", "power", "detect"):
                 out[k].append(np.nan if k != "rej" else pd.NA)
             continue
-        t = (row.prime_mean - fit) / math.sqrt(v)
-        p = float(stats.t.cdf(t, df))
+        t, p = shortfall_test(row.prime_mean, fit, v, df)
         out["t"].append(t)
         out["df"].append(df)
         out["p"].append(p)

@@ -16,17 +16,11 @@ import numpy as np
 import pandas as pd
 
 from hexpipe import results as L
+from hexpipe.doe.robust import iqm
 from hexpipe.report.figures import BLUE, GREY, ORANGE, RED, RESPONSE, Drawn, Results, figure, main_effects_table, plt
 
 BOOTSTRAP_REPS = 1000
 CONFIDENCE = 0.95
-
-
-def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Interquartile mean along ``axis``: the mean of the middle half (``scipy.stats.trim_mean(x, 0.25)``)."""
-    from scipy import stats
-
-    return stats.trim_mean(values, 0.25, axis=axis)
 
 
 def bootstrap_band(curves: np.ndarray, rng: np.random.Generator, reps: int = BOOTSTRAP_REPS):

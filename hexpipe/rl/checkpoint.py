@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import sys
 from pathlib import Path
 
 from hexpipe.results import checkpoint_dir, end_state_dir  # noqa: F401  (re-exported; hexpipe.results owns the layout)
@@ -165,6 +166,15 @@ class Checkpointer:
     def quarantine(self, path: Path) -> None:
         if path.exists():
             os.replace(path, path.with_name(path.name + ".bad"))
+
+    def readable_states(self):
+        """(state file, state) of each generation that loads, newest first; an unreadable one is moved aside
+        with a warning on stderr and skipped (what resuming and continuing an end state both do)."""
+        for generation in self.generations():
+            try:
+                yield generation, self.load(generation)
+            except CheckpointError as exc:
+                print(f"warning: {exc}", file=sys.stderr, flush=True)
 
     def load(self, path: Path | None = None) -> dict:
         """Read a state file (default: the newest); an unreadable one is moved aside (CheckpointError)."""

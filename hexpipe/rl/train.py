@@ -189,12 +189,7 @@ def end_state_episode(end: Checkpointer, key: dict) -> int | str | None:
     """The episode count of the end state in ``end`` if it continues under continuation key ``key``;
     ``"other"`` for one of another configuration (or format), None for none (an unreadable state file is
     moved aside, as a checkpoint's)."""
-    for generation in end.generations():
-        try:
-            state = end.load(generation)
-        except CheckpointError as exc:
-            print(f"warning: {exc}", file=sys.stderr, flush=True)
-            continue
+    for _, state in end.readable_states():
         if state.get("format") != CHECKPOINT_FORMAT or continuation_key(state["fingerprint"]) != key:
             return "other"
         return int(state["episode"])
@@ -334,12 +329,7 @@ def train_cell(
     # resume from the newest readable checkpoint generation; an unreadable file is moved aside and the
     # generation before it tried; with none left the cell restarts, saying so
     state = None
-    for generation in ckpt.generations():
-        try:
-            candidate = ckpt.load(generation)
-        except CheckpointError as exc:
-            print(f"warning: {exc}", file=sys.stderr, flush=True)
-            continue
+    for _, candidate in ckpt.readable_states():
         if candidate.get("format") != CHECKPOINT_FORMAT or continuation_key(candidate["fingerprint"]) != key:
             raise ValueError(
                 f"checkpoint {ckpt.path} belongs to a different configuration (or format); "

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 import yaml
 from synthetic import PNG_MAGIC
+from test_figures_model import NEW as MODEL_FIGURES
 
 from hexpipe import atomic
 from hexpipe.cli import main
@@ -31,20 +32,7 @@ def _manifest(root: Path) -> list[dict]:
 
 SECTIONS_ORDER = {name: i for i, name in enumerate(SECTIONS)}
 EXPECTED = {
-    "fig02_control_loop",
-    "fig03_pipeline",
-    "fig04_robot",
-    "fig05_hip_range",
-    "fig06_leg_range",
-    "table_robot_parameters",
-    "table04_mapping_ranges",
-    "table07_reward_factors",
-    "table15_factors",
-    "fig19_torque_normalisation",
-    "fig20_height_normalisation",
-    "fig21_vertical_motion",
-    "fig22_actor_network",
-    "fig23_critic_network",
+    *MODEL_FIGURES,  # the chapter-3 figures, listed once in tests/test_figures_model.py
     "fig07_joint_filter",
     "fig08_09_hopf_omega",
     "fig10_11_hopf_mu",

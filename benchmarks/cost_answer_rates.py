@@ -27,6 +27,8 @@ from synthetic import cells_from, run_means  # noqa: E402
 
 from hexpipe.config import load_config  # noqa: E402
 from hexpipe.doe import analysis as an  # noqa: E402
+from hexpipe.doe import ols
+from hexpipe.doe.terms import term_column
 
 
 def rates(theta: np.ndarray, tables: list[pd.DataFrame], margin: float) -> dict[str, float]:
@@ -58,8 +60,8 @@ def main() -> None:
         cfg["analysis"]["bootstrap_reps"] = 100
         cfg["costs"]["mcb_draws"] = 4000
         truth = {"1": -1000.0, "C": 3000.0, "B": 500.0, "A": 100.0}
-        combos = an.all_combinations(an.design_from_config(cfg["design"]))
-        theta = np.asarray(sum(c * an.term_column(combos, t) for t, c in truth.items()), float)
+        combos = ols.all_combinations(an.design_from_config(cfg["design"]))
+        theta = np.asarray(sum(c * term_column(combos, t) for t, c in truth.items()), float)
         tables = []
         for seed in range(n):
             y = run_means(truth)[:, None] + np.random.default_rng(1000 + seed).normal(0, 600.0, (32, 3))

@@ -16,6 +16,7 @@ import os
 import sys
 from typing import Iterator
 
+from hexpipe import __version__
 from hexpipe.startup import collector_paused
 
 # subcommand -> (module, one-line help)
@@ -28,14 +29,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("hexpipe.doe.collect", "collect finished cells into one table"),
     "analyze": ("hexpipe.doe.analysis", "analyse the designed experiment (trim, transform, reduce, predict)"),
     "budgets": ("hexpipe.doe.budgets", "analyse the study at several training budgets from its learning curves"),
-    "predict": ("hexpipe.doe.analysis", "rank all factor combinations from a published coefficient table"),
+    "predict": ("hexpipe.doe.predict", "rank all factor combinations from a published coefficient table"),
     "calibrate": (
         "hexpipe.doe.calibrate",
         "simulate whole studies to measure every test's level and interval's coverage",
     ),
     "validate": ("hexpipe.doe.validation", "rank the validation sets among the design runs"),
     "follow": ("hexpipe.rl.follow", "path following with the best agent (alternating lines, sweeping turn)"),
-    "figures": ("hexpipe.report.figures", "draw the thesis figures"),
+    "figures": ("hexpipe.report.figures.draw", "draw the thesis figures"),
     "report": ("hexpipe.report.page", "assemble the HTML report"),
     "status": ("hexpipe.status", "a running study's cells (done, training, stalled, failed, pending), ETA, curves"),
     "compare": ("hexpipe.report.compare", "compare the studies of several scenarios side by side"),
@@ -65,8 +66,6 @@ def package_version() -> str:
     try:
         return version("hexpipe")
     except PackageNotFoundError:
-        from hexpipe import __version__
-
         return f"{__version__} (not installed)"
 
 
@@ -78,8 +77,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_, description=help_, formatter_class=DefaultsHelpFormatter)
         if name == command:
             mod = importlib.import_module(module)
-            adder = getattr(mod, f"add_{name}_arguments", None) or mod.add_arguments
-            adder(p)
+            mod.add_arguments(p)
     return parser
 
 
@@ -105,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 return 2
         mod = importlib.import_module(COMMANDS[args.command][0])
-    runner = getattr(mod, f"run_{args.command}", None) or mod.run
+    runner = mod.run
     name = f"hexpipe {args.command}"
     try:
         with named_parquet_errors():

@@ -199,8 +199,8 @@ def build_results(root: Path, transform: str = "exp", seed: int = 7, fold: str |
 
 
 # -- the thesis's study design and models, shared by the analysis and cost tests ------------------------
-from hexpipe.doe.analysis import term_column  # noqa: E402
 from hexpipe.doe.design import Design as _Design  # noqa: E402
+from hexpipe.doe.terms import term_column  # noqa: E402
 
 STUDY_TABLE = _Design.create(list("ABCDEFG"), {"F": "ABCD", "G": "ABDE"}).table()
 # Thesis eq. 26 (= eq. 25): the reduced model on Y' = exp(Y/7500), spelled as the thesis prints it.

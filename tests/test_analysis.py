@@ -14,7 +14,11 @@ from synthetic import EQ26, cells_from, run_means  # noqa: E402, I001
 from hexpipe.cli import main
 from hexpipe.config import load_config
 from hexpipe.doe import analysis as an
+from hexpipe.doe import ols
 from hexpipe.doe.design import Design, minitab_generators
+from hexpipe.doe.predict import predict_from_coefficients
+from hexpipe.doe.terms import canonical_term, model_matrix, term_column
+from hexpipe.doe.transform import back_transform, exp_transform, r2_of_scale, search_scale
 
 FACTORS = list("ABCDEFG")
 STUDY = Design.create(FACTORS, {"F": "ABCD", "G": "ABDE"})
@@ -63,18 +67,18 @@ def test_full_model_reproduces_run_means_and_eq21_effects(cfg):
     noise = rng.normal(0, 800, size=(32, 10))
     noise -= noise.mean(axis=1, keepdims=True)  # run means exactly eq. 22's
     cells = an.prepare_cells(cells_from(run_means(EQ22)[:, None] + noise), STUDY)
-    fit = an.fit_model(cells, TERMS, cells["y"], "all_replicants")
+    fit = ols.fit_model(cells, TERMS, cells["y"], "all_replicants")
     assert fit.coefficients == pytest.approx({t: float(v) for t, v in EQ22.items()})
     table = fit.term_table().set_index("term")
     for term in ("C", "BC", "ACE"):
-        x = an.term_column(cells, term)
+        x = term_column(cells, term)
         eq21 = cells["y"][x > 0].mean() - cells["y"][x < 0].mean()
         assert table.loc[term, "effect"] == pytest.approx(eq21)
     assert np.allclose(table["vif"].dropna(), 1.0)
 
 
 def test_eq26_ranks_abcd_abcde_bcde_top_three():
-    ranking = an.predict_from_coefficients(EQ26, scale=7500)
+    ranking = predict_from_coefficients(EQ26, scale=7500)
     top = ranking.head(3)
     assert top["observations"].tolist() == ["ABCD", "ABCDE", "BCDE"]
     assert top["reward"].round().tolist() == [711, 680, 656]
@@ -89,9 +93,9 @@ def test_table_25_interval_is_symmetric_in_y_prime():
     from scipy import stats
 
     t = stats.t.ppf(0.95, 224 - 13)
-    y_prime = an.predict_from_coefficients(EQ26).loc[0, "fit"]
+    y_prime = predict_from_coefficients(EQ26).loc[0, "fit"]
     s = (np.exp(1061 / 7500) - y_prime) / (t * np.sqrt(13 / 224))
-    r = an.predict_from_coefficients(EQ26, scale=7500, confidence=0.90, residual_std=s, df_resid=211, n_obs=224)
+    r = predict_from_coefficients(EQ26, scale=7500, confidence=0.90, residual_std=s, df_resid=211, n_obs=224)
     assert r.loc[0, "reward_ci_lower"] == pytest.approx(343, abs=1)
     assert r.loc[0, "reward_ci_upper"] == pytest.approx(1061, abs=1e-6)
 
@@ -119,10 +123,10 @@ def test_cli_predict_errors(tmp_path, capsys):
 
 
 def test_term_spellings():
-    assert an.canonical_term("A*C*E") == "ACE" and an.canonical_term("c:a") == "AC"
-    assert an.canonical_term("Intercept") == "1" and an.canonical_term("const") == "1"
+    assert canonical_term("A*C*E") == "ACE" and canonical_term("c:a") == "AC"
+    assert canonical_term("Intercept") == "1" and canonical_term("const") == "1"
     with pytest.raises(ValueError):
-        an.canonical_term("AA")
+        canonical_term("AA")
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -135,12 +139,12 @@ def small_fit():
     rng = np.random.default_rng(5)
     y = run_means({"1": 1.0, "C": 2.0, "BC": -0.7})[:, None] + rng.gamma(2.0, 1.0, size=(32, 3))
     cells = an.prepare_cells(cells_from(y), STUDY)
-    return cells, an.fit_model(cells, TERMS, cells["y"], "test")
+    return cells, ols.fit_model(cells, TERMS, cells["y"], "test")
 
 
 def test_press_equals_leave_one_out_refits(small_fit):
     cells, fit = small_fit
-    X, y = an.model_matrix(cells, TERMS).to_numpy(), cells["y"].to_numpy()
+    X, y = model_matrix(cells, TERMS).to_numpy(), cells["y"].to_numpy()
     press = 0.0
     for i in range(len(y)):
         keep = np.arange(len(y)) != i
@@ -153,7 +157,7 @@ def test_press_equals_leave_one_out_refits(small_fit):
 
 def test_r2_and_term_table_match_statsmodels(small_fit):
     cells, fit = small_fit
-    ref = sm.OLS(cells["y"].to_numpy(), an.model_matrix(cells, TERMS)).fit()
+    ref = sm.OLS(cells["y"].to_numpy(), model_matrix(cells, TERMS)).fit()
     assert fit.r2 == pytest.approx(ref.rsquared) and fit.r2_adj == pytest.approx(ref.rsquared_adj)
     assert fit.s == pytest.approx(np.sqrt(ref.mse_resid))
     table = fit.term_table()
@@ -166,7 +170,7 @@ def test_intervals_match_statsmodels(small_fit):
     cells, fit = small_fit
     levels = TABLE.iloc[[0, 7, 30]]
     ours = fit.interval_frame(levels, 0.90)
-    ref = fit.result.get_prediction(an.model_matrix(levels, TERMS)).summary_frame(alpha=0.10)
+    ref = fit.result.get_prediction(model_matrix(levels, TERMS)).summary_frame(alpha=0.10)
     assert np.allclose(ours["fit"], ref["mean"]) and np.allclose(ours["se_fit"], ref["mean_se"])
     assert np.allclose(ours["ci_lower"], ref["mean_ci_lower"]) and np.allclose(ours["ci_upper"], ref["mean_ci_upper"])
     assert np.allclose(ours["pi_lower"], ref["obs_ci_lower"]) and np.allclose(ours["pi_upper"], ref["obs_ci_upper"])
@@ -175,9 +179,9 @@ def test_intervals_match_statsmodels(small_fit):
 def test_saturated_or_inestimable_models_are_refused():
     cells = an.prepare_cells(cells_from(np.random.default_rng(0).normal(size=(32, 1))), STUDY)
     with pytest.raises(ValueError, match="no residual degrees of freedom"):
-        an.fit_model(cells, TERMS, cells["y"], "x")
+        ols.fit_model(cells, TERMS, cells["y"], "x")
     with pytest.raises(ValueError, match="not estimable"):
-        an.fit_model(cells, ["1", "A", "BCDF"], cells["y"], "x")  # BCDF is A's alias
+        ols.fit_model(cells, ["1", "A", "BCDF"], cells["y"], "x")  # BCDF is A's alias
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -225,8 +229,8 @@ def test_observation_spellings_are_matched():
 
 def test_back_transform_inverts_and_guards_nonpositive():
     y = np.array([-8000.0, 0.0, 711.0])
-    assert np.allclose(an.back_transform(an.exp_transform(y, 7500), 7500), y)
-    assert np.isnan(an.back_transform(np.array([-0.1, 0.0]), 7500)).all()
+    assert np.allclose(back_transform(exp_transform(y, 7500), 7500), y)
+    assert np.isnan(back_transform(np.array([-0.1, 0.0]), 7500)).all()
 
 
 def test_scale_search_maximises_r2():
@@ -234,16 +238,16 @@ def test_scale_search_maximises_r2():
     y = run_means({"1": -2000, "C": 1500, "B": 500})[:, None] + rng.normal(0, 300, (32, 7))
     y[rng.random(y.shape) < 0.1] -= 5000  # outliers make a strong transformation pay
     cells = an.prepare_cells(cells_from(y), STUDY)
-    s, curve = an.search_scale(cells, TERMS, (100.0, 1e6))
+    s, curve = search_scale(cells, TERMS, (100.0, 1e6))
     assert 100 <= s <= 1e6 and curve["chosen"].sum() == 1
     assert curve.loc[curve.chosen, "scale"].item() == pytest.approx(s)
     assert curve["r2"].max() == pytest.approx(curve.loc[curve.chosen, "r2"].item())
-    q, _ = np.linalg.qr(an.model_matrix(cells, TERMS).to_numpy())
-    fine = [an.r2_of_scale(q, cells["y"].to_numpy(), v) for v in np.geomspace(s / 1.2, s * 1.2, 41)]
+    q, _ = np.linalg.qr(model_matrix(cells, TERMS).to_numpy())
+    fine = [r2_of_scale(q, cells["y"].to_numpy(), v) for v in np.geomspace(s / 1.2, s * 1.2, 41)]
     assert max(fine) <= curve["r2"].max() + 1e-9
     # R² is blind to multiplying Y' by a constant, so the overflow guard's shift changes nothing
-    ref = an.fit_model(cells, TERMS, an.exp_transform(cells["y"], s), "x").r2
-    assert an.r2_of_scale(q, cells["y"].to_numpy(), s) == pytest.approx(ref)
+    ref = ols.fit_model(cells, TERMS, exp_transform(cells["y"], s), "x").r2
+    assert r2_of_scale(q, cells["y"].to_numpy(), s) == pytest.approx(ref)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -253,24 +257,24 @@ def test_scale_search_maximises_r2():
 
 def test_removable_terms_respect_hierarchy():
     terms = ["1", "A", "B", "C", "E", "AC", "AE", "CE", "BC", "ACE"]
-    assert an.removable_terms(terms) == ["BC", "ACE"]
-    assert an.removable_terms(["1", "A", "B"]) == []
+    assert ols.removable_terms(terms) == ["BC", "ACE"]
+    assert ols.removable_terms(["1", "A", "B"]) == []
 
 
 def test_elimination_steps_follow_the_rule(cfg):
     rng = np.random.default_rng(11)
     y = run_means({"1": 0, "C": 2.0, "AE": 0.6, "ACE": 0.5})[:, None] + rng.normal(0, 2.0, (32, 7))
     cells = an.prepare_cells(cells_from(y), STUDY)
-    fit, steps = an.backward_eliminate(lambda t: an.fit_model(cells, t, cells["y"], "r"), TERMS, 0.05, "m")
+    fit, steps = ols.backward_eliminate(lambda t: ols.fit_model(cells, t, cells["y"], "r"), TERMS, 0.05, "m")
     assert steps["step"].tolist() == list(range(len(steps))) and len(steps) > 5
     current = list(TERMS)
     for removed, p in zip(steps["removed"][1:], steps["p_removed"][1:], strict=True):
-        before = an.fit_model(cells, current, cells["y"], "r").pvalues
-        candidates = an.removable_terms(current)
+        before = ols.fit_model(cells, current, cells["y"], "r").pvalues
+        candidates = ols.removable_terms(current)
         assert removed == max(candidates, key=before.get) and p == pytest.approx(before[removed]) and p > 0.05
         current.remove(removed)
     assert current == fit.terms
-    assert all(fit.pvalues[t] <= 0.05 for t in an.removable_terms(fit.terms))
+    assert all(fit.pvalues[t] <= 0.05 for t in ols.removable_terms(fit.terms))
     assert set(FACTORS) <= set(fit.terms)  # main effects never removed
     assert {"ACE", "AC", "AE", "CE"} <= set(fit.terms)  # ACE keeps AC and CE although they are null
 
@@ -343,11 +347,11 @@ def test_iqm_model_tests_are_calibrated_but_trimmed_ols_is_not():
     for seed in range(30):
         cells = an.prepare_cells(cells_from(-rng.gamma(2.0, 1.0, size=(32, 10))), STUDY)
         iqm = an.iqm_table(cells, STUDY, 300, 0.95, seed)
-        fit = an.fit_known_variance(iqm, TERMS, iqm["iqm"], iqm["iqm_var"], "iqm_full")
+        fit = ols.fit_known_variance(iqm, TERMS, iqm["iqm"], iqm["iqm_var"], "iqm_full")
         iqm_rate.append(np.mean([fit.pvalues[t] <= 0.05 for t in TERMS[1:]]))
         kept = an.trim_worst(cells, 3)
-        ols = an.fit_model(kept, TERMS, kept["y"], "best_k")
-        trimmed_rate.append(np.mean([ols.pvalues[t] <= 0.05 for t in TERMS[1:]]))
+        trimmed = ols.fit_model(kept, TERMS, kept["y"], "best_k")
+        trimmed_rate.append(np.mean([trimmed.pvalues[t] <= 0.05 for t in TERMS[1:]]))
     assert np.mean(iqm_rate) <= 0.07
     assert np.mean(trimmed_rate) >= 0.08
 
@@ -355,13 +359,13 @@ def test_iqm_model_tests_are_calibrated_but_trimmed_ols_is_not():
 def test_known_variance_fit_is_the_balanced_sandwich():
     rng = np.random.default_rng(1)
     runs = TABLE.assign(y=rng.normal(size=32), v=rng.uniform(0.5, 2.0, 32))
-    fit = an.fit_known_variance(runs, TERMS, runs["y"], runs["v"], "x")
-    X = an.model_matrix(runs, TERMS).to_numpy()
+    fit = ols.fit_known_variance(runs, TERMS, runs["y"], runs["v"], "x")
+    X = model_matrix(runs, TERMS).to_numpy()
     assert np.allclose(np.diag(fit.cov), runs["v"].mean() / 32)
     assert np.allclose(fit.cov, X.T @ np.diag(runs["v"]) @ X / 32**2)
     assert np.allclose(fit.fitted, runs["y"]) and fit.test_df is None
     with pytest.raises(ValueError, match="positive"):
-        an.fit_known_variance(runs, TERMS, runs["y"], np.zeros(32), "x")
+        ols.fit_known_variance(runs, TERMS, runs["y"], np.zeros(32), "x")
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -586,13 +590,13 @@ def test_run_mean_prediction_interval(pipeline):
     comp = f.error_components
     m = min(result.kept.groupby("run").size())
     levels = pred[list(result.design.factors)]
-    var = an.new_run_mean_variance(f, levels, m)
+    var = ols.new_run_mean_variance(f, levels, m)
     q = stats.t.ppf(0.95, comp.df_run_mean_pi)
     assert np.allclose(pred["pi_mean_upper"] - pred["fit"], q * np.sqrt(var))
     assert (pred["pi_mean_upper"] > pred["ci_upper"]).all()
     assert (pred["reward_pi_mean_lower"] < pred["reward_ci_lower"]).all()
     doc = json.loads((out / "a" / "model.json").read_text())
-    assert np.allclose(an.new_run_mean_variance(doc, levels, m), var)
+    assert np.allclose(ols.new_run_mean_variance(doc, levels, m), var)
     # lack of fit from the main-effects model's residual (never eliminated: not shrunk by the selection)
     assert f.pi_reference.terms == ["1", *result.design.factors]
     assert doc["df_pure_error"] == f.n - 32 and doc["df_lack_of_fit"] == 32 - 8
@@ -606,22 +610,22 @@ def test_run_mean_pi_is_the_ols_pi_of_the_run_means_when_balanced():
     y = 2.0 * TABLE["C"].to_numpy()[:, None] + rng.normal(0, 1.5, (32, 1)) + rng.normal(0, 1, (32, 4))
     cells = an.prepare_cells(cells_from(y), STUDY)
     terms = ["1", *STUDY.factors]
-    fit = an.fit_model(cells, terms, cells["y"], "x")
+    fit = ols.fit_model(cells, terms, cells["y"], "x")
     comp = fit.error_components
     assert comp.lack_of_fit_estimable and comp.lack_of_fit_var > 0 and comp.df_lack_of_fit == 24
     frame = fit.interval_frame(TABLE, 0.90, run_size=4)
     means = cells.groupby("run")["y"].mean().to_numpy()
-    X = an.model_matrix(TABLE, terms).to_numpy()
-    ols = sm.OLS(means, X).fit().get_prediction(X).summary_frame(alpha=0.10)
-    assert np.allclose(frame["pi_mean_lower"], ols["obs_ci_lower"])
-    assert np.allclose(frame["pi_mean_upper"], ols["obs_ci_upper"])
+    X = model_matrix(TABLE, terms).to_numpy()
+    reference = sm.OLS(means, X).fit().get_prediction(X).summary_frame(alpha=0.10)
+    assert np.allclose(frame["pi_mean_lower"], reference["obs_ci_lower"])
+    assert np.allclose(frame["pi_mean_upper"], reference["obs_ci_upper"])
     with pytest.raises(ValueError, match="at least one replicant"):
-        an.new_run_mean_variance(fit, TABLE, 0)
+        ols.new_run_mean_variance(fit, TABLE, 0)
 
 
 def test_saturated_model_has_no_lack_of_fit_estimate():
     cells = an.prepare_cells(cells_from(np.random.default_rng(0).normal(size=(32, 3))), STUDY)
-    fit = an.fit_model(cells, TERMS, cells["y"], "x")
+    fit = ols.fit_model(cells, TERMS, cells["y"], "x")
     comp = fit.error_components
     assert not comp.lack_of_fit_estimable and comp.df_lack_of_fit == 0 and np.isnan(comp.lack_of_fit_var)
     assert comp.df_run_mean_pi == 64 and np.isclose(comp.pure_error_var, fit.sigma2)  # SSE is all pure error

@@ -165,10 +165,11 @@ def test_iqm_model_intervals_use_satterthwaite_df():
     Welch–Satterthwaite df (a design run's prediction rests on its own 2-df variance); with the pooled
     Σ(n − 1) = 64 df of the tests it covers only ~85 %."""
     from hexpipe.doe import analysis as an
+    from hexpipe.doe import ols
 
     cfg = load_config()
     design = an.design_from_config(cfg["design"])
-    terms, combos = design.model_terms(3), an.all_combinations(design)
+    terms, combos = design.model_terms(3), ols.all_combinations(design)
     new, pooled = [], []
     for i in range(60):
         rng = np.random.default_rng([26, i])
@@ -176,7 +177,7 @@ def test_iqm_model_intervals_use_satterthwaite_df():
         iqm = an.iqm_table(cells, design, 10, 0.95, i)
         df = an.iqm_model_df(iqm)
         for out, run_df in ((new, iqm["iqm_df"]), (pooled, None)):
-            fit = an.fit_known_variance(iqm, terms, iqm["iqm"], iqm["iqm_var"], "f", df=df, run_df=run_df)
+            fit = ols.fit_known_variance(iqm, terms, iqm["iqm"], iqm["iqm_var"], "f", df=df, run_df=run_df)
             fr = fit.interval_frame(combos, 0.90)
             out.append(np.mean((fr["ci_lower"] <= 0) & (fr["ci_upper"] >= 0)))
     se = np.std(new, ddof=1) / np.sqrt(len(new))

@@ -15,6 +15,7 @@ from synthetic import EQ26, STUDY_TABLE, cells_from, run_means
 from hexpipe.cli import main
 from hexpipe.config import load_config
 from hexpipe.doe import analysis as an
+from hexpipe.doe import ols
 from hexpipe.doe.costs import (
     DEFAULT_MARGIN,
     Rule,
@@ -26,6 +27,8 @@ from hexpipe.doe.costs import (
     pareto_front,
     set_cost,
 )
+from hexpipe.doe.terms import model_matrix, term_column
+from hexpipe.doe.transform import back_transform
 
 COSTS = {"A": 900.0, "B": 40.0, "C": 25.0, "D": 10.0, "E": 15.0, "F": 12.0, "G": 900.0}
 
@@ -85,7 +88,7 @@ def test_the_comparison_with_the_best_matches_statsmodels(known):
     """Untransformed, the SE of θ̂_best − θ̂_j is statsmodels' for the contrast x_best − x_j, with Cov(b)
     counting the terms elimination kept κ times (analysis.selection: worst_case)."""
     fit, t = known.final, known.costs
-    X = an.model_matrix(t, fit.terms).to_numpy()
+    X = model_matrix(t, fit.terms).to_numpy()
     b = int(t["fit"].idxmax())
     assert fit.selected and not np.allclose(fit.selection_cov(), fit.cov)  # the case the test is about
     for j in (1, 5, 17, 64, 127):
@@ -181,11 +184,11 @@ def _simulate(truth: dict[str, float], sigma: float, reps: int, seed: int, scale
     """Fit ``TERMS`` at the study's shape to responses from ``truth`` (on the model's scale: Y' when
     ``scale``) ``reps`` times; yield (true θ of all 128 sets, cost table)."""
     levels = STUDY_TABLE.loc[STUDY_TABLE.index.repeat(KEPT)].reset_index(drop=True)
-    X = an.model_matrix(levels, TERMS).to_numpy()
-    combos = an.all_combinations(an.design_from_config(load_config()["design"]))
-    X0 = an.model_matrix(combos, TERMS).to_numpy()
+    X = model_matrix(levels, TERMS).to_numpy()
+    combos = ols.all_combinations(an.design_from_config(load_config()["design"]))
+    X0 = model_matrix(combos, TERMS).to_numpy()
     mean = run_means(truth)
-    mu0 = sum(c * an.term_column(combos, t) for t, c in truth.items())
+    mu0 = sum(c * term_column(combos, t) for t, c in truth.items())
     theta = mu0 if scale is None else scale * np.log(mu0)
     rng = np.random.default_rng(seed)
     xtx_inv = np.linalg.inv(X.T @ X)
@@ -193,10 +196,10 @@ def _simulate(truth: dict[str, float], sigma: float, reps: int, seed: int, scale
         y = np.repeat(mean, KEPT) + rng.normal(0, sigma, len(levels))
         b = xtx_inv @ X.T @ y
         s2 = float(((y - X @ b) ** 2).sum() / (len(y) - len(TERMS)))
-        pred = combos.assign(fit=X0 @ b, reward=an.back_transform(X0 @ b, scale))
+        pred = combos.assign(fit=X0 @ b, reward=back_transform(X0 @ b, scale))
         table = cost_table(
             pred,
-            lambda lv: an.model_matrix(lv, TERMS).to_numpy(),
+            lambda lv: model_matrix(lv, TERMS).to_numpy(),
             s2 * xtx_inv,
             float(len(y) - len(TERMS)),
             {f: 1.0 for f in "ABCDEFG"},
@@ -230,9 +233,9 @@ def test_mcb_holds_its_simultaneous_level_untransformed():
     are computed once and checked against the cost table's own."""
     truth = {"1": 0.0, "C": 300.0, "B": 100.0, "A": 20.0, "BC": -30.0}
     theta, first = next(_simulate(truth, 400.0, 1, seed=11, scale=None, draws=4000))
-    X0 = an.model_matrix(first, TERMS).to_numpy()
+    X0 = model_matrix(first, TERMS).to_numpy()
     levels = STUDY_TABLE.loc[STUDY_TABLE.index.repeat(KEPT)].reset_index(drop=True)
-    X = an.model_matrix(levels, TERMS).to_numpy()
+    X = model_matrix(levels, TERMS).to_numpy()
     xtx_inv, df = np.linalg.inv(X.T @ X), len(X) - len(TERMS)
     crit = mcb_critical_values(X0, xtx_inv, df, 0.05, 4000, np.random.default_rng([11000, 26]))
     assert crit == pytest.approx(first["mcb_crit"].to_numpy(), abs=1e-4)  # the same draws, S cancels

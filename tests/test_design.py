@@ -79,7 +79,7 @@ def test_model_terms_are_the_spec_32(study):
 
 
 def test_model_matrix_is_orthogonal(study):
-    from hexpipe.doe.analysis import model_matrix
+    from hexpipe.doe.terms import model_matrix
 
     X = model_matrix(study.table(), SPEC_TERMS).to_numpy()
     assert np.array_equal(X.T @ X, 32 * np.eye(32))

@@ -16,12 +16,12 @@ from synthetic import build_results
 
 from hexpipe import atomic, seeding
 from hexpipe.cli import main
-from hexpipe.config import ConfigError, load_config
+from hexpipe.config import ConfigError, hyperparameters_from_config, load_config
+from hexpipe.doe.effects import effect_changes, main_effects
 from hexpipe.observations import label
-from hexpipe.report.compare import compare, effect_changes, main_effects
+from hexpipe.report.compare import compare
 from hexpipe.results import ROBUSTNESS_PATHS, root
-from hexpipe.rl.hyperparameters import hyperparameters_from_config
-from hexpipe.rl.train import make_env, scenario_env_kwargs
+from hexpipe.rl.environment import make_env
 
 
 def test_flat_keeps_its_seeds_and_fingerprints_and_other_scenarios_differ():
@@ -42,18 +42,18 @@ def test_flat_keeps_its_seeds_and_fingerprints_and_other_scenarios_differ():
 def test_a_scenario_cell_trains_in_its_env_with_a_cell_seeded_terrain():
     cfg = load_config()
     hp = hyperparameters_from_config({**cfg, "scenario": "rough"}, observations="E", replicant=1, preset_name="smoke")
-    kw = scenario_env_kwargs(hp)
+    kw = hp.scenario_env_kwargs()
     assert kw["terrain_rms"] == cfg["scenarios"]["rough"]["terrain_rms"]
     cell = seeding.cell_seed(hp.base_seed, "E", 1, "rough")
     assert kw["terrain_seed"] == seeding.stream_seed(cell, "terrain")
-    env = make_env(hp).unwrapped
+    env = make_env(hp.env_spec()).unwrapped
     assert env.terrain_heights.std() == pytest.approx(kw["terrain_rms"], rel=1e-6)
     other = hyperparameters_from_config(
         {**cfg, "scenario": "rough"}, observations="E", replicant=2, preset_name="smoke"
     )
-    assert scenario_env_kwargs(other)["terrain_seed"] != kw["terrain_seed"]
+    assert other.scenario_env_kwargs()["terrain_seed"] != kw["terrain_seed"]
     noisy = make_env(
-        hyperparameters_from_config({**cfg, "scenario": "noisy"}, observations="BCD", replicant=0)
+        hyperparameters_from_config({**cfg, "scenario": "noisy"}, observations="BCD", replicant=0).env_spec()
     ).unwrapped
     assert noisy.sensor_noise["body_tilt"] == cfg["scenarios"]["noisy"]["sensor_noise"]["body_tilt"]
     with pytest.raises(ValueError, match="unknown scenario 'moon'; valid scenarios .*: flat, "):
@@ -87,7 +87,7 @@ def test_a_trained_cell_is_tested_in_its_own_scenario_or_another(tmp_path):
     hp.episodes = 2
     train_cell(hp, tmp_path / "c", quiet=True)
     _, meta = load_actor(tmp_path / "c" / "agent.pt")
-    assert meta["scenario"] == "heading" and meta["scenario_env"] == {"start_heading_range": 0.5}
+    assert meta["scenario"] == "heading" and meta["env_spec"]["scenario_env"] == {"start_heading_range": 0.5}
     tp = dict(cfg["test_paths"], seconds=1.0, offsets=[0.0, 0.5])
     own = evaluate_cell(tmp_path / "c", tp)
     flat = evaluate_cell(tmp_path / "c", tp, scenario_env={})

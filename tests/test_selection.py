@@ -12,6 +12,7 @@ from synthetic import cells_from  # noqa: I001
 
 from hexpipe.config import load_config
 from hexpipe.doe import analysis as an
+from hexpipe.doe import ols
 from hexpipe.doe.design import Design
 
 STUDY = Design.create(list("ABCDEFG"), {"F": "ABCD", "G": "ABDE"})
@@ -31,13 +32,13 @@ def conditional_mse(mu: float, c: float) -> float:
 
 
 def test_kappa_is_the_conditional_mean_square_and_bounds_every_truth():
-    assert np.isclose(an.selection_inflation(0.0), 1.0)
-    assert np.isclose(an.selection_inflation(1.959964), 5.582, atol=1e-3)
+    assert np.isclose(ols.selection_inflation(0.0), 1.0)
+    assert np.isclose(ols.selection_inflation(1.959964), 5.582, atol=1e-3)
     z = np.random.default_rng(0).standard_normal(2_000_000)
     kept = z[np.abs(z) >= 1.96]
-    assert np.isclose(np.mean(kept**2), an.selection_inflation(1.96), rtol=0.02)
+    assert np.isclose(np.mean(kept**2), ols.selection_inflation(1.96), rtol=0.02)
     for c in (0.7, 1.96, 2.6):
-        k = an.selection_inflation(c)
+        k = ols.selection_inflation(c)
         assert np.isclose(conditional_mse(0.0, c), k, rtol=1e-6)
         # the worst case over the true coefficient is μ = 0: κ bounds a real term's error too
         assert max(conditional_mse(mu, c) for mu in np.linspace(0.1, 6, 30)) < k
@@ -45,9 +46,9 @@ def test_kappa_is_the_conditional_mean_square_and_bounds_every_truth():
     rng = np.random.default_rng(1)
     df, c = 24, stats.t.isf(0.025, 24)
     w = rng.chisquare(df, z.size) / df
-    k = an.selection_inflation(c, df)
+    k = ols.selection_inflation(c, df)
     assert np.isclose(np.mean(z[np.abs(z) >= c * np.sqrt(w)] ** 2), k, rtol=0.02)
-    assert k < an.selection_inflation(c)  # an estimated SE keeps smaller draws than a known one
+    assert k < ols.selection_inflation(c)  # an estimated SE keeps smaller draws than a known one
     for mu in (0.5, 1.0, 2.0, 3.0):
         kept = np.abs(z + mu) >= c * np.sqrt(w)
         assert np.mean(z[kept] ** 2) < k
@@ -57,18 +58,18 @@ def test_elimination_marks_the_terms_it_kept_and_only_those_are_inflated():
     rng = np.random.default_rng(5)
     truth = 1.5 * TABLE["C"].to_numpy() + 1.0 * (TABLE["B"] * TABLE["D"]).to_numpy()
     cells = an.prepare_cells(cells_from(truth[:, None] + rng.normal(0, 1, (32, 3))), STUDY)
-    fit, _ = an.backward_eliminate(lambda t: an.fit_model(cells, t, cells["y"], "r"), TERMS, 0.05, "main")
-    assert "BD" in fit.selected and set(fit.selected) == set(an.removable_terms(fit.terms))
-    full = an.fit_model(cells, TERMS, cells["y"], "full")
+    fit, _ = ols.backward_eliminate(lambda t: ols.fit_model(cells, t, cells["y"], "r"), TERMS, 0.05, "main")
+    assert "BD" in fit.selected and set(fit.selected) == set(ols.removable_terms(fit.terms))
+    full = ols.fit_model(cells, TERMS, cells["y"], "full")
     assert full.selected == () and np.allclose(full.selection_cov(), full.cov)
     factor = fit.selection_factor()
     c = stats.t.isf(0.025, fit.test_df)
-    k = an.selection_inflation(c, fit.test_df)
+    k = ols.selection_inflation(c, fit.test_df)
     for t, f in zip(fit.terms, factor, strict=True):
         assert np.isclose(f, k if t in fit.selected else 1.0)
     # a covariance wider than the test's moves the threshold: c' = c·SE_test/SE
     wide = 4.0 * fit.cov
-    assert np.isclose(fit.selection_factor(wide)[fit.terms.index("BD")], an.selection_inflation(c / 2, fit.test_df))
+    assert np.isclose(fit.selection_factor(wide)[fit.terms.index("BD")], ols.selection_inflation(c / 2, fit.test_df))
 
 
 def _null_iqm_runs(rng: np.random.Generator) -> "an.pd.DataFrame":
@@ -84,16 +85,16 @@ def test_reduced_iqm_ci_covers_as_a_model_fixed_in_advance_only_with_the_selecti
     (docs/analysis.md, Calibration); with it, as the main-effects model fixed in advance covers
     (~91 %: the Welch–Satterthwaite df of 2-df run variances errs wide), within Monte-Carlo error."""
     rng = np.random.default_rng(26)
-    combos = an.all_combinations(STUDY)
+    combos = ols.all_combinations(STUDY)
     rates = {"worst_case": [], "none": [], "fixed": []}
     for _ in range(150):
         runs = _null_iqm_runs(rng)
 
         def fitter(t, runs=runs):
             y, v = runs["iqm"], runs["iqm_var"]
-            return an.fit_known_variance(runs, t, y, v, "iqm", 0.05, df=64.0, run_df=runs["iqm_df"])
+            return ols.fit_known_variance(runs, t, y, v, "iqm", 0.05, df=64.0, run_df=runs["iqm_df"])
 
-        fit, _ = an.backward_eliminate(fitter, TERMS, 0.05, "iqm")
+        fit, _ = ols.backward_eliminate(fitter, TERMS, 0.05, "iqm")
         fixed = fitter(["1", *STUDY.factors])
         for mode, f in (("worst_case", fit), ("none", copy.copy(fit)), ("fixed", fixed)):
             if mode == "none":

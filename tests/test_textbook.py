@@ -25,6 +25,8 @@ from statsmodels.stats.anova import anova_lm
 
 from hexpipe.config import load_config
 from hexpipe.doe import analysis as an
+from hexpipe.doe import ols
+from hexpipe.doe.terms import model_matrix
 
 # Montgomery, 2^2 chemical process (A reactant concentration 15/25 %, B catalyst 1/2 lb), yield, 3
 # replicates; treatment totals (1) 80, a 100, b 60, ab 90.
@@ -149,8 +151,8 @@ def test_run_mean_pi_is_sane_on_textbook_data(etch):
     comp = result.final.error_components
     assert comp.df_pure_error == 8 and comp.df_lack_of_fit == 3 and comp.df_run_mean_pi == 3
     means = cells_of(ETCH).groupby("observations")["final_average_reward"].mean()
-    runs = an.all_combinations(result.design).set_index("observations").loc[means.index]
-    X = an.model_matrix(runs, result.final.terms).to_numpy()
+    runs = ols.all_combinations(result.design).set_index("observations").loc[means.index]
+    X = model_matrix(runs, result.final.terms).to_numpy()
     import statsmodels.api as sm
 
     frame = sm.OLS(means.to_numpy(), X).fit().get_prediction(X).summary_frame(alpha=0.10)

@@ -55,6 +55,8 @@ import pandas as pd
 from scipy import stats
 
 from hexpipe import results as L
+from hexpipe.atomic import write_parquet
+from hexpipe.config import load_config, preset
 from hexpipe.doe.analysis import RESPONSE, AnalysisResult, analyze
 from hexpipe.doe.design import CONSTANT, Design, canonical_observations, design_from_config
 from hexpipe.observations import label
@@ -240,8 +242,6 @@ def analyze_budgets(
     ``budgets`` defaults to ``cfg['analysis']['budgets']`` (``auto``), ``window`` to the preset's. The
     cells table's own response must equal the curves' at each cell's full budget (its ``episodes``
     column), else the two tables are not from the same study and nothing is computed."""
-    from hexpipe.config import preset
-
     design = design or design_from_config(cfg["design"])
     factors = list(design.factors)
     window = int(window if window is not None else preset(cfg)["window"])
@@ -402,8 +402,6 @@ def findings(summary: pd.DataFrame, terms: pd.DataFrame, top: pd.DataFrame, chan
 
 def write_tables(analysis: BudgetAnalysis, out: str | Path) -> list[Path]:
     """Write every table as ``OUT/<name>.parquet`` (atomically); the names are the results layout's."""
-    from hexpipe.atomic import write_parquet
-
     out = Path(out)
     if set(analysis.tables) != set(L.BUDGET_TABLES):
         raise RuntimeError(f"budget tables {sorted(analysis.tables)} differ from hexpipe/results.py's BUDGET_TABLES")
@@ -428,8 +426,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.config import load_config
-
     cfg = load_config(args.config)
     tables = {}
     for name in ("cells", "curves"):

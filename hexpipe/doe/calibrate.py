@@ -50,8 +50,15 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from hexpipe.atomic import write_json, write_parquet
+from hexpipe.config import load_config
 from hexpipe.doe import analysis as an
+from hexpipe.doe import ols
 from hexpipe.doe.design import CONSTANT, Design, design_from_config
+from hexpipe.doe.terms import term_column
+from hexpipe.doe.transform import exp_transform, parse_scale_option
+from hexpipe.doe.validation import Settings as ValidationSettings
+from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test
 from hexpipe.results import CALIBRATION_TABLES as TABLES
 
 SCENARIOS = ("null", "sparse", "lack_of_fit", "learn_fail")
@@ -91,7 +98,7 @@ def study_config(cfg: Mapping[str, Any], bootstrap_reps: int, seed: int) -> dict
 
 
 def coded(levels: pd.DataFrame, term: str) -> np.ndarray:
-    return an.term_column(levels, term)
+    return term_column(levels, term)
 
 
 def sparse_mean(levels: pd.DataFrame, scale: float = 1.0) -> np.ndarray:
@@ -130,7 +137,7 @@ class Truth:
 
 
 def make_truth(name: str, design: Design, opts: Options, rng: np.random.Generator, pool=None) -> Truth:
-    combos = an.all_combinations(design)
+    combos = ols.all_combinations(design)
     k = len(combos)
     if name == "null":
         mean = np.full(k, opts.mean)
@@ -233,7 +240,7 @@ def study(
             out[key] = [hits + int(kept), count + 1]
     # the IQM model as before issue 26: plain bootstrap variance, z tests
     iqm = res.iqm
-    old = an.fit_known_variance(iqm, res.terms, iqm["iqm"], iqm["iqm_boot_var"], "iqm_full_z_boot", settings.alpha)
+    old = ols.fit_known_variance(iqm, res.terms, iqm["iqm"], iqm["iqm_boot_var"], "iqm_full_z_boot", settings.alpha)
     p_old = old.pvalues
     for t in full_terms:
         key = ("power" if planted[t] else "false_positive", "iqm_full_z_boot")
@@ -248,7 +255,7 @@ def study(
     scale = res.scale
 
     def to_model(y):
-        return an.exp_transform(y, scale) if scale is not None else np.asarray(y, dtype=float)
+        return exp_transform(y, scale) if scale is not None else np.asarray(y, dtype=float)
 
     new_kept_mean = to_model(new_kept).mean(axis=1)
     one_cell = to_model(new_kept[all_idx, rng.integers(0, new_kept.shape[1], len(all_idx))])
@@ -314,14 +321,11 @@ def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.
     """The fresh-seed validation of the top sets as ``hexpipe validate`` judges it: for each top set, one
     new run of ``n`` replicants (the simulated ``new_mean``, kept and on the model's scale) against ŷ′ by
     the one-sided shortfall test, t = (mean Y′ − ŷ′)/√V with V the run-mean PI's variance
-    (:func:`hexpipe.doe.analysis.new_run_mean_variance`, t with ``df_run_mean_pi``), rejected at
+    (:func:`hexpipe.doe.ols.new_run_mean_variance`, t with ``df_run_mean_pi``), rejected at
     ``validation.alpha``. Counted: every top set (``validation_rejected``); the top sets whose true
     expected kept mean is at or above the prediction (``validation_level``: rejecting one is a false
     alarm, the test's level); those truly ``validation.shortfall`` reward units or more below it
     (``validation_power``). One block of replicants, whatever ``validation.replicants`` says."""
-    from hexpipe.doe.validation import Settings as ValidationSettings
-    from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test
-
     vs = ValidationSettings.from_config(cfg)
     target = kept_mean_target(truth, res.settings, res.scale, n)
     f = res.final
@@ -333,7 +337,7 @@ def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.
     for o in res.top_k["observations"]:
         j = pos[o]
         fit = float(pred.at[o, "fit"])
-        v = float(an.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
+        v = float(ols.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
         if not (v > 0 and np.isfinite(fit)):
             continue
         rejected = int(shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
@@ -541,8 +545,6 @@ def headline(levels: pd.DataFrame, coverage: pd.DataFrame, selection: pd.DataFra
 
 
 def write_outputs(result: Mapping[str, Any], out: str | Path) -> list[Path]:
-    from hexpipe.atomic import write_json, write_parquet
-
     out = Path(out)
     paths = []
     for name in TABLES:
@@ -636,13 +638,11 @@ def options_from_args(
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.config import load_config
-
     cfg = load_config(args.config)
     if args.transform is not None:
         cfg["analysis"] = dict(cfg.get("analysis", {}), transform=args.transform)
     if args.scale is not None:
-        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=an._parse_scale_option(args.scale, allow_search=True))
+        cfg["analysis"] = dict(cfg.get("analysis", {}), scale=parse_scale_option(args.scale, allow_search=True))
     cells = None
     if args.cells:
         path = Path(args.cells)

@@ -23,13 +23,12 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.observations import parse
 from hexpipe.results import cell_in, set_dirname
 
 
 def observation_sets(design: str | Path | None, sets: str | None) -> list[str]:
     """Observation sets from a design table and/or a comma-separated list (``none`` = empty set)."""
-    from hexpipe.observations import parse  # not hexpipe.sim.env: collecting cells needs no MuJoCo (issue 28)
-
     out: list[str] = []
     if design:
         out += [str(o) for o in pd.read_parquet(design)["observations"]]

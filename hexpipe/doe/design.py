@@ -31,6 +31,8 @@ from typing import Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from hexpipe.atomic import write_parquet
+from hexpipe.config import add_config_options, config_from_args
 from hexpipe.observations import parse
 
 #: Name of the constant term in model-term lists and coefficient tables (thesis Table 18 labels it "1").
@@ -479,8 +481,6 @@ def design_from_config(design_cfg: Mapping, runs: int | None = None) -> Design:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from hexpipe.config import add_config_options
-
     add_config_options(parser, help="study configuration (default config/design.yaml)")
     parser.add_argument("--out", required=True, help="output directory for design.parquet, aliases.parquet")
     parser.add_argument(
@@ -498,9 +498,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.atomic import write_parquet
-    from hexpipe.config import config_from_args
-
     cfg = config_from_args(args)
     design = design_from_config(cfg["design"], runs=args.runs)
     order = int(cfg["design"].get("model_order", 3))

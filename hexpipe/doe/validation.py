@@ -64,8 +64,12 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
+from hexpipe import results as L
+from hexpipe.atomic import write_parquet
+from hexpipe.config import load_config, preset
 from hexpipe.doe.analysis import RESPONSE, n_dropped
-from hexpipe.doe.design import canonical_observations
+from hexpipe.doe.design import canonical_observations, levels_from_observations
+from hexpipe.doe.ols import new_run_mean_variance
 
 MODES = ("fresh", "reuse")
 
@@ -128,7 +132,7 @@ def run_mean_variance(
 
     Where model.json carries the analysis's run-mean covariance (``cov_params_run_mean``,
     ``df_run_mean_pi``: issue 26) and the set is named, V and df are exactly those of the analysis's
-    run-mean PI (:func:`hexpipe.doe.analysis.new_run_mean_variance` at that set, t with
+    run-mean PI (:func:`hexpipe.doe.ols.new_run_mean_variance` at that set, t with
     ``df_run_mean_pi``), so the test and the interval in predictions.parquet agree. Otherwise:
 
     V = σ²_lof + σ²_pe/m + SE_fit². With ``pure_error_var`` and ``lack_of_fit_var`` in model.json
@@ -139,9 +143,6 @@ def run_mean_variance(
     if m < 1:
         raise ValueError(f"a run mean needs at least one kept replicant, got {m}")
     if observations is not None and _has_run_mean_cov(model):
-        from hexpipe.doe.analysis import new_run_mean_variance
-        from hexpipe.doe.design import levels_from_observations
-
         levels = levels_from_observations([observations], model["factors"])
         return float(new_run_mean_variance(model, levels, m)[0]), float(model["df_run_mean_pi"])
     se2 = float(se_fit) ** 2
@@ -285,8 +286,6 @@ def plan_replicants(model: Mapping[str, Any], top: pd.DataFrame, settings: Setti
 
 def validation_replicants(cfg: Mapping[str, Any], analysis_dir: str | Path) -> int:
     """:func:`plan_replicants` for a config and an analysis directory (what the workflow asks for)."""
-    from hexpipe.config import preset
-
     settings = Settings.from_config(cfg)
     block = int(preset(dict(cfg))["replicants"])
     if settings.mode == "reuse" or settings.replicants != "auto":
@@ -300,8 +299,6 @@ def validation_cells_of(results_dir: str | Path) -> dict[tuple[str, int], str]:
     """A finished study's validation cells, from its ``tables/validation_cells.parquet``: (set directory
     name, replicant) -> the cell's directory relative to ``results_dir`` (under ``validation/`` for a
     validation-stream cell, ``cells/`` for a reused or pre-issue-25 one)."""
-    from hexpipe import results as L
-
     v = pd.read_parquet(Path(results_dir) / L.VALIDATION_CELLS)
     streams = v["stream"] if "stream" in v else ["design"] * len(v)
     return {
@@ -574,15 +571,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.atomic import write_parquet
-
     for p in (args.cells, args.validation):
         if not Path(p).is_file():
             raise FileNotFoundError(f"cells table not found: {p}")
     settings = Settings()
     if args.config is not None:
-        from hexpipe.config import load_config
-
         settings = Settings.from_config(load_config(args.config))
     model, predictions = load_analysis(args.analysis)
     table = validation_table(

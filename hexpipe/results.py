@@ -1,8 +1,8 @@
 """Where every result lives: the one definition of the layout of ``results/<preset>/``.
 
 Every stage's paths, relative to the preset's results directory R. The workflow (``workflow/rules``) and
-the readers (:mod:`hexpipe.report.figures`, :mod:`hexpipe.report.page`) take them from here, so a file moves by
-changing one line::
+the readers (:mod:`hexpipe.report.reader`, :mod:`hexpipe.report.figures`, :mod:`hexpipe.report.page`) take
+them from here, so a file moves by changing one line::
 
     R/config.yaml                      the effective configuration (written by the workflow's effective_config
                                        rule; the analysis, figures and report read it, the cell stages get

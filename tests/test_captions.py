@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from hexpipe import results as L
-from hexpipe.report import figures as F
+from hexpipe.report.figures import follow as F
 from hexpipe.rl.follow import alternating_goals, goal_table
 
 
@@ -78,7 +78,7 @@ def test_a_study_that_cannot_support_conclusions_says_so_at_the_top():
 
 
 def test_uncertainty_helpers_are_the_textbook_quantities():
-    from hexpipe.report import figures_uncertainty as U
+    from hexpipe.report.figures import uncertainty as U
 
     rng = np.random.default_rng(0)
     x = rng.normal(size=50)

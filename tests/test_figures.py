@@ -1,5 +1,5 @@
-"""hexpipe.report.figures on the small synthetic results directory of tests/synthetic.py (fixture ``results``,
-tests/conftest.py; no training needed)."""
+"""hexpipe.report.figures (the package) on the small synthetic results directory of tests/synthetic.py
+(fixture ``results``, tests/conftest.py; no training needed)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from hexpipe import atomic
 from hexpipe.cli import main
 from hexpipe.config import load_config
 from hexpipe.doe.analysis import analyze, write_outputs
-from hexpipe.report.figures import SECTIONS
+from hexpipe.report.figures.base import SECTIONS
 
 
 def _manifest(root: Path) -> list[dict]:
@@ -105,7 +105,9 @@ def test_every_figure_is_drawn_and_valid(results):
 
 def test_the_registry_is_the_list_of_figures(results, capsys):
     """Every registered figure is drawn or skipped with a reason; a second registration of an id fails."""
-    from hexpipe.report.figures import REGISTRY, Figure, figure, load_results, plan
+    from hexpipe.report.figures.base import REGISTRY, Figure, figure
+    from hexpipe.report.figures.draw import plan
+    from hexpipe.report.reader import load_results
 
     ids = {f.id for f in REGISTRY if isinstance(f, Figure)}
     assert EXPECTED - {i for i in EXPECTED if i.startswith("residuals_")} <= ids
@@ -137,7 +139,7 @@ def test_captions_are_computed_from_the_data(results):
 
 
 def test_test_path_length_follows_the_preset(results):
-    from hexpipe.report.figures import Results
+    from hexpipe.report.reader import Results
 
     cfg = load_config(results / "config.yaml")
     assert Results(results, cfg).test_paths["seconds"] == cfg["test_paths"]["seconds"]
@@ -146,7 +148,7 @@ def test_test_path_length_follows_the_preset(results):
 
 
 def test_main_effects_table_matches_direct_computation(results):
-    from hexpipe.report.figures import load_results, main_effects_table
+    from hexpipe.report.reader import load_results, main_effects_table
 
     res = load_results(results)
     t = main_effects_table(res).set_index(["factor", "level"])
@@ -158,7 +160,8 @@ def test_main_effects_table_matches_direct_computation(results):
 
 
 def test_missing_inputs_skip_figures_and_bad_paths_fail_cleanly(tmp_path, results, capsys):
-    from hexpipe.report.figures import load_results, plan
+    from hexpipe.report.figures.draw import plan
+    from hexpipe.report.reader import load_results
 
     # a results tree without test paths, follow runs or curves, analysed with transform: none
     root = tmp_path / "r"

@@ -1,4 +1,4 @@
-"""hexpipe.report.figures_model (issue 30): the thesis's chapter-3 figures and tables are computed from the
+"""hexpipe.report.figures.model (issue 30): the thesis's chapter-3 figures and tables are computed from the
 code that trains — change a robot parameter, a reward weight or a network width and they change with it;
 a missing renderer (OpenGL, Snakemake) gives the figure's place a message instead of failing the report."""
 
@@ -19,7 +19,7 @@ import pytest
 from matplotlib.text import Text
 
 from hexpipe.config import load_config
-from hexpipe.report import figures_model as M
+from hexpipe.report.figures import model as M
 from hexpipe.sim.robot import RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -198,7 +198,7 @@ def test_a_missing_renderer_gives_the_message_in_place():
 
 def test_rendering_with_mujoco_gl_disabled_says_why():
     """With MuJoCo's OpenGL switched off (as on a machine without EGL), Fig. 4 still returns, with the reason."""
-    code = "from hexpipe.report import figures_model as M; d = M.fig_robot(None); print(d.title); print(d.caption)"
+    code = "from hexpipe.report.figures import model as M; d = M.fig_robot(None); print(d.title); print(d.caption)"
     env = {**os.environ, "MUJOCO_GL": "disable", "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

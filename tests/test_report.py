@@ -307,13 +307,14 @@ def test_a_folded_study_reports_what_the_fold_resolved(tmp_path):
     import matplotlib.pyplot as plt
     from synthetic import build_results
 
-    from hexpipe.report import figures as F
+    from hexpipe.report.figures import analysis as F
+    from hexpipe.report.reader import load_results
 
     root = build_results(tmp_path / "fold", fold="C")
     model = json.loads((root / "analysis/model.json").read_text())
     assert model["fold"]["relation"] == "I + ABDEG" and "Block" in model["terms"]
     # the figures that read the design's terms and levels, drawn directly (all of them take a minute)
-    res = F.load_results(root)
+    res = load_results(root)
     for drawn in (F.fig_interactions(res), F.fig_main_effects(res), F.fig_residuals(res, "reduced", "r", "—")):
         assert "Block" not in drawn.title
         plt.close(drawn.fig)

@@ -34,7 +34,10 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.config import read_yaml
+from hexpipe.doe.effects import effect_changes, main_effects
 from hexpipe.observations import label
+from hexpipe.report.page import CSS, table, templates
 from hexpipe.rl.hyperparameters import scenario_of
 
 RESPONSE = "final_average_reward"
@@ -42,22 +45,8 @@ RESPONSE = "final_average_reward"
 
 def study_config(results: Path) -> dict:
     """A results directory's effective config (``{}`` when it has none)."""
-    from hexpipe.config import read_yaml
-
     path = results / L.CONFIG
     return (read_yaml(path) or {}) if path.is_file() else {}
-
-
-def main_effects(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
-    """Per factor: mean with the group on and off (:func:`hexpipe.report.figures.main_effects_of`), their
-    difference and its SE √(SE_on² + SE_off²)."""
-    from hexpipe.report.figures import main_effects_of
-
-    t = main_effects_of(cells, factors).pivot(index="factor", columns="level", values=["mean", "se"])
-    out = pd.DataFrame({"on": t["mean"]["on"], "off": t["mean"]["off"]}).loc[factors]
-    out["effect"] = out["on"] - out["off"]
-    out["se"] = np.hypot(t["se"]["on"], t["se"]["off"]).loc[factors]
-    return out.reset_index()
 
 
 def load_scenario(results: Path) -> dict:
@@ -74,46 +63,6 @@ def load_scenario(results: Path) -> dict:
         "model": model,
         "terms": pd.read_parquet(results / L.analysis_table("terms_reduced")),
     }
-
-
-def effect_changes(base: pd.DataFrame, other: pd.DataFrame, factors: list[str], alpha: float) -> pd.DataFrame:
-    """Whether each factor's main effect differs between two scenarios' cells, with a p-value.
-
-    One least-squares fit on the cells of both: ``y = b0 + Σ b_f x_f + c z + Σ d_f x_f z`` with every
-    factor coded x_f = ±1 (group off/on) and z = −1 for ``base``, +1 for ``other``. A factor's main effect
-    (mean on − mean off) in a scenario is 2(b_f ± d_f), so the change is 4 d_f and its test is d_f's t
-    test. The covariance is heteroscedasticity-robust (HC3), because a scenario can change the cells'
-    spread as well as their mean. The k factors are k tests, so ``p_holm`` is Holm's step-down adjustment
-    over them and ``significant`` is p_holm < α. Columns: factor, effect_base, effect, change, se, p,
-    p_holm, significant, alpha.
-    """
-    import statsmodels.api as sm
-    from statsmodels.stats.multitest import multipletests
-
-    from hexpipe.doe.design import levels_from_observations
-
-    both = pd.concat([base.assign(z=-1.0), other.assign(z=1.0)], ignore_index=True)
-    x = levels_from_observations(both["observations"], factors).astype(float)
-    cols = {"const": 1.0, **{f: x[f] for f in factors}, "z": both["z"]}
-    cols.update({f"{f}:z": x[f] * both["z"] for f in factors})
-    fit = sm.OLS(both[RESPONSE].to_numpy(float), pd.DataFrame(cols)).fit(cov_type="HC3", use_t=True)
-    b, se, p = fit.params, fit.bse, fit.pvalues
-    rows = [
-        {
-            "factor": f,
-            "effect_base": 2 * (b[f] - b[f"{f}:z"]),
-            "effect": 2 * (b[f] + b[f"{f}:z"]),
-            "change": 4 * b[f"{f}:z"],
-            "se": 4 * se[f"{f}:z"],
-            "p": float(p[f"{f}:z"]),
-        }
-        for f in factors
-    ]
-    out = pd.DataFrame(rows)
-    out["p_holm"] = multipletests(out["p"].to_numpy(), method="holm")[1]
-    out["significant"] = out["p_holm"] < alpha
-    out["alpha"] = alpha
-    return out
 
 
 def _robustness_files(robustness_dir: Path, trained: str, obs: str) -> list[tuple[int, str, Path]]:
@@ -208,7 +157,6 @@ def figure(effects: pd.DataFrame):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     scen = list(dict.fromkeys(effects["scenario"]))
     factors = list(dict.fromkeys(effects["factor"]))
@@ -250,8 +198,6 @@ def page(tables: dict[str, pd.DataFrame], png: bytes, test_paths: dict | None = 
     import datetime as _dt
 
     from markupsafe import Markup
-
-    from hexpipe.report.page import CSS, table, templates
 
     eff = tables["main_effects"]
     scenarios = list(dict.fromkeys(eff["scenario"]))

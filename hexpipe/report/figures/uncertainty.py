@@ -2,7 +2,7 @@
 "Deep RL at the edge of the statistical precipice"; issue 29): interquartile means with stratified
 bootstrap confidence bands, a performance profile and the probability of improvement.
 
-Registered in :data:`hexpipe.report.figures.REGISTRY` (imported at the end of :mod:`hexpipe.report.figures`).
+Registered in :data:`hexpipe.report.figures.base.REGISTRY`.
 rliable itself is not a dependency: what is drawn here is a percentile bootstrap of an IQM and an
 empirical tail function, a few lines of NumPy each, and rliable pins its own arch/scipy stack.
 
@@ -17,7 +17,8 @@ import pandas as pd
 
 from hexpipe import results as L
 from hexpipe.doe.robust import iqm
-from hexpipe.report.figures import BLUE, GREY, ORANGE, RED, RESPONSE, Drawn, Results, figure, main_effects_table, plt
+from hexpipe.report.figures.base import BLUE, GREY, ORANGE, RED, Drawn, figure, plt
+from hexpipe.report.reader import RESPONSE, Results, main_effects_table
 
 BOOTSTRAP_REPS = 1000
 CONFIDENCE = 0.95

@@ -2,9 +2,9 @@
 parameter set and compiled model, the env's action mapping, reward and observation normalisation, the
 actor and critic modules, the control loop's numbers and the workflow's rule graph.
 
-Registered in :data:`hexpipe.report.figures.REGISTRY` like every other figure (this module is imported at
-the end of :mod:`hexpipe.report.figures`). Nothing here is typed in: every number is read from the
-dataclasses, module constants, the compiled MuJoCo model or a short simulation. A figure that needs an
+Registered in :data:`hexpipe.report.figures.base.REGISTRY` like every other figure. Nothing here is typed
+in: every number is read from the dataclasses, module constants, the compiled MuJoCo model or a short
+simulation. A figure that needs an
 optional renderer (MuJoCo's offscreen OpenGL, Snakemake) says in its own place why it could not be drawn.
 """
 
@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt
+from hexpipe.config import ROOT, hyperparameters_from_config, load_config
+from hexpipe.report.figures.base import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure, plt
 
 # ----------------------------------------------------------------------------------------------------
 # Shared helpers
@@ -28,15 +29,12 @@ from hexpipe.report.figures import BLUE, GREEN, GREY, ORANGE, RED, Drawn, figure
 def _cfg(res) -> dict[str, Any]:
     if res is not None:
         return res.cfg
-    from hexpipe.config import load_config
 
     return load_config()
 
 
 def training_hyperparameters(res, observations: str | None = None):
     """The Hyperparameters a cell of ``res``'s config trains with (the full observation set by default)."""
-    from hexpipe.rl.hyperparameters import hyperparameters_from_config
-
     cfg = _cfg(res)
     letters = "".join(cfg["design"]["factors"])
     return hyperparameters_from_config(
@@ -45,10 +43,10 @@ def training_hyperparameters(res, observations: str | None = None):
 
 
 def training_env(hp):
-    """The env exactly as training builds it (hexpipe.rl.train.make_env), unwrapped."""
-    from hexpipe.rl.train import make_env
+    """The env exactly as training builds it (hexpipe.rl.environment.make_env of its spec), unwrapped."""
+    from hexpipe.rl.environment import make_env
 
-    return make_env(hp).unwrapped
+    return make_env(hp.env_spec()).unwrapped
 
 
 def _table_figure(rows: list[list[str]], header: list[str], widths: list[float] | None = None, width: float = 10.0):
@@ -626,7 +624,7 @@ def rule_graph(timeout: float = 120.0) -> tuple[list[str], list[tuple[str, str]]
     import tempfile
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[2]
+    root = ROOT  # the repository (hexpipe.config)
     if not (root / "Snakefile").is_file():
         raise RuntimeError(f"no Snakefile at {root}")
     with tempfile.TemporaryDirectory(prefix="hexpipe-rulegraph-") as tmp:

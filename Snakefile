@@ -24,5 +24,6 @@ include: "workflow/rules/compare.smk"
 
 
 rule all:
+    default_target: True
     input:
         P(L.REPORT),

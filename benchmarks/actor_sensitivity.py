@@ -23,10 +23,11 @@ import numpy as np
 def sensitivity(cell: Path, starts: list[float], seconds: float) -> dict:
     import torch
 
-    from hexpipe.rl.agent import load_actor, make_env
+    from hexpipe.rl.agent import load_actor
+    from hexpipe.rl.environment import agent_env_spec, make_env
 
     actor, meta = load_actor(cell / "agent.pt")
-    env = make_env(meta, episode_seconds=seconds)
+    env = make_env(agent_env_spec(meta), episode_seconds=seconds)
     groups = env.unwrapped.observation_structure
     per_start, returns, final = [], [], []
     for y0 in starts:

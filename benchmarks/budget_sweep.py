@@ -27,8 +27,7 @@ import pandas as pd
 
 
 def _train(job: dict) -> pd.DataFrame:
-    from hexpipe.config import load_config
-    from hexpipe.rl.hyperparameters import hyperparameters_from_config
+    from hexpipe.config import hyperparameters_from_config, load_config
     from hexpipe.rl.train import train_cell
 
     cfg = load_config(job["config"])

@@ -8,12 +8,17 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from hexpipe import ENV_ID, seeding
+from hexpipe.atomic import write_text
+from hexpipe.rl.hyperparameters import REWARD_KEYS, Hyperparameters, check_hyperparameters, config_defaults, scenario_of
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "config" / "design.yaml"
@@ -90,8 +95,6 @@ def fill_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
     """Fill, in place, the training keys a config leaves out (``ddpg:``, ``reward:``, ``tilt_scale``,
     ``common_starts``) with the defaults of :class:`hexpipe.rl.hyperparameters.Hyperparameters`, their one
     source; return ``cfg``. Keys the config gives are kept."""
-    from hexpipe.rl.hyperparameters import config_defaults
-
     cfg.setdefault("scenario", "flat")
     cfg.setdefault("scenarios", {})
     for key, value in config_defaults().items():
@@ -129,6 +132,73 @@ def preset(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:
     if name not in cfg["presets"]:
         raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(sorted(cfg['presets']))}")
     return dict(cfg["presets"][name], name=name)
+
+
+# ----------------------------------------------------------------------------------------------------
+# One cell's hyperparameters from the study's configuration
+# ----------------------------------------------------------------------------------------------------
+
+
+def hyperparameters_from_config(
+    cfg: dict[str, Any],
+    *,
+    observations: str,
+    replicant: int,
+    preset_name: str | None = None,
+    env_id: str = ENV_ID,
+    threads: int | None = None,
+    stream: str = "design",
+) -> Hyperparameters:
+    """Build the hyperparameters of one cell from a loaded config (:func:`load_config`)."""
+    letters = "".join(cfg["design"]["factors"])
+    obs = seeding.canonical_observations(observations, letters)
+    if int(replicant) < 0:
+        raise ValueError(f"replicant must be >= 0, got {replicant}")
+    budget = preset(cfg, preset_name)
+    ddpg = dict(cfg.get("ddpg", {}))
+    fields_ = {f.name for f in dataclasses.fields(Hyperparameters)}
+    unknown = set(ddpg) - fields_
+    if unknown:
+        raise ValueError(f"config ddpg: unknown key(s) {sorted(unknown)}")
+    budget_keys = {k: v for k, v in budget.items() if k in fields_ and k not in ("preset",)}
+    reward = dict(cfg.get("reward", {}))
+    unknown = set(reward) - set(REWARD_KEYS)
+    if unknown:
+        raise ValueError(f"config reward: unknown key(s) {sorted(unknown)}; known: {sorted(REWARD_KEYS)}")
+    reward_fields = {REWARD_KEYS[k]: (list(map(float, v)) if k == "weights" else v) for k, v in reward.items()}
+    scenario, scenario_env = scenario_of(cfg)
+    hp = Hyperparameters(
+        scenario=scenario,
+        scenario_env=scenario_env,
+        env_id=env_id,
+        observations=obs,
+        replicant=int(replicant),
+        base_seed=int(cfg["base_seed"]),
+        common_starts=bool(cfg.get("common_starts", Hyperparameters.common_starts)),
+        stream=str(stream),
+        tilt_scale=float(cfg.get("tilt_scale", Hyperparameters.tilt_scale)),
+        preset=budget["name"],
+        **budget_keys,
+        **ddpg,
+        **reward_fields,
+    )
+    if threads is not None:
+        hp.threads = int(threads)
+    check_hyperparameters(hp)
+    return hp
+
+
+def training_params(
+    cfg: dict[str, Any],
+    observations: str,
+    replicant: int,
+    preset_name: str | None = None,
+    stream: str = "design",
+) -> dict[str, Any]:
+    """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
+    return hyperparameters_from_config(
+        cfg, observations=observations, replicant=replicant, preset_name=preset_name, stream=stream
+    ).fingerprint()
 
 
 def _allowed(prop: dict[str, Any]) -> str:
@@ -243,8 +313,6 @@ def run(args: argparse.Namespace) -> int:
     if args.markdown:
         sys.stdout.write(reference_markdown(cfg))
     elif args.write is not None:
-        from hexpipe.atomic import write_text
-
         if args.write.is_dir():
             raise ConfigError(f"--write {args.write}: is a directory")
         write_text(config_yaml(cfg), args.write)

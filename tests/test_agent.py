@@ -58,16 +58,28 @@ def test_load_actor_round_trip(tmp_path):
     assert act(b, obs[0].numpy()).shape == (30,)
 
 
-def test_env_kwargs_rebuild_the_training_env():
-    """An agent file's control step and tilt gain reach the evaluation env; older files get the defaults."""
-    from hexpipe.rl.agent import env_kwargs
+def test_an_agent_files_env_spec_rebuilds_the_training_env():
+    """A new agent file's env spec is used verbatim; an older file's control step, tilt gain, reward and
+    scenario reach the evaluation env from its separate fields (the env's defaults where it has none); an
+    agent of another observation normalisation is refused."""
+    from hexpipe.rl.environment import agent_env_spec, make_env
+    from hexpipe.rl.hyperparameters import Hyperparameters
 
-    assert env_kwargs({"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}) == {
-        "observations": "C",
-        "control_dt": 0.1,
-        "tilt_scale": 4.0,
-    }
-    assert env_kwargs({"observations": "BE"}) == {"observations": "BE"}
+    hp = Hyperparameters(observations="C", control_dt=0.1, tilt_scale=4.0, episode_seconds=3.0)
+    spec = hp.env_spec()
+    assert agent_env_spec({"env_spec": spec, "normalisation": 2}) == spec
+    assert spec["kwargs"]["reward_horizon"] == 3.0  # resolved: an evaluation of other length keeps it
+    old = {"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0, "scenario_env": {"payload_mass": 0.5}}
+    legacy = agent_env_spec(old)
+    assert legacy["kwargs"] == {"observations": "C", "control_dt": 0.1, "tilt_scale": 4.0}
+    assert legacy["scenario_env"] == {"payload_mass": 0.5}
+    assert agent_env_spec({"observations": "BE"})["kwargs"] == {"observations": "BE"}
+    assert agent_env_spec(old, scenario_env={})["scenario_env"] == {}
+    env = make_env(spec, episode_seconds=1.0).unwrapped
+    assert env.control_dt == 0.1 and env.tilt_scale == 4.0 and env.episode_seconds == 1.0
+    assert env.reward_horizon == 3.0
+    with pytest.raises(ValueError, match="normalisation version 1"):
+        agent_env_spec({"env_spec": spec, "normalisation": 1})
 
 
 def test_load_actor_errors(tmp_path):

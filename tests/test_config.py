@@ -10,14 +10,20 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hexpipe.config import DEFAULT_CONFIG, SCHEMA, ConfigError, load_config, reference_markdown
+from hexpipe.config import (
+    DEFAULT_CONFIG,
+    SCHEMA,
+    ConfigError,
+    hyperparameters_from_config,
+    load_config,
+    reference_markdown,
+)
 from hexpipe.rl.hyperparameters import (
     DDPG_KEYS,
     REFERENCE48,
     REWARD_KEYS,
     TOP_KEYS,
     Hyperparameters,
-    hyperparameters_from_config,
 )
 
 ROOT = Path(__file__).resolve().parent.parent

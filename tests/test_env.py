@@ -538,7 +538,7 @@ def test_a_copied_env_walks_on_as_the_original_with_its_own_state():
 
 # The env's numbers at the behaviour version in tests/data/env_reference.json: a guard for speed work,
 # which must leave every trajectory as it was. Regenerate the file (python -m tests.test_env) only with a
-# deliberate behaviour change, and bump hexpipe.rl.hyperparameters.BEHAVIOUR_VERSION with it.
+# deliberate behaviour change, and bump hexpipe.sim.versions.BEHAVIOUR_VERSION with it.
 REFERENCE_CASES = {
     "all_ts0.025_goal_turned": ({"observations": "ABCDEFG"}, {"goal_direction": 0.7, "goal_point": (0.3, -0.2)}),
     "all_ts0.1": ({"observations": "ABCDEFG", "control_dt": 0.1}, {}),

@@ -130,7 +130,7 @@ def test_coarser_control_step_is_trained_and_evaluated_at_the_same_ts(tmp_path):
     res = train_cell(hp, tmp_path, quiet=True)
     assert res.episodes["steps"].tolist() == [10, 10]  # 1 s at 0.1 s per action
     meta = load_actor(tmp_path / "agent.pt")[1]
-    assert meta["control_dt"] == 0.1 and meta["tilt_scale"] == 4.0
+    assert meta["env_spec"]["kwargs"]["control_dt"] == 0.1 and meta["env_spec"]["kwargs"]["tilt_scale"] == 4.0
     tp = dict(load_config()["test_paths"], seconds=1.0, offsets=[0.0])
     df = evaluate_cell(tmp_path, tp)
     assert len(df) == 11 and np.allclose(np.diff(df["t"]), 0.1)  # start pose + 10 actions of 0.1 s

@@ -18,10 +18,10 @@ import pytest
 import torch
 import yaml
 
-from hexpipe.config import DEFAULT_CONFIG, load_config
+from hexpipe.config import DEFAULT_CONFIG, hyperparameters_from_config, load_config
 from hexpipe.results import checkpoint_dir, end_state_dir
 from hexpipe.rl.checkpoint import Checkpointer
-from hexpipe.rl.hyperparameters import BUDGET_KEYS, hyperparameters_from_config
+from hexpipe.rl.hyperparameters import BUDGET_KEYS
 from hexpipe.rl.train import end_state_episode, train_cell
 from tests.test_train import TINY, actor_state, assert_same_cell, cli, digest, episodes_without_wall, tiny_hp
 
@@ -74,18 +74,18 @@ def test_grown_cell_equals_one_trained_at_the_new_budget(cells, tmp_path, monkey
     assert end_episodes(grown, hexapod_hp(preset, E)) == e
     for name in ("cell.json", "episodes.parquet", "agent.pt"):  # as Snakemake does before rerunning the job
         (grown / name).unlink()
-    import hexpipe.rl.train as train
+    import hexpipe.rl.environment as environment
 
     resets = []
-    make_env = train.make_env
+    make_env = environment.make_env
 
-    def counting_env(hp, **kw):
-        env = make_env(hp, **kw)
+    def counting_env(spec, **kw):
+        env = make_env(spec, **kw)
         reset = env.reset
         env.reset = lambda **k: resets.append(1) or reset(**k)
         return env
 
-    monkeypatch.setattr(train, "make_env", counting_env)
+    monkeypatch.setattr(environment, "make_env", counting_env)
     res = train_cell(hexapod_hp(preset, E), grown, quiet=True)
     assert len(resets) == E - e and res.resumed_from == e and res.grown_from == e
     assert_same_cell(root / "long", grown)

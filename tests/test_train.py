@@ -22,11 +22,11 @@ import torch
 import yaml
 
 from hexpipe import seeding
-from hexpipe.config import DEFAULT_CONFIG, load_config
+from hexpipe.config import DEFAULT_CONFIG, hyperparameters_from_config, load_config
 from hexpipe.rl.agent import load_actor
 from hexpipe.rl.checkpoint import checkpoint_dir
 from hexpipe.rl.ddpg import build_loss
-from hexpipe.rl.hyperparameters import REFERENCE48, Hyperparameters, hyperparameters_from_config
+from hexpipe.rl.hyperparameters import REFERENCE48, Hyperparameters
 from hexpipe.rl.train import NonFiniteError, train_cell
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -56,8 +56,7 @@ def _digest(fp: dict) -> str:
 
 
 def test_design_fingerprints_are_unchanged_and_validation_cells_name_their_stream():
-    from hexpipe.config import load_config
-    from hexpipe.rl.hyperparameters import training_params
+    from hexpipe.config import load_config, training_params
 
     cfg = load_config()
     for preset, digest in DESIGN_FINGERPRINTS.items():

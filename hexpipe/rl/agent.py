@@ -24,6 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from hexpipe import atomic  # atomic.save_torch looked up at the call (tests simulate a full disk)
 from hexpipe.rl.checkpoint import load_error_text
 
 HIDDEN = (400, 300)
@@ -88,8 +89,6 @@ class Critic(nn.Module):
 
 def save_actor(actor: Actor, path: str | Path, **meta: Any) -> None:
     """Write ``agent.pt`` atomically: weights + sizes + ``meta`` (observations, normalisation version...)."""
-    from hexpipe.atomic import save_torch
-
     payload = {
         "format": AGENT_FORMAT,
         "obs_dim": actor.obs_dim,
@@ -98,7 +97,7 @@ def save_actor(actor: Actor, path: str | Path, **meta: Any) -> None:
         "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
         **meta,
     }
-    save_torch(payload, path)
+    atomic.save_torch(payload, path)
 
 
 def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
@@ -124,45 +123,6 @@ def load_actor(path: str | Path) -> tuple[Actor, dict[str, Any]]:
     actor.eval()
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return actor, meta
-
-
-def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
-    """Hexapod env arguments that reproduce what the agent was trained on: its observation set, and its
-    control step Ts, tilt gain and reward where the agent file records them (older files: the env's
-    defaults). An agent whose observation normalisation is not this env's is refused: it would see
-    different numbers than it was trained on."""
-    from hexpipe.sim.env import OBSERVATION_VERSION
-
-    version = meta.get("normalisation")
-    if version is not None and version != OBSERVATION_VERSION:
-        raise ValueError(
-            f"agent was trained with observation normalisation version {version}, this hexpipe's env has "
-            f"version {OBSERVATION_VERSION} (see OBSERVATION_VERSION in hexpipe/sim/env.py); retrain the cell"
-        )
-    kw: dict[str, Any] = {"observations": meta.get("observations", "")}
-    for name in ("control_dt", "tilt_scale"):
-        if name in meta:
-            kw[name] = float(meta[name])
-    kw.update(meta.get("reward") or {})
-    kw.update(meta.get("scenario_env") or {})  # the scenario the agent trained in (issue 17)
-    return kw
-
-
-def make_env(meta: dict[str, Any], *, episode_seconds: float | None = None, env_id: str | None = None):
-    """The env an agent was trained in, rebuilt from its ``agent.pt`` metadata (:func:`env_kwargs`), for
-    evaluation, path following and diagnostics; ``episode_seconds`` sets the episode length. An agent of
-    another gymnasium env (``env_id``) gets that env as gymnasium makes it."""
-    import gymnasium
-
-    from hexpipe import ENV_ID
-
-    env_id = env_id or meta.get("env_id") or ENV_ID
-    if not env_id.startswith("hexpipe/"):
-        return gymnasium.make(env_id)
-    kw = env_kwargs(meta)
-    if episode_seconds is not None:
-        kw["episode_seconds"] = float(episode_seconds)
-    return gymnasium.make(env_id, **kw)
 
 
 def flush_denormals() -> None:

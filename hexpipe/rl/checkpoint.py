@@ -8,6 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from hexpipe import atomic  # atomic.save_torch looked up at the call (tests simulate a full disk)
 from hexpipe.results import checkpoint_dir, end_state_dir  # noqa: F401  (re-exported; hexpipe.results owns the layout)
 
 CHECKPOINT_FORMAT = 2  # 2: no exploration module state (OUNoise restarts each episode)
@@ -124,8 +125,6 @@ class Checkpointer:
     def _save(self, state: dict, rb, stored: int, capacity: int) -> None:
         import torch
 
-        from hexpipe.atomic import save_torch
-
         self.path.mkdir(parents=True, exist_ok=True)
         for _a, b, p in self.chunks():  # leftovers of a crash between a chunk and its state.pt
             if b > self.committed:
@@ -133,11 +132,11 @@ class Checkpointer:
         if stored > self.committed:
             start = max(self.committed, stored - capacity)
             idx = torch.arange(start, stored) % capacity
-            save_torch(rb.storage.get(idx).clone(), self.path / f"buffer-{start:012d}-{stored:012d}.pt")
+            atomic.save_torch(rb.storage.get(idx).clone(), self.path / f"buffer-{start:012d}-{stored:012d}.pt")
         previous = self.committed
         if self.state_file.is_file():
             os.replace(self.state_file, self.previous_file)
-        save_torch(dict(state, stored=stored), self.state_file)
+        atomic.save_torch(dict(state, stored=stored), self.state_file)
         self.committed = stored
         for _a, b, p in self.chunks():  # prune chunks the ring buffer has overwritten for both generations
             if b <= min(stored, previous) - capacity:

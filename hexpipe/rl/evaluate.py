@@ -23,6 +23,9 @@ from typing import Any
 import numpy as np
 
 from hexpipe import results as L
+from hexpipe.atomic import write_parquet
+from hexpipe.config import add_config_options, config_from_args
+from hexpipe.rl.hyperparameters import scenario_of, terrain_requested
 from hexpipe.startup import import_dependencies
 
 # imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
@@ -93,23 +96,25 @@ def evaluate_cell(
     import pandas as pd
     import torch
 
-    from hexpipe.rl.agent import flush_denormals, load_actor, make_env
+    from hexpipe.rl.agent import flush_denormals, load_actor
+    from hexpipe.rl.environment import agent_env_spec, make_env
 
     torch.set_num_threads(1)
     flush_denormals()  # as in training
     cell = Path(cell)
     actor, meta = load_actor(cell / L.CELL_AGENT)
-    if scenario_env is not None:
-        meta = dict(meta, scenario_env=scenario_env)
-    env_id = env_id or meta.get("env_id") or "hexpipe/HexapodTrajectory-v0"
+    spec = agent_env_spec(meta, scenario_env)
+    if env_id:
+        spec["id"] = env_id
+    env_id = spec["id"]
     seconds = float(test_paths["seconds"])
-    env = make_env(meta, episode_seconds=seconds, env_id=env_id)
+    env = make_env(spec, episode_seconds=seconds)
     n = int(np.prod(env.observation_space.shape))
     if n != meta["obs_dim"]:
         raise ValueError(f"{cell}: the actor expects {meta['obs_dim']} observations, {env_id} gives {n}")
     frames = []
     offsets = list(test_paths["offsets"])
-    headings = start_headings(len(offsets), float((meta.get("scenario_env") or {}).get("start_heading_range", 0.0)))
+    headings = start_headings(len(offsets), float(spec["scenario_env"].get("start_heading_range", 0.0)))
     for offset, heading in zip(offsets, headings, strict=True):
         p = run_path(env, actor, offset, seconds, heading=heading)
         ok = path_success(
@@ -138,8 +143,6 @@ def evaluate_cell(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from hexpipe.config import add_config_options
-
     parser.add_argument("--cell", required=True, help="a complete cell directory (from `hexpipe train`)")
     parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
     add_config_options(parser, help="study config (default: config/design.yaml)")
@@ -158,9 +161,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.atomic import write_parquet
-    from hexpipe.config import config_from_args
-
     cfg = config_from_args(args)
     cell = Path(args.cell)
     if not (cell / L.CELL_META).is_file() or not (cell / L.CELL_AGENT).is_file():
@@ -175,8 +175,6 @@ def run(args: argparse.Namespace) -> int:
         test_paths["seconds"] = args.seconds
     scenario_env = None
     if args.scenario is not None:
-        from hexpipe.rl.hyperparameters import scenario_of, terrain_requested
-
         _, scenario_env = scenario_of({**cfg, "scenario": args.scenario})
         if terrain_requested(scenario_env):
             scenario_env.setdefault("terrain_seed", 0)  # one fixed terrain for every evaluated cell

@@ -25,6 +25,7 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
+from hexpipe.results import cell_in
 from hexpipe.startup import import_dependencies
 
 # imported once the arguments are checked, with the garbage collector paused (hexpipe.startup)
@@ -76,10 +77,11 @@ def follow(actor, meta: dict, goals: list[dict], seconds: float, scenario: str) 
     """Run the actor deterministically along ``goals``; return the path and the goals with switch points."""
     import torch
 
-    from hexpipe.rl.agent import flush_denormals, make_env
+    from hexpipe.rl.agent import flush_denormals
+    from hexpipe.rl.environment import agent_env_spec, make_env
 
     flush_denormals()  # as in training
-    env = make_env(meta, episode_seconds=seconds).unwrapped  # set_goal is the hexapod's own method
+    env = make_env(agent_env_spec(meta), episode_seconds=seconds).unwrapped  # set_goal is the hexapod's own method
     g0 = goals[0]
     if g0["direction"] != 0.0 or g0["point"][0] != 0.0:
         raise ValueError("the first goal line must run along +x through x = 0 (the start is the origin)")
@@ -139,8 +141,6 @@ def goal_table(scenario: str, goals: list[dict], switches: list[tuple[float, flo
 
 def best_cell(cells_table: Path, root: Path) -> Path:
     """Directory of the cell with the highest final average reward in a cells table."""
-    from hexpipe.results import cell_in
-
     cells = pd.read_parquet(cells_table)
     if cells.empty:
         raise ValueError(f"{cells_table} has no cells")

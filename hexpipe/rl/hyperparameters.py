@@ -7,14 +7,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from hexpipe import ENV_ID, seeding
+from hexpipe import ENV_ID, REWARD_FORMS, seeding
+from hexpipe.sim.versions import BEHAVIOUR_VERSION
 
-#: Version of what the env and the trainer make of a given configuration. Bump it whenever a code change
-#: alters what a cell would produce: it is part of every cell's fingerprint and of train_cell's Snakemake
-#: params, so cells trained by older code are retrained rather than mixed in. History:
-#: 1 = up to commit 376d912; 2 = the reward in [48]'s form (SPEC §4), E and h from the body's underside,
-#: flush-to-zero of subnormal floats, dead-unit diagnostics.
-BEHAVIOUR_VERSION = 2
 RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
     "reference48": (1e-4, 1e-5, 1e-3, 2e-4),
     "thesis_text": (1e-3, 2e-4, 1e-4, 1e-5),
@@ -172,6 +167,35 @@ class Hyperparameters:
         (issue 25). The fingerprint itself is unchanged: it stays Snakemake's rerun trigger."""
         return continuation_key(self.fingerprint())
 
+    def scenario_env_kwargs(self) -> dict[str, Any]:
+        """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
+        kw = dict(self.scenario_env)
+        if terrain_requested(kw):
+            kw.setdefault("terrain_seed", seeding.stream_seed(self.cell_seed, "terrain"))
+        return kw
+
+    def env_spec(self) -> dict[str, Any]:
+        """The cell's environment, specified once: ``id`` (the gymnasium id), ``kwargs`` (what
+        ``gymnasium.make`` gets: observation set, episode length, Ts, tilt gain, reward), ``scenario_env``
+        (the scenario's arguments, apart so that another scenario can be swapped in for robustness) and
+        ``episode_seconds``. ``agent.pt`` stores it verbatim; :func:`hexpipe.rl.environment.make_env` builds
+        the env from it, for training and for evaluation alike. The reward horizon is resolved (None = the
+        training episode's length, as the env resolves it), so an evaluation at another episode length
+        keeps the constant term the agent trained with."""
+        kwargs: dict[str, Any] = {}
+        scenario: dict[str, Any] = {}
+        if self.env_id.startswith("hexpipe/"):
+            kwargs = {
+                "observations": self.observations,
+                "episode_seconds": self.episode_seconds,
+                "control_dt": self.control_dt,
+                "tilt_scale": self.tilt_scale,
+                **self.env_reward_kwargs(),
+                "reward_horizon": self.reward_horizon or self.episode_seconds,
+            }
+            scenario = self.scenario_env_kwargs()
+        return {"id": self.env_id, "kwargs": kwargs, "scenario_env": scenario, "episode_seconds": self.episode_seconds}
+
     def env_reward_kwargs(self) -> dict[str, Any]:
         """The reward arguments of the hexapod env (None = the env's default)."""
         kw: dict[str, Any] = {
@@ -187,57 +211,6 @@ class Hyperparameters:
 
 # --------------------------------------------------------------------------------------------------
 # configuration -> hyperparameters
-
-
-def hyperparameters_from_config(
-    cfg: dict[str, Any],
-    *,
-    observations: str,
-    replicant: int,
-    preset_name: str | None = None,
-    env_id: str = ENV_ID,
-    threads: int | None = None,
-    stream: str = "design",
-) -> Hyperparameters:
-    """Build the hyperparameters of one cell from a loaded config (``hexpipe.config.load_config``)."""
-    from hexpipe.config import preset as get_preset
-
-    letters = "".join(cfg["design"]["factors"])
-    obs = seeding.canonical_observations(observations, letters)
-    if int(replicant) < 0:
-        raise ValueError(f"replicant must be >= 0, got {replicant}")
-    budget = get_preset(cfg, preset_name)
-    ddpg = dict(cfg.get("ddpg", {}))
-    fields_ = {f.name for f in dataclasses.fields(Hyperparameters)}
-    unknown = set(ddpg) - fields_
-    if unknown:
-        raise ValueError(f"config ddpg: unknown key(s) {sorted(unknown)}")
-    budget_keys = {k: v for k, v in budget.items() if k in fields_ and k not in ("preset",)}
-    reward = dict(cfg.get("reward", {}))
-    unknown = set(reward) - set(REWARD_KEYS)
-    if unknown:
-        raise ValueError(f"config reward: unknown key(s) {sorted(unknown)}; known: {sorted(REWARD_KEYS)}")
-    reward_fields = {REWARD_KEYS[k]: (list(map(float, v)) if k == "weights" else v) for k, v in reward.items()}
-    scenario, scenario_env = scenario_of(cfg)
-    hp = Hyperparameters(
-        scenario=scenario,
-        scenario_env=scenario_env,
-        env_id=env_id,
-        observations=obs,
-        replicant=int(replicant),
-        base_seed=int(cfg["base_seed"]),
-        common_starts=bool(cfg.get("common_starts", Hyperparameters.common_starts)),
-        stream=str(stream),
-        tilt_scale=float(cfg.get("tilt_scale", Hyperparameters.tilt_scale)),
-        preset=budget["name"],
-        **budget_keys,
-        **ddpg,
-        **reward_fields,
-    )
-    if threads is not None:
-        hp.threads = int(threads)
-    check_hyperparameters(hp)
-    return hp
 
 
 def scenario_of(cfg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
@@ -306,19 +279,6 @@ REWARD_KEYS = {
 }
 
 
-def training_params(
-    cfg: dict[str, Any],
-    observations: str,
-    replicant: int,
-    preset_name: str | None = None,
-    stream: str = "design",
-) -> dict[str, Any]:
-    """The fingerprint of one cell of a config: train_cell's Snakemake params (see ``fingerprint``)."""
-    return hyperparameters_from_config(
-        cfg, observations=observations, replicant=replicant, preset_name=preset_name, stream=stream
-    ).fingerprint()
-
-
 def check_hyperparameters(hp: Hyperparameters) -> None:
     if hp.stream not in seeding.CELL_STREAMS:
         raise ValueError(f"--stream must be one of {', '.join(seeding.CELL_STREAMS)}, got {hp.stream!r}")
@@ -347,8 +307,6 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.hidden needs two layer widths >= 1, got {hp.hidden}")
     if hp.weight_decay not in ("coupled", "decoupled"):
         raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
-    from hexpipe import REWARD_FORMS
-
     if hp.reward_form not in REWARD_FORMS:
         raise ValueError(f"reward.form must be one of {REWARD_FORMS}, got {hp.reward_form!r}")
     if len(hp.reward_weights) != 5:

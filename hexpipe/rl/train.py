@@ -62,6 +62,9 @@ import numpy as np
 
 from hexpipe import ENV_ID, seeding
 from hexpipe import results as L
+from hexpipe.atomic import write_json, write_parquet
+from hexpipe.config import add_config_options, config_from_args, hyperparameters_from_config
+from hexpipe.config import preset as get_preset
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
 from hexpipe.results import progress_file
@@ -83,8 +86,6 @@ from hexpipe.rl.hyperparameters import (
     Hyperparameters,
     check_hyperparameters,
     continuation_key,
-    hyperparameters_from_config,
-    terrain_requested,
 )
 from hexpipe.startup import import_dependencies
 
@@ -108,42 +109,6 @@ DEPENDENCIES = (
     "pandas",
     "pyarrow.parquet",
 )
-
-
-def make_env(hp: Hyperparameters, **kwargs):
-    """The cell's environment: the hexapod with its observation set, or any gymnasium env id."""
-    import gymnasium as gym
-
-    if hp.env_id.startswith("hexpipe/"):
-        import hexpipe.sim.env  # noqa: F401  (registers the hexapod)
-
-        env = gym.make(
-            hp.env_id,
-            observations=hp.observations,
-            episode_seconds=hp.episode_seconds,
-            control_dt=hp.control_dt,
-            tilt_scale=hp.tilt_scale,
-            **hp.env_reward_kwargs(),
-            **scenario_env_kwargs(hp),
-            **kwargs,
-        )
-    else:
-        probe = gym.make(hp.env_id)
-        dt = getattr(probe.unwrapped, "dt", None)
-        probe.close()
-        steps = max(1, round(hp.episode_seconds / dt)) if dt else None
-        env = gym.make(hp.env_id, max_episode_steps=steps, **kwargs) if steps else gym.make(hp.env_id, **kwargs)
-    if not isinstance(env.action_space, gym.spaces.Box):
-        raise ValueError(f"{hp.env_id}: DDPG needs a Box action space, got {env.action_space}")
-    return env
-
-
-def scenario_env_kwargs(hp: Hyperparameters) -> dict[str, Any]:
-    """The scenario's env arguments, with a rough ground's heightfield seeded from the cell seed."""
-    kw = dict(hp.scenario_env)
-    if terrain_requested(kw):
-        kw.setdefault("terrain_seed", seeding.stream_seed(hp.cell_seed, "terrain"))
-    return kw
 
 
 def normalisation_version(env) -> Any:
@@ -214,8 +179,6 @@ def write_progress(path: Path, hp: Hyperparameters, rows: list[dict], steps: int
     """The cell's progress so far, atomically (``<cell>.progress.json``, :func:`hexpipe.results.progress_file`):
     what ``hexpipe status`` shows of a running cell. Rates in environment steps per second, times in
     seconds (``updated``/``started``: Unix time). A failure to write it is a warning, never the cell's end."""
-    from hexpipe.atomic import write_json
-
     doc = {
         "observations": hp.observations,
         "replicant": hp.replicant,
@@ -264,11 +227,12 @@ def train_cell(
     out = Path(out)
     torch.set_num_threads(hp.threads)
     from hexpipe.rl.agent import flush_denormals
+    from hexpipe.rl.environment import make_env
 
     flush_denormals()  # subnormals cost up to ~9x per update on Intel (issue 15); behaviour version 2
     seed = hp.cell_seed
 
-    env = make_env(hp)
+    env = make_env(hp.env_spec())
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(env.action_space.shape))
     low = env.action_space.low.astype(np.float64)
@@ -583,7 +547,6 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
     """episodes.parquet, agent.pt, then cell.json (the completion marker), each atomically."""
     import torch
 
-    from hexpipe.atomic import write_json, write_parquet
     from hexpipe.rl.agent import save_actor
 
     out.mkdir(parents=True, exist_ok=True)
@@ -597,13 +560,9 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
         normalisation=result.info["normalisation"],
         replicant=hp.replicant,
         seed=result.info["seed"],
-        control_dt=hp.control_dt,
-        tilt_scale=hp.tilt_scale,
-        episode_seconds=hp.episode_seconds,
-        reward={**hp.env_reward_kwargs(), "reward_horizon": hp.reward_horizon or hp.episode_seconds},
+        env_spec=hp.env_spec(),
         behaviour=BEHAVIOUR_VERSION,
         scenario=hp.scenario,
-        scenario_env=scenario_env_kwargs(hp),
     )
     write_json(
         {
@@ -642,8 +601,6 @@ def write_outputs(out: Path, hp: Hyperparameters, result: CellResult, actor) -> 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from hexpipe.config import add_config_options
-
     parser.add_argument(
         "--observations",
         required=True,
@@ -690,9 +647,6 @@ def check_out_path(out: Path, force: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hexpipe.config import config_from_args
-    from hexpipe.config import preset as get_preset
-
     cfg = config_from_args(args)
     threads = args.threads if args.threads is not None else cfg.get("threads", 1)
     hp = hyperparameters_from_config(

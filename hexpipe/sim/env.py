@@ -146,6 +146,7 @@ from hexpipe import REWARD_FORMS as REWARD_FORMS
 from hexpipe.observations import parse
 from hexpipe.sim import cpg
 from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model, build_terrain_model
+from hexpipe.sim.versions import OBSERVATION_VERSION
 
 #: Observation groups switched by the designed experiment: letter -> (name, size).
 FACTOR_GROUPS: dict[str, tuple[str, int]] = {
@@ -180,8 +181,6 @@ NOMINAL_HEIGHT = 0.1313
 #: Mean height of the centre of the body's underside in the nominal gait (m): what E measures and the
 #: reward's h_ref (tests/test_env.py checks it against the model).
 NOMINAL_UNDERSIDE_HEIGHT = 0.1113
-#: Version of the observation normalisation above; stored with trained agents (2: E is the underside).
-OBSERVATION_VERSION = 2
 #: The Ts at which the thesis reward form's k = 1 (the forms, REWARD_FORMS, are in hexpipe/__init__.py).
 REWARD_REFERENCE_DT = 0.025
 #: Groups that take white sensor noise (``sensor_noise``), with the unit of its standard deviation.
@@ -284,6 +283,8 @@ class ServoFilter:
 class HexapodTrajectoryEnv(gym.Env):
     __doc__ = __doc__
     metadata = {"render_modes": ["rgb_array"], "render_fps": 40}
+    #: the observation normalisation's version, stored with every trained agent (hexpipe.sim.versions)
+    observation_version = OBSERVATION_VERSION
 
     def __init__(
         self,

@@ -2,8 +2,8 @@
 # the rest of the DAG asks for (see validate.smk).
 checkpoint analyze:
     input:
-        cells=P(L.CELLS_TABLE),
-        design=P(L.DESIGN),
+        cells=rules.collect_cells.output.cells,
+        design=rules.design.output.design,
         cfg=CFG,
     output:
         model=report(

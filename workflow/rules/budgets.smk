@@ -2,9 +2,9 @@
 # its own learning curves; a cell's first e episodes are a cell trained for e episodes, so nothing retrains.
 rule budgets:
     input:
-        cells=P(L.CELLS_TABLE),
-        curves=P(L.CURVES_TABLE),
-        design=P(L.DESIGN),
+        cells=rules.collect_cells.output.cells,
+        curves=rules.collect_cells.output.curves,
+        design=rules.design.output.design,
         cfg=CFG,
     output:
         tables=BUDGET_TABLES,

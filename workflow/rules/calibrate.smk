@@ -2,7 +2,7 @@
 # from known truths through the same `hexpipe analyze` code; the report states them beside the claims.
 rule calibrate:
     input:
-        cells=P(L.CELLS_TABLE),
+        cells=rules.collect_cells.output.cells,
         cfg=CFG,
     output:
         files=[P(f) for f in L.calibration_files()],

@@ -8,10 +8,9 @@ import os
 from snakemake.utils import validate
 
 from hexpipe import results as L
-from hexpipe.config import config_json, fill_defaults, preset as preset_budget, validate_config
+from hexpipe.config import config_json, fill_defaults, preset as preset_budget, training_params, validate_config
 from hexpipe.doe.design import design_from_config
 from hexpipe.doe.validation import Settings as ValidationSettings, validation_cells_of, validation_replicants as plan_validation
-from hexpipe.rl.hyperparameters import training_params
 
 validate(config, "../schemas/design.schema.yaml")  # a typo fails here, with the key named
 validate_config(config, source="config (with --config overrides)")
@@ -69,8 +68,7 @@ def train_params(wildcards, stream="design"):
     the cell trains, the behaviour version included, and nothing else. Changing one retrains exactly the
     cells it changes; changing an analysis setting retrains nothing. A validation cell's includes its
     stream; a design cell's does not (design cells keep the fingerprint they had before issue 25)."""
-    obs = "" if wildcards.obs == "none" else wildcards.obs
-    return training_params(config, obs, int(wildcards.rep), stream=stream)
+    return training_params(config, wildcards.obs, int(wildcards.rep), stream=stream)  # "none" parses to the empty set
 
 
 wildcard_constraints:

@@ -28,7 +28,7 @@ rule evaluate_cell:
 
 rule collect_cells:
     input:
-        design=P(L.DESIGN),
+        design=rules.design.output.design,
         meta=cell_files(DESIGN_SETS, L.CELL_META),
         episodes=cell_files(DESIGN_SETS, L.CELL_EPISODES),
         paths=cell_files(DESIGN_SETS, L.CELL_PATHS),

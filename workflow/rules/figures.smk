@@ -2,16 +2,16 @@
 rule figures:
     input:
         cfg=CFG,
-        design=P(L.DESIGN),
-        cells=P(L.CELLS_TABLE),
-        curves=P(L.CURVES_TABLE),
-        paths=P(L.PATHS_TABLE),
-        model=P(L.MODEL),
-        analysis=ANALYSIS_TABLES,
-        budgets=BUDGET_TABLES,
-        validation=P(L.VALIDATION),
-        follow=P(L.FOLLOW_PATHS),
-        goals=P(L.FOLLOW_GOALS),
+        design=rules.design.output.design,
+        cells=rules.collect_cells.output.cells,
+        curves=rules.collect_cells.output.curves,
+        paths=rules.collect_cells.output.paths,
+        model=rules.analyze.output.model,
+        analysis=rules.analyze.output.tables,
+        budgets=rules.budgets.output.tables,
+        validation=rules.validate.output[0],
+        follow=rules.follow.output.paths,
+        goals=rules.follow.output.goals,
     output:
         manifest=P(L.MANIFEST),
     log:

@@ -83,9 +83,9 @@ rule collect_validation:
 
 rule validate:
     input:
-        cells=P(L.CELLS_TABLE),
-        validation=P(L.VALIDATION_CELLS),
-        model=P(L.MODEL),
+        cells=rules.collect_cells.output.cells,
+        validation=rules.collect_validation.output[0],
+        model=rules.analyze.output.model,
         predictions=P(L.analysis_table("predictions")),
         cfg=CFG,
     output:
@@ -112,7 +112,7 @@ rule validate:
 # Path following (thesis §5.5) with the best validation agent.
 rule follow:
     input:
-        validation=P(L.VALIDATION_CELLS),
+        validation=rules.collect_validation.output[0],
         agents=validation_files(L.CELL_AGENT),
     output:
         paths=P(L.FOLLOW_PATHS),

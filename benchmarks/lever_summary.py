@@ -47,6 +47,41 @@ def cell_rows(sweep: Path, test_paths: dict) -> list[dict]:
     return rows
 
 
+def paired_table(cells: pd.DataFrame, reference: str) -> pd.DataFrame:
+    """Each configuration minus ``reference``, cell by cell (same set and replicant): the mean difference
+    of the final average reward with its SE and 95 % t interval, and of the test-path successes, over all
+    sets and per set. A lever that does not change learning has an interval about 0."""
+    from scipy import stats
+
+    key = ["observations", "replicant"]
+    base = cells[cells["config"] == reference].set_index(key)
+    rows = []
+    for config, g in cells[cells["config"] != reference].groupby("config", sort=False):
+        d = g.set_index(key)[["final_average_reward", "successes"]] - base[["final_average_reward", "successes"]]
+        d = d.dropna()
+        for obs, part in [
+            ("all", d),
+            *((o, d.xs(o, level=0, drop_level=False)) for o in sorted(set(d.index.get_level_values(0)))),
+        ]:
+            n = len(part)
+            mean = float(part["final_average_reward"].mean())
+            se = float(part["final_average_reward"].std(ddof=1) / n**0.5) if n > 1 else float("nan")
+            q = float(stats.t.ppf(0.975, n - 1)) if n > 1 else float("nan")
+            rows.append(
+                {
+                    "config": config,
+                    "observations": obs or "none",
+                    "pairs": n,
+                    "reward_difference": mean,
+                    "se": se,
+                    "ci95_lower": mean - q * se,
+                    "ci95_upper": mean + q * se,
+                    "successes_difference": float(part["successes"].mean()),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sweeps", nargs="+", type=Path)
@@ -71,6 +106,10 @@ def main() -> None:
     table = summary.join(by_set.add_prefix("mean_")).loc[[s.name for s in args.sweeps]]
     pd.set_option("display.width", 200)
     print(table.round(2).to_string())
+    if len(args.sweeps) > 1:
+        ref = args.sweeps[0].name
+        print(f"\npaired by (set, replicant) against {ref} (same cell seeds, so the pairs share their starts):")
+        print(paired_table(cells, ref).round(3).to_string(index=False))
     if args.csv:
         cells.to_csv(args.csv, index=False)
 

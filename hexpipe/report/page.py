@@ -10,7 +10,10 @@ commit, per-stage wall times). Every figure of ``figures.json`` (``hexpipe figur
 base64 PNG, so the file needs nothing else: it can be mailed, archived or opened offline.
 
 Each section starts with a short narrative; every number in it is computed from the results (the
-thesis's own findings are quoted as such, for comparison). The file is written atomically.
+thesis's own findings are quoted as such, for comparison). The narrative and markup of each section are
+its template, ``templates/sections/<anchor>.html.j2``: the ``sec_*`` methods below compute the section's
+facts and the HTML tables and figures, and :meth:`Report.section` renders the template with them, so the
+page's text is edited without touching Python. The file is written atomically.
 """
 
 from __future__ import annotations

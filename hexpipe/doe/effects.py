@@ -12,9 +12,8 @@ import pandas as pd
 import statsmodels.api as sm
 from statsmodels.stats.multitest import multipletests
 
+from hexpipe.doe.analysis import RESPONSE
 from hexpipe.doe.design import levels_from_observations
-
-RESPONSE = "final_average_reward"
 
 
 def main_effects_of(cells: pd.DataFrame, factors: list[str]) -> pd.DataFrame:

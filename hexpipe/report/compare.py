@@ -40,8 +40,6 @@ from hexpipe.observations import label
 from hexpipe.report.page import CSS, table, templates
 from hexpipe.rl.hyperparameters import scenario_of
 
-RESPONSE = "final_average_reward"
-
 
 def study_config(results: Path) -> dict:
     """A results directory's effective config (``{}`` when it has none)."""

@@ -16,12 +16,10 @@ import pandas as pd
 from hexpipe import atomic
 from hexpipe import results as L
 from hexpipe.config import load_config
-from hexpipe.doe.analysis import n_dropped
+from hexpipe.doe.analysis import RESPONSE, n_dropped
 from hexpipe.doe.design import canonical_observations, design_from_config
 from hexpipe.doe.effects import main_effects_of
 from hexpipe.observations import label
-
-RESPONSE = "final_average_reward"
 
 
 class Results:

@@ -70,17 +70,21 @@ def test_run_mean_pi_covers_under_lack_of_fit_and_the_old_formula_does_not(calib
 def test_the_validation_verdict_is_calibrated_on_every_top_set(calibration):
     """Each study validates its top 3 on a fresh run by the shortfall test: every top set is counted;
     under the null the predictions of the top sets overshoot (the winner's curse: the top set is the one
-    predicted highest), so the test rejects more often than its level, while the sets truly at or above
-    their prediction (the level's denominator) are rarely rejected."""
+    predicted highest), so the test rejects more often than its level. The level itself is measured on
+    every top set with the new run's truth moved to the prediction, and split by the study's s/σ̂."""
     sel = calibration["selection"]
     for sc in ("null", "lack_of_fit"):
-        assert row(sel, scenario=sc, measure="validation_rejected", model="final")["count"] == 24 * 3
+        for measure in ("validation_rejected", "validation_level"):
+            assert row(sel, scenario=sc, measure=measure, model="final")["count"] == 24 * 3
+        bands = sel[(sel.scenario == sc) & (sel.measure == "validation_level_by_steepness")]
+        assert bands["count"].sum() == 24 * 3 and set(bands["where"]) <= {"s/σ < 1", "1 ≤ s/σ < 3", "s/σ ≥ 3"}
     rejected = row(sel, scenario="null", measure="validation_rejected", model="final")
     assert rejected.rate > 0.05 + 3 * rejected.mc_se
-    level = sel[(sel.measure == "validation_level") & (sel["count"] > 0)]
-    assert (level["rate"] <= 0.05 + 0.1).all()
+    level = row(sel, scenario="null", measure="validation_level", model="final")
+    assert level.rate < rejected.rate
     s = calibration["summary"]["headline"]
     assert s["validation_rejected_null"]["rate"] == pytest.approx(rejected.rate)
+    assert s["validation_level_null"]["rate"] == pytest.approx(level.rate)
 
 
 def test_iqm_interval_at_three_replicants_is_students_t(calibration):

@@ -285,6 +285,19 @@ def test_the_comparison_is_on_the_models_scale():
     assert any(line.startswith("1 of 1 predicted sets tested out of sample significantly below") for line in lines)
 
 
+def test_the_table_states_how_steep_the_transform_is_against_the_designs_spread():
+    """s/σ̂: s = 1000 over the design's pooled within-run SD (runs A and B, each two cells 100 apart:
+    σ̂ = 70.7), so 14.1, band "s/σ ≥ 3"; inf without a transform; the bands' edges."""
+    cells, valid, model, pred = _study([-2000.0, 2000.0] * 5)
+    t = va.validation_table(cells, valid, model, pred)
+    assert t["steepness"].iloc[0] == pytest.approx(1000.0 / math.sqrt(5000.0))
+    assert (t["steepness_band"] == "s/σ ≥ 3").all()
+    assert va.steepness({"transform": "none"}, 70.0) == math.inf
+    assert va.steepness_band(math.inf) == "no transform" and va.steepness_band(math.nan) == ""
+    assert [va.steepness_band(r) for r in (0.5, 1.0, 2.99, 3.0)] == ["s/σ < 1", "1 ≤ s/σ < 3", "1 ≤ s/σ < 3", "s/σ ≥ 3"]
+    assert math.isnan(va.steepness({"transform": "exp", "s": 1000.0}, 0.0))
+
+
 def test_a_design_run_top_set_is_tested_only_with_fresh_cells():
     """Fresh mode: a top set that is a design run has its design row and a validation row, and the
     solution (and the test) is on the validation row. Reuse: the validation cells are the design's own,

@@ -58,7 +58,7 @@ from hexpipe.doe.design import CONSTANT, Design, design_from_config
 from hexpipe.doe.terms import term_column
 from hexpipe.doe.transform import exp_transform, parse_scale_option
 from hexpipe.doe.validation import Settings as ValidationSettings
-from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test
+from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test, steepness, steepness_band
 from hexpipe.results import CALIBRATION_TABLES as TABLES
 
 SCENARIOS = ("null", "sparse", "lack_of_fit", "learn_fail")
@@ -291,7 +291,8 @@ def study(
         cover("iqm_factor_difference", fac["difference_lower"], fac["difference_upper"], 0.0, split=False)
 
     # -- the validation verdict (issue 25's shortfall test on a fresh run of each top set) -----------
-    validation_verdict(out, truth, res, pred, new_kept_mean, m, cfg, n, rng)
+    within_sd = float(np.sqrt(np.mean(np.var(values, axis=1, ddof=1)))) if n > 1 else math.nan
+    validation_verdict(out, truth, res, pred, new_kept_mean, m, cfg, n, within_sd)
 
     # -- selection and costs ------------------------------------------------------------------------
     if truth.planted:
@@ -317,38 +318,55 @@ def study(
 _KEPT_REFERENCE: dict[tuple[int, int, int], np.ndarray] = {}
 
 
-def validation_verdict(out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.ndarray, m: int, cfg, n: int, rng):
+def validation_verdict(
+    out, truth: Truth, res, pred: pd.DataFrame, new_mean: np.ndarray, m: int, cfg, n: int, within_sd: float
+):
     """The fresh-seed validation of the top sets as ``hexpipe validate`` judges it: for each top set, one
     new run of ``n`` replicants (the simulated ``new_mean``, kept and on the model's scale) against ŷ′ by
     the one-sided shortfall test, t = (mean Y′ − ŷ′)/√V with V the run-mean PI's variance
     (:func:`hexpipe.doe.ols.new_run_mean_variance`, t with ``df_run_mean_pi``), rejected at
-    ``validation.alpha``. Counted: every top set (``validation_rejected``); the top sets whose true
-    expected kept mean is at or above the prediction (``validation_level``: rejecting one is a false
-    alarm, the test's level); those truly ``validation.shortfall`` reward units or more below it
-    (``validation_power``). One block of replicants, whatever ``validation.replicants`` says."""
+    ``validation.alpha``. One block of replicants, whatever ``validation.replicants`` says. Counted:
+
+    - ``validation_rejected``: every top set, as it is (the winner's curse included);
+    - ``validation_level``: the same new run with its truth moved to the prediction — a reward shift c
+      with E[kept mean Y′] = ŷ′ (Y′ × ŷ′/E with exp, + ŷ′ − E without): the false-alarm rate of the test
+      when the model is right at that set, over every top set (until session 15 this counted only the
+      few top sets whose truth happened to be at or above the prediction); also by the study's s/σ̂
+      band (``validation_level_by_steepness``, ``where`` the band: σ̂ the pooled within-run SD of its
+      design cells, :func:`hexpipe.doe.validation.steepness`);
+    - ``validation_power``: top sets whose truth is ``validation.shortfall`` reward units or more below
+      their prediction.
+
+    Level and power need the set's true expected kept mean (normal-noise truths only)."""
     vs = ValidationSettings.from_config(cfg)
     target = kept_mean_target(truth, res.settings, res.scale, n)
     f = res.final
     df = f.error_components.df_run_mean_pi
     pos = {o: i for i, o in enumerate(truth.combos["observations"])}
     model = {"transform": "exp" if res.scale is not None else "none", "s": res.scale}
+    band = steepness_band(steepness(model, within_sd))
     for key in ("validation_rejected", "validation_level", "validation_power"):
         out.setdefault((key, "final"), [0, 0])
+
+    def count(key, rejected):
+        hits, total = out.setdefault(key, [0, 0])
+        out[key] = [hits + int(rejected), total + 1]
+
     for o in res.top_k["observations"]:
         j = pos[o]
         fit = float(pred.at[o, "fit"])
         v = float(ols.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
         if not (v > 0 and np.isfinite(fit)):
             continue
-        rejected = int(shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
-        groups = ["validation_rejected"]
-        if target is not None and target[j] >= fit:
-            groups.append("validation_level")
-        if target is not None and target[j] <= fit - shortfall_on_model_scale(fit, vs.shortfall, model):
-            groups.append("validation_power")
-        for g in groups:
-            hits, count = out[(g, "final")]
-            out[(g, "final")] = [hits + rejected, count + 1]
+        count(("validation_rejected", "final"), shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
+        if target is None or (res.scale is not None and not target[j] > 0):
+            continue
+        at_fit = new_mean[j] * fit / target[j] if res.scale is not None else new_mean[j] + fit - target[j]
+        false_alarm = shortfall_test(at_fit, fit, v, df)[1] < vs.alpha
+        count(("validation_level", "final"), false_alarm)
+        count(("validation_level_by_steepness", "final", band), false_alarm)
+        if target[j] <= fit - shortfall_on_model_scale(fit, vs.shortfall, model):
+            count(("validation_power", "final"), shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
 
 
 def kept_mean_target(truth: Truth, settings: an.Settings, scale: float | None, n: int) -> np.ndarray | None:
@@ -479,9 +497,8 @@ def calibrate(cfg: Mapping[str, Any], opts: Options, cells: pd.DataFrame | None 
     levels.insert(3, "nominal", np.where(levels["measure"] == "false_positive", settings.alpha, np.nan))
     coverage = table[table["measure"] == "coverage"].rename(columns={"what": "interval"}).drop(columns="measure")
     coverage.insert(2, "nominal", coverage["interval"].map(nominal))
-    verdicts = ["validation_rejected", "validation_level", "validation_power"]
+    verdicts = ["validation_rejected", "validation_level", "validation_level_by_steepness", "validation_power"]
     selection = table[table["measure"].isin(["top_k_hit", "top_1_hit", *verdicts])].rename(columns={"what": "model"})
-    selection = selection.drop(columns="where")
     costs = table[table["measure"].str.startswith("as_good")].rename(columns={"what": "model"}).drop(columns="where")
     seconds = time.perf_counter() - t0
     n_kept = n - an.n_dropped(n, settings.trim_worst, settings.trim_min_keep)

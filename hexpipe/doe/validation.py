@@ -41,7 +41,11 @@ FILE`` writes one Parquet table, best first, with columns:
   ``detectable_shortfall``: the smallest shortfall (reward units, from the prediction) it detects with
   probability ``power`` (inf: none — with exp, Y' > 0 bounds the shortfall a Y' mean can show);
 - ``alpha``, ``target_power``, ``stated_shortfall``: the settings the test and power used;
-  ``variance_from``: which variance V used (:func:`variance_source`).
+  ``variance_from``: which variance V used (:func:`variance_source`);
+- ``steepness``, ``steepness_band``: s/σ̂, the transform's scale over the design cells' pooled
+  within-run SD (:func:`steepness`; inf with ``transform: none``). The test's calibrated false-alarm
+  rate depends on it (``hexpipe calibrate``'s ``validation_level_by_steepness``): near α from s/σ̂ ≥ 3,
+  far above it below 1, where one run's exp(Y/s) is carried by its best cell.
 
 The printed summary gives each solution's test and the thesis's success criterion: a predicted set
 scores at least as high as every design run (its ``rank`` is 1 among all rows).
@@ -186,6 +190,37 @@ def shortfall_test(mean_prime: float, fit: float, v: float, df: float) -> tuple[
     p = P(T_df ≤ t) (V, df from :func:`run_mean_variance`)."""
     t = (float(mean_prime) - float(fit)) / math.sqrt(v)
     return t, float(stats.t.cdf(t, df))
+
+
+#: s/σ̂ bands of the calibrated verdict (issue 26): σ̂ the design cells' pooled within-run SD (reward units)
+STEEPNESS_BANDS = ((1.0, "s/σ < 1"), (3.0, "1 ≤ s/σ < 3"), (math.inf, "s/σ ≥ 3"))
+
+
+def steepness(model: Mapping[str, Any], within_sd: float) -> float:
+    """s/σ̂: the transform's scale over the design cells' pooled within-run SD (both reward units); inf with
+    ``transform: none``. Below about 1, exp(Y/s) spreads one run's cells over orders of magnitude, its mean
+    is carried by its best cell, and the shortfall test's t reference no longer holds (measured by
+    ``hexpipe calibrate``: docs/analysis.md, "The validation verdict, calibrated")."""
+    if model.get("transform", "exp") == "none" or model.get("s") is None:
+        return math.inf
+    if not (within_sd > 0 and math.isfinite(within_sd)):
+        return math.nan
+    return float(model["s"]) / float(within_sd)
+
+
+def steepness_band(ratio: float) -> str:
+    """The :data:`STEEPNESS_BANDS` label of an s/σ̂ (``"no transform"`` for inf, ``""`` for NaN)."""
+    if math.isinf(ratio):
+        return "no transform"
+    if math.isnan(ratio):
+        return ""
+    return next(label for bound, label in STEEPNESS_BANDS if ratio < bound)
+
+
+def pooled_within_sd(values: np.ndarray | pd.Series, groups) -> float:
+    """√(mean of the groups' sample variances): the pooled within-run SD of a study's cells."""
+    var = pd.Series(np.asarray(values, dtype=float)).groupby(np.asarray(groups)).var(ddof=1).dropna()
+    return float(math.sqrt(var.mean())) if len(var) else math.nan
 
 
 def shortfall_on_model_scale(fit: float, shortfall: float, model: Mapping[str, Any]) -> float:
@@ -441,13 +476,18 @@ def validation_table(
     table["predicted_upper"] = table["observations"].map(pred[hi])
     table["within_ci"] = table["mean_model_scale"].between(table["predicted_lower"], table["predicted_upper"])
     _test(table, pred, model, settings)
+    # how steep exp(Y/s) is against the design's own spread: the verdict's calibrated level depends on it
+    sets = [canonical_observations(o, factors) for o in cells["observations"]]
+    ratio = steepness(model, pooled_within_sd(pd.to_numeric(cells[RESPONSE], errors="coerce"), sets))
+    table["steepness"] = ratio
+    table["steepness_band"] = steepness_band(ratio)
     table = table.sort_values("best_mean", ascending=False, kind="stable").reset_index(drop=True)
     table.insert(0, "rank", np.arange(1, len(table) + 1))
     cols = ["rank", "label", "source", "run", "observations", "solution", "in_sample", "n", "n_best"]
     cols += ["mean_all", "best_mean", "best_se", "mean_model_scale", "predicted", "predicted_lower"]
     cols += ["predicted_upper", "within_ci", "predicted_pi_lower", "predicted_pi_upper", "within_pi"]
     cols += ["shortfall_t", "shortfall_df", "shortfall_p", "rejected", "power", "detectable_shortfall"]
-    cols += ["alpha", "target_power", "stated_shortfall", "variance_from"]
+    cols += ["alpha", "target_power", "stated_shortfall", "variance_from", "steepness", "steepness_band"]
     return table[cols]
 
 

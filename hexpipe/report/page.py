@@ -565,7 +565,7 @@ class Report:
                                  "rate": d["rate"].iloc[0], "mc_se": d["mc_se"].iloc[0],
                                  "truth": sc.replace("_", "/")})  # fmt: skip
             verdicts = {
-                "validation_level": "validation rejects a top set whose true mean is at or above its prediction",
+                "validation_level": "validation rejects a top set whose true mean equals its prediction",
                 "validation_power": "validation rejects a top set truly the stated shortfall or more below it",
                 "validation_rejected": "validation rejects a top set (any)",
             }

@@ -160,6 +160,13 @@ def test_report_states_the_calibrated_rates(results, tmp_path):
     html = (root / "report.html").read_text()
     assert "Calibrated error rates at this study" in html and "run-mean PI covers a new run" in html
     assert "validation rejects a top set (any)" in html
+    v = pd.read_parquet(root / L.VALIDATION)
+    ratio, band = float(v["steepness"].iloc[0]), v["steepness_band"].iloc[0]
+    assert np.isfinite(ratio) and f"s/σ̂ = {ratio:.1f}" in html  # the smoke study's transform is exp
+    sel = pd.read_parquet(out / "selection.parquet")
+    lev = sel.query("scenario == 'null' and measure == 'validation_level_by_steepness' and count > 0")
+    if band in set(lev["where"]):
+        assert f"{100 * lev.loc[lev['where'] == band, 'rate'].iloc[0]:.1f} ±" in html
     rate = pd.read_parquet(out / "levels.parquet").query("scenario == 'null' and stage == 'iqm_full'")["rate"]
     assert f"{100 * rate.iloc[0]:.1f} %" in html
 

@@ -712,6 +712,24 @@ class Report:
         }
 
     # 5 --------------------------------------------------------------------------------------------------
+
+    def _steepness(self, first) -> dict | None:
+        """s/σ̂ of the validation table, its band, and the calibrated false-alarm rate of the verdict in that
+        band (the study's own ``calibrate`` output, null truth), or None without a steepness column."""
+        ratio = first.get("steepness")
+        if ratio is None or not pd.notna(ratio) or not np.isfinite(float(ratio)):
+            return None
+        band = str(first.get("steepness_band", ""))
+        out = {"ratio": float(ratio), "band": band, "rate": None, "mc_se": None, "studies": None}
+        sel = self.res.table(f"{L.CALIBRATION}/selection.parquet")
+        if sel is not None and "where" in sel:
+            d = sel[(sel["scenario"] == "null") & (sel["measure"] == "validation_level_by_steepness")]
+            d = d[(d["where"] == band) & (d["count"] > 0)]
+            if len(d):
+                row = d.iloc[0]
+                out.update(rate=float(row["rate"]), mc_se=float(row["mc_se"]), studies=int(row["studies"]))
+        return out
+
     def sec_validation(self) -> None:
         r, m = self.res, self.res.model
         top_k, validation, success = None, None, None
@@ -800,6 +818,7 @@ class Report:
                     "stated": stated,
                     "fresh": fresh,
                     "variance_from": first.get("variance_from", "residual"),
+                    "steepness": self._steepness(first),
                     "tested": [
                         {"observations": o, "detectable": d if np.isfinite(d) else None, "power": pw}
                         for o, d, pw in zip(

@@ -1,16 +1,21 @@
-"""Coverage of a run's 95 % IQM interval at 10 replicants, three ways (issue 26; docs/analysis.md, Calibration).
+"""Coverage of a run's 95 % IQM interval at 10 replicants, six ways (issue 26; docs/analysis.md, Calibration).
 
     python benchmarks/iqm_interval_coverage.py [--samples 3000] [--resamples 200] [--n 10]
 
-Standard-normal samples of n values (truth 0): rliable's percentile bootstrap (what hexpipe reports for
-n ≥ 4), the IQM ± t_{h−1}·bootstrap SE, ±1.96·bootstrap SE, and the Tukey–McLaughlin trimmed-mean
-interval (IQM ± t_{h−1}·s_w/((h/n)√n), s_w the winsorized SD), h = n − 2⌊n/4⌋ the values averaged.
+Standard-normal samples of n values (truth 0): rliable's percentile bootstrap (what hexpipe reported for
+n ≥ 4 until session 15), the percentile interval of the replicates widened by √(n/(n−1)) (what it
+reports now, ``hexpipe.doe.robust.widen``), Hesterberg's expanded percentile interval
+(α′ = 2Φ(−√(n/(n−1))·t_{n−1})), the IQM ± t_{h−1}·bootstrap SE, ±1.96·bootstrap SE, and the
+Tukey–McLaughlin trimmed-mean interval (IQM ± t_{h−1}·s_w/((h/n)√n), s_w the winsorized SD),
+h = n − 2⌊n/4⌋ the values averaged.
 """
 
 import argparse
 
 import numpy as np
 from scipy import stats
+
+from hexpipe.doe.robust import widen
 
 
 def main() -> None:
@@ -23,8 +28,18 @@ def main() -> None:
     n, cut = a.n, a.n // 4
     h = n - 2 * cut
     q = stats.t.ppf(0.975, h - 1)
+    # Hesterberg's expanded percentile level: α′ = 2Φ(−√(n/(n−1))·t_{0.975, n−1})
+    expanded = 2 * stats.norm.cdf(-np.sqrt(n / (n - 1)) * stats.t.ppf(0.975, n - 1))
     hits = dict.fromkeys(
-        ("percentile bootstrap", "t(h-1) x bootstrap SE", "1.96 x bootstrap SE", "Tukey-McLaughlin"), 0
+        (
+            "percentile bootstrap",
+            "widened percentile",
+            "expanded percentile",
+            "t(h-1) x bootstrap SE",
+            "1.96 x bootstrap SE",
+            "Tukey-McLaughlin",
+        ),
+        0,
     )
     for _ in range(a.samples):
         y = rng.standard_normal(n)
@@ -34,6 +49,10 @@ def main() -> None:
         s = np.sort(y)
         sw = np.clip(y, s[cut], s[n - cut - 1]).std(ddof=1)
         hits["percentile bootstrap"] += lo <= 0 <= hi
+        rlo, rhi = np.quantile(widen(boot, n), [0.025, 0.975])
+        hits["widened percentile"] += rlo <= 0 <= rhi
+        elo, ehi = np.quantile(boot, [expanded / 2, 1 - expanded / 2])
+        hits["expanded percentile"] += elo <= 0 <= ehi
         hits["t(h-1) x bootstrap SE"] += abs(est) <= q * se
         hits["1.96 x bootstrap SE"] += abs(est) <= 1.96 * se
         hits["Tukey-McLaughlin"] += abs(est) <= q * sw / ((h / n) * np.sqrt(n))

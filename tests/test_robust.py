@@ -70,3 +70,29 @@ def test_constant_data_give_a_zero_width_interval():
 def test_empty_stratum_is_refused():
     with pytest.raises(ValueError, match="at least one value"):
         robust.stratified_bootstrap([np.ones(3), []])
+
+
+def test_widened_interval_holds_95_percent_at_ten_replicants_where_the_plain_one_misses():
+    """Issue 26: the per-run IQM interval at the thesis's 10 replicants. The plain percentile bootstrap of
+    10 values covers about 93 % at 95 %; widened by √(n/(n − 1)) it covers 94.7 % (benchmark, 4 000
+    samples). 1 500 normal samples here: Monte-Carlo SE 0.56 %."""
+    rng = np.random.default_rng(11)
+    plain, wide = [], []
+    for _ in range(1500):
+        boot = robust.stratified_bootstrap([rng.standard_normal(10)], reps=400, rng=rng)
+        lo, hi = robust.percentile_interval(boot, 0.95)
+        wlo, whi = robust.percentile_interval(robust.widen(boot, 10), 0.95)
+        plain.append(lo <= 0 <= hi)
+        wide.append(wlo <= 0 <= whi)
+        assert wlo <= lo and hi <= whi
+    assert 0.935 <= np.mean(wide) <= 0.965
+    assert np.mean(plain) < np.mean(wide) - 0.005
+
+
+def test_widen_rescales_about_the_mean_and_leaves_one_value_alone():
+    boot = np.array([1.0, 2.0, 3.0])
+    assert robust.widen(boot, 5) == pytest.approx(2.0 + (boot - 2.0) * math.sqrt(5 / 4))
+    assert np.array_equal(robust.widen(boot, 1), boot)
+    est = robust.iqm_interval([np.arange(10.0)], reps=300, rng=1, widened=True)
+    plain = robust.iqm_interval([np.arange(10.0)], reps=300, rng=1)
+    assert est.lower < plain.lower and plain.upper < est.upper and est.variance == plain.variance

@@ -193,8 +193,10 @@ def run_summary(cells: pd.DataFrame, design: Design, trim: int, min_keep: int = 
 
 
 def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float, seed: int) -> pd.DataFrame:
-    """Per run: IQM of all replicants, its bootstrap percentile interval (one stratum per run) and the
-    bootstrap variance ``iqm_var`` (the IQM model's known variance), plus the ±1 factor levels.
+    """Per run: IQM of all replicants, its bootstrap percentile interval (one stratum per run, replicates
+    widened by √(n/(n − 1)), :func:`hexpipe.doe.robust.widen`: rliable's plain percentile interval covered
+    92.2–92.6 % at 95 % with 10 replicants, issue 26) and the bootstrap variance ``iqm_var`` (the IQM
+    model's known variance), plus the ±1 factor levels.
 
     Each run draws from its own stream ``default_rng([seed, 4, run])``, so the table does not depend on
     which other runs are present.
@@ -211,7 +213,7 @@ def iqm_table(cells: pd.DataFrame, design: Design, reps: int, confidence: float,
     for run, g in cells.groupby("run", sort=True):
         y = g["y"].to_numpy()
         n = len(y)
-        est = robust.iqm_interval([y], reps, confidence, np.random.default_rng([seed, 4, run]))
+        est = robust.iqm_interval([y], reps, confidence, np.random.default_rng([seed, 4, run]), widened=True)
         cut = n // 4
         if n < 2:
             var = math.nan
@@ -271,9 +273,7 @@ def iqm_factor_table(cells: pd.DataFrame, design: Design, reps: int, confidence:
             # resampling n values within a stratum spreads a mean by only (n − 1)/n of its variance: with
             # the demo's 3 replicants per run the 95 % interval covered 87 % (issue 26); rescale the
             # replicates about their mean by √(n/(n − 1)), n the (smallest) stratum size
-            n_s = min(len(x) for x in strata)
-            if n_s > 1:
-                boot = boot.mean() + (boot - boot.mean()) * math.sqrt(n_s / (n_s - 1))
+            boot = robust.widen(boot, min(len(x) for x in strata))
             groups[name] = (robust.iqm(sub["y"].to_numpy()), boot)
         row: dict[str, Any] = {"factor": f}
         for name, (point, boot) in groups.items():

@@ -19,6 +19,7 @@ also returned: :mod:`hexpipe.doe.analysis` uses it as the known sampling varianc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -61,6 +62,24 @@ def percentile_interval(replicates: np.ndarray, confidence: float = 0.95) -> tup
     return float(lo), float(hi)
 
 
+def widen(replicates: np.ndarray, n: int) -> np.ndarray:
+    """The replicates rescaled about their mean by √(n/(n − 1)), for a statistic of ``n`` values per stratum.
+
+    Resampling n values with replacement spreads their mean by only (n − 1)/n of its variance, so a
+    percentile interval of few values is too narrow. Rescaling the replicates by √(n/(n − 1)) undoes that
+    bias (the "bias-corrected" bootstrap SE of Hesterberg 2015, The American Statistician 69(4), §5.1,
+    applied to the whole distribution). Measured for the IQM of n normal values at 95 %
+    (``benchmarks/iqm_interval_coverage.py``, 4 000 samples, 2 000 resamples): n = 10: 94.7 % (plain
+    percentile 93.8 %), n = 8: 94.8 % (93.4 %). Hesterberg's expanded percentile interval, which also
+    swaps z for t_{n−1}, over-covers the IQM (97.1 % at n = 10) and is not used.
+    """
+    if n < 2:
+        return np.asarray(replicates, dtype=float)
+    boot = np.asarray(replicates, dtype=float)
+    centre = boot.mean()
+    return centre + (boot - centre) * math.sqrt(n / (n - 1))
+
+
 @dataclass(frozen=True)
 class IntervalEstimate:
     """A point estimate with its bootstrap confidence interval and the replicates' variance."""
@@ -77,9 +96,15 @@ def iqm_interval(
     reps: int = 2000,
     confidence: float = 0.95,
     rng: np.random.Generator | int | None = None,
+    widened: bool = False,
 ) -> IntervalEstimate:
-    """IQM of the pooled strata, its stratified-bootstrap percentile interval and bootstrap variance."""
+    """IQM of the pooled strata, its stratified-bootstrap percentile interval and bootstrap variance.
+
+    ``widened``: take the interval from the replicates rescaled by :func:`widen` (n the smallest
+    stratum's size), as hexpipe's per-run interval does; the variance is always the plain replicates'.
+    """
     pooled = np.concatenate([np.asarray(s, dtype=float) for s in strata])
     boot = stratified_bootstrap(strata, iqm, reps, rng)
-    lo, hi = percentile_interval(boot, confidence)
+    spread = widen(boot, min(len(s) for s in strata)) if widened else boot
+    lo, hi = percentile_interval(spread, confidence)
     return IntervalEstimate(float(iqm(pooled)), lo, hi, confidence, float(boot.var(ddof=1)))

@@ -66,12 +66,12 @@ def widen(replicates: np.ndarray, n: int) -> np.ndarray:
     """The replicates rescaled about their mean by √(n/(n − 1)), for a statistic of ``n`` values per stratum.
 
     Resampling n values with replacement spreads their mean by only (n − 1)/n of its variance, so a
-    percentile interval of few values is too narrow. Rescaling the replicates by √(n/(n − 1)) undoes that
-    bias (the "bias-corrected" bootstrap SE of Hesterberg 2015, The American Statistician 69(4), §5.1,
-    applied to the whole distribution). Measured for the IQM of n normal values at 95 %
+    percentile interval of few values is too narrow (the narrowness bias Hesterberg describes: "What
+    teachers should know about the bootstrap", The American Statistician 69(4), 2015). Rescaling the
+    replicates by √(n/(n − 1)) undoes that variance bias. Measured for the IQM of n normal values at 95 %
     (``benchmarks/iqm_interval_coverage.py``, 4 000 samples, 2 000 resamples): n = 10: 94.7 % (plain
-    percentile 93.8 %), n = 8: 94.8 % (93.4 %). Hesterberg's expanded percentile interval, which also
-    swaps z for t_{n−1}, over-covers the IQM (97.1 % at n = 10) and is not used.
+    percentile 93.8 %), n = 8: 94.8 % (93.4 %). Hesterberg's own remedy, the expanded percentile interval,
+    which also swaps z for t_{n−1}, over-covers the IQM (97.1 % at n = 10) and is not used.
     """
     if n < 2:
         return np.asarray(replicates, dtype=float)

@@ -44,7 +44,7 @@ FILE`` writes one Parquet table, best first, with columns:
   ``variance_from``: which variance V used (:func:`variance_source`);
 - ``steepness``, ``steepness_band``: s/σ̂, the transform's scale over the design cells' pooled
   within-run SD (:func:`steepness`; inf with ``transform: none``). The test's calibrated false-alarm
-  rate depends on it (``hexpipe calibrate``'s ``validation_level_by_steepness``): near α from s/σ̂ ≥ 3,
+  rate depends on it (``hexpipe calibrate``'s ``validation_level_by_steepness``): at or below α from s/σ̂ ≥ 3,
   far above it below 1, where one run's exp(Y/s) is carried by its best cell.
 
 The printed summary gives each solution's test and the thesis's success criterion: a predicted set

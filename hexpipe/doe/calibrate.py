@@ -58,7 +58,7 @@ from hexpipe.doe.design import CONSTANT, Design, design_from_config
 from hexpipe.doe.terms import term_column
 from hexpipe.doe.transform import exp_transform, parse_scale_option
 from hexpipe.doe.validation import Settings as ValidationSettings
-from hexpipe.doe.validation import shortfall_on_model_scale, shortfall_test, steepness, steepness_band
+from hexpipe.doe.validation import pooled_within_sd, shortfall_on_model_scale, shortfall_test, steepness, steepness_band
 from hexpipe.results import CALIBRATION_TABLES as TABLES
 
 SCENARIOS = ("null", "sparse", "lack_of_fit", "learn_fail")
@@ -291,7 +291,7 @@ def study(
         cover("iqm_factor_difference", fac["difference_lower"], fac["difference_upper"], 0.0, split=False)
 
     # -- the validation verdict (issue 25's shortfall test on a fresh run of each top set) -----------
-    within_sd = float(np.sqrt(np.mean(np.var(values, axis=1, ddof=1)))) if n > 1 else math.nan
+    within_sd = pooled_within_sd(values.ravel(), np.repeat(np.arange(len(values)), n))
     validation_verdict(out, truth, res, pred, new_kept_mean, m, cfg, n, within_sd)
 
     # -- selection and costs ------------------------------------------------------------------------
@@ -358,7 +358,8 @@ def validation_verdict(
         v = float(ols.new_run_mean_variance(f, truth.combos.iloc[[j]], m)[0])
         if not (v > 0 and np.isfinite(fit)):
             continue
-        count(("validation_rejected", "final"), shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
+        rejected = shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha
+        count(("validation_rejected", "final"), rejected)
         if target is None or (res.scale is not None and not target[j] > 0):
             continue
         at_fit = new_mean[j] * fit / target[j] if res.scale is not None else new_mean[j] + fit - target[j]
@@ -366,7 +367,7 @@ def validation_verdict(
         count(("validation_level", "final"), false_alarm)
         count(("validation_level_by_steepness", "final", band), false_alarm)
         if target[j] <= fit - shortfall_on_model_scale(fit, vs.shortfall, model):
-            count(("validation_power", "final"), shortfall_test(new_mean[j], fit, v, df)[1] < vs.alpha)
+            count(("validation_power", "final"), rejected)
 
 
 def kept_mean_target(truth: Truth, settings: an.Settings, scale: float | None, n: int) -> np.ndarray | None:

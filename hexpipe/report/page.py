@@ -717,7 +717,7 @@ class Report:
         """s/σ̂ of the validation table, its band, and the calibrated false-alarm rate of the verdict in that
         band (the study's own ``calibrate`` output, null truth), or None without a steepness column."""
         ratio = first.get("steepness")
-        if ratio is None or not pd.notna(ratio) or not np.isfinite(float(ratio)):
+        if ratio is None or pd.isna(ratio) or not np.isfinite(float(ratio)):
             return None
         band = str(first.get("steepness_band", ""))
         out = {"ratio": float(ratio), "band": band, "rate": None, "mc_se": None, "studies": None}

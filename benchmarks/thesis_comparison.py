@@ -19,6 +19,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from hexpipe.doe.validation import pooled_within_sd, steepness, steepness_band
+
 THESIS_TABLE23 = {  # R², adjusted, predicted (%)
     "all_replicants": (35, 28, 20),
     "best_k": (73, 68, 63),
@@ -60,6 +62,9 @@ def main() -> None:
                 f"   (thesis {a} / {b} / {c})"
             )
     print(f"\ns = {model.get('s')} (thesis 7500), at a bound of the search: {model.get('scale_at_bound')}")
+    sd = pooled_within_sd(cells["final_average_reward"], cells["observations"])
+    ratio = steepness(model, sd)
+    print(f"  pooled within-run SD {sd:.0f}; s/σ̂ {ratio:.2f} ({steepness_band(ratio)}: the verdict's calibrated band)")
     print("\nTable 21 / eq. 26: final model terms (thesis: B, C, F(-), AE, BC(-), ACE(-))")
     for t, row in terms.iterrows():
         if t == "1":
@@ -89,10 +94,17 @@ def main() -> None:
                 else ""
             )
             test = ""
+            half = (
+                f"; PI half-width {(row.predicted_pi_upper - row.predicted_pi_lower) / 2:.0f}"
+                if hasattr(row, "predicted_pi_lower")
+                else ""
+            )
             if getattr(row, "shortfall_p", None) is not None and pd.notna(row.shortfall_p):
                 test = (
                     f"; {row.source}, {row.n} replicants ({row.n_best} kept), on the model's scale "
-                    f"{row.mean_model_scale:.0f}: shortfall p {row.shortfall_p:.3g}, rejected {bool(row.rejected)}, "
+                    f"{row.mean_model_scale:.0f} ({row.mean_model_scale - row.predicted:+.0f} from the "
+                    f"prediction{half}): "
+                    f"shortfall p {row.shortfall_p:.3g}, rejected {bool(row.rejected)}, "
                     f"power {row.power:.2f} against {row.stated_shortfall:.0f}, detects {row.detectable_shortfall:.0f}"
                 )
             print(

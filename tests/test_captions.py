@@ -61,13 +61,13 @@ def test_a_study_that_cannot_support_conclusions_says_so_at_the_top():
     from types import SimpleNamespace
 
     from hexpipe.config import load_config
-    from hexpipe.report.page import Report
+    from hexpipe.report.sections.summary import limits as study_limits
 
     cfg = load_config()
 
     def limits(preset, r2_pred):
         model = {"stages": [{"stage": "transformed", "r2_pred": 0.5}, {"stage": "reduced", "r2_pred": r2_pred}]}
-        return Report.limits(SimpleNamespace(res=SimpleNamespace(cfg={**cfg, "preset": preset}, model=model)))
+        return study_limits(SimpleNamespace(res=SimpleNamespace(cfg={**cfg, "preset": preset}, model=model)))
 
     assert limits("demo", 0.75) == [] and limits("thesis", 0.75) == []
     (short,) = limits("smoke", 0.75)

@@ -1,5 +1,5 @@
-"""hexpipe.report.figures.model (issue 30): the thesis's chapter-3 figures and tables are computed from the
-code that trains — change a robot parameter, a reward weight or a network width and they change with it;
+"""hexpipe.report.figures.model and .robot (issue 30): the thesis's chapter-3 figures and tables are computed
+from the code that trains — change a robot parameter, a reward weight or a network width and they change with it;
 a missing renderer (OpenGL, Snakemake) gives the figure's place a message instead of failing the report."""
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from matplotlib.text import Text
 
 from hexpipe.config import load_config
 from hexpipe.report.figures import model as M
+from hexpipe.report.figures import robot as RB
 from hexpipe.sim.robot import RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,14 +103,14 @@ def test_table15_is_the_env_observation_structure():
 
 def test_robot_table_and_plots_follow_the_parameter_set():
     base, longer = RobotParams(), RobotParams(femur=0.15, tibia=0.25)
-    t0, t1 = _texts(M.fig_robot_parameters(None)), _texts(M.fig_robot_parameters(None, robot=longer))
+    t0, t1 = _texts(RB.fig_robot_parameters(None)), _texts(RB.fig_robot_parameters(None, robot=longer))
     assert _rows(t0, "femur")[1] == "0.12" and _rows(t1, "femur")[1] == "0.15"
     assert _rows(t1, "(model) leg length")[1] == "445 mm"
     # Fig. 20: longer legs stand the body higher; Fig. 19: longer legs, a longer moment arm
-    h0, h1 = M.fig_height_normalisation(None, base), M.fig_height_normalisation(None, longer)
+    h0, h1 = RB.fig_height_normalisation(None, base), RB.fig_height_normalisation(None, longer)
     top = [float(x) for x in re.findall(r"–(\d+\.\d) mm", h0.caption + " " + h1.caption)[:2]]
     assert top[1] > top[0] + 20
-    a0, a1 = M.fig_torque_normalisation(None, base), M.fig_torque_normalisation(None, longer)
+    a0, a1 = RB.fig_torque_normalisation(None, base), RB.fig_torque_normalisation(None, longer)
     arm = [float(re.search(r"moment arm is (\d+\.\d) mm", d.caption).group(1)) for d in (a0, a1)]
     assert arm[1] > arm[0] + 25
     for d in (h0, h1, a0, a1):
@@ -119,7 +120,7 @@ def test_robot_table_and_plots_follow_the_parameter_set():
 def test_fig19_moment_arm_is_forward_kinematics():
     """The sweep's moment arm at the nominal pose is the planar geometry's knee-to-tip reach."""
     p = RobotParams()
-    knees, ankles, arm_k, arm_a, depth = M._leg_sweep(p, n=5)
+    knees, ankles, arm_k, arm_a, depth = RB._leg_sweep(p, n=5)
     i, j = 2, 2  # the middle of the sweep: the nominal pose
     k, a = p.nominal_knee, p.nominal_knee + p.nominal_ankle
     assert arm_k[j, i] == pytest.approx(p.femur * np.cos(k) + p.tibia * np.cos(a), abs=1e-9)
@@ -129,7 +130,7 @@ def test_fig19_moment_arm_is_forward_kinematics():
 
 def test_hip_range_follows_the_joint_range():
     wide = RobotParams(joint_range=(0.6, 0.5, 0.275))
-    d0, d1 = M.fig_hip_range(None), M.fig_hip_range(None, robot=wide)
+    d0, d1 = RB.fig_hip_range(None), RB.fig_hip_range(None, robot=wide)
     span = [np.ptp(d.fig.axes[0].lines[0].get_xydata(), axis=0).max() for d in (d0, d1)]
     assert span[1] > 1.8 * span[0]  # the LF tip's arc, about twice as long
     assert "±0.6 rad" in d1.caption
@@ -191,14 +192,14 @@ def test_a_missing_renderer_gives_the_message_in_place():
     def no_gl(*a, **k):
         raise RuntimeError("MuJoCo offscreen rendering (MUJOCO_GL=none) failed: no OpenGL")
 
-    d = M.fig_robot(None, renderer=no_gl)
+    d = RB.fig_robot(None, renderer=no_gl)
     assert d.title.endswith("not drawn") and "no OpenGL" in d.caption
     assert "not drawn: renderer unavailable" in _texts(d)
 
 
 def test_rendering_with_mujoco_gl_disabled_says_why():
     """With MuJoCo's OpenGL switched off (as on a machine without EGL), Fig. 4 still returns, with the reason."""
-    code = "from hexpipe.report.figures import model as M; d = M.fig_robot(None); print(d.title); print(d.caption)"
+    code = "from hexpipe.report.figures import robot as RB; d = RB.fig_robot(None); print(d.title); print(d.caption)"
     env = {**os.environ, "MUJOCO_GL": "disable", "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -213,7 +214,7 @@ def test_smoke_figures_and_report_contain_them(results):
         number = re.findall(r"\d+", manifest[i]["thesis"])[-1]
         assert re.search(rf"thesis .*\b{number}\)", manifest[i]["title"]), i  # "(thesis Fig. 19)", "(... Table 3)"
     try:  # where MuJoCo can render offscreen (EGL here), Fig. 4 is the renders, not the message
-        M.offscreen_renderer(M._standing(RobotParams())[0], 48, 64).close()
+        RB.offscreen_renderer(RB._standing(RobotParams())[0], 48, 64).close()
         assert not manifest["fig04_robot"]["title"].endswith("not drawn")
     except RuntimeError:
         assert manifest["fig04_robot"]["title"].endswith("not drawn")

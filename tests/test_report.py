@@ -206,7 +206,7 @@ def test_report_without_transform_validation_or_benchmarks(tmp_path, report):
     eq = re.search(r'<div class="eq">(.*?)</div>', text, re.S).group(1)
     assert eq.startswith("Ŷ = ") and "ln(" not in eq
     assert "No validation table" in text
-    assert "no Snakemake benchmark files; training wall times from the cells table" in text
+    assert "no benchmark files; training wall times from the cells table" in text
     model = json.loads((root / "analysis/model.json").read_text())
     assert all(f"<b>{o}</b>" in text for o in model["top_k"])
 

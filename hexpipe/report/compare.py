@@ -37,7 +37,7 @@ from hexpipe import results as L
 from hexpipe.config import read_yaml
 from hexpipe.doe.effects import effect_changes, main_effects
 from hexpipe.observations import label
-from hexpipe.report.page import CSS, table, templates
+from hexpipe.report.markup import CSS, table, templates
 from hexpipe.rl.hyperparameters import scenario_of
 
 

@@ -1,0 +1,180 @@
+"""The "Predictions and validation" section: the top sets (thesis Table 25), the validation ranking
+(Table 26) with its shortfall test, and the test paths' successes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from markupsafe import Markup
+
+from hexpipe import results as L
+from hexpipe.doe.validation import summary_lines
+from hexpipe.observations import label
+from hexpipe.report.document import Report
+from hexpipe.report.markup import fmt_num, pct, pm, table
+
+
+def build(rep: Report) -> None:
+    r, m = rep.res, rep.res.model
+    top_k, validation, success = None, None, None
+    tk = r.analysis("top_k")
+    conf = float(m.get("confidence", 0.9))
+    if tk is not None:
+        tk = tk.copy()
+        for f in r.factors:
+            tk[f] = tk[f].map(pm)
+        tk["observations"] = [label(o) for o in tk["observations"]]
+        cols = {
+            "solution": "solution",
+            **{f: f for f in r.factors},
+            "observations": "observations",
+            "design_run": "design run",
+            "fit": "Y′ fit" if r.scale else "fit",
+        }
+        nd = 5 if r.scale else 1
+        fm = {"fit": lambda v: fmt_num(v, nd)}
+        if "ci_lower" in tk:
+            tk["ci"] = [
+                f"[{fmt_num(a, nd)}, {fmt_num(b, nd)}]" for a, b in zip(tk["ci_lower"], tk["ci_upper"], strict=True)
+            ]
+            cols["ci"] = f"{100 * conf:.0f} % CI"
+        cols["reward"] = "predicted reward"
+        if "reward_ci_lower" in tk:
+            tk["rci"] = [
+                f"[{fmt_num(a)}, {fmt_num(b)}]"
+                for a, b in zip(tk["reward_ci_lower"], tk["reward_ci_upper"], strict=True)
+            ]
+            tk["rpi"] = [
+                f"[{fmt_num(a)}, {fmt_num(b)}]"
+                for a, b in zip(tk["reward_pi_lower"], tk["reward_pi_upper"], strict=True)
+            ]
+            cols["rci"] = f"reward {100 * conf:.0f} % CI"
+            cols["rpi"] = f"reward {100 * conf:.0f} % PI (one new cell)"
+        top_k = {
+            "n_combos": 2 ** len(r.factors),
+            "n": len(tk),
+            "table": Markup(
+                table(
+                    tk,
+                    cols,
+                    formats=fm,
+                    text_cols=["observations", "ci", "rci", "rpi"],
+                    caption="Top predicted observation sets (thesis Table 25)",
+                )
+            ),
+        }
+    predictions_figure = rep.figure("predictions_top")
+    v = r.table(L.VALIDATION)
+    if v is not None:
+        v = v.copy()
+        v["observations"] = [label(o) for o in v["observations"]]
+        cols = {
+            "rank": "rank",
+            "label": "label",
+            "observations": "observations",
+            "source": "source",
+            "n": "n",
+            "n_best": "n best",
+            "mean_all": "mean (all)",
+            "best_mean": "mean (best)",
+            "best_se": "SE (best)",
+        }
+        if "mean_model_scale" in v:
+            cols["mean_model_scale"] = "mean, model's scale"
+        cols.update(predicted="predicted", predicted_lower="CI low", predicted_upper="CI high", within_ci="within CI")
+        if "within_pi" in v:
+            cols.update(predicted_pi_lower="run-mean PI low", predicted_pi_upper="PI high", within_pi="within PI")
+        if "shortfall_p" in v:
+            cols.update(shortfall_p="shortfall p", rejected="below", detectable_shortfall="detectable at power")
+        shortfall = None
+        if "shortfall_p" in v:
+            first = v.iloc[0]
+            alpha, target = float(first.get("alpha", 0.05)), float(first.get("target_power", 0.8))
+            stated = float(first.get("stated_shortfall", np.nan))
+            sol = v[v["solution"].notna()]
+            fresh = not sol["in_sample"].astype(bool).any() if len(sol) else True
+            tested = sol[sol["shortfall_p"].notna()]
+            shortfall = {
+                "alpha": alpha,
+                "target": target,
+                "stated": stated,
+                "fresh": fresh,
+                "variance_from": first.get("variance_from", "residual"),
+                "steepness": steepness(rep, first),
+                "tested": [
+                    {"observations": o, "detectable": d if np.isfinite(d) else None, "power": pw}
+                    for o, d, pw in zip(
+                        tested["observations"], tested["detectable_shortfall"], tested["power"], strict=True
+                    )
+                ],
+            }
+        validation = {
+            "shortfall": shortfall,
+            "summary_lines": summary_lines(v),
+            "table": Markup(
+                table(
+                    v,
+                    cols,
+                    formats={"shortfall_p": lambda x: "" if pd.isna(x) else f"{x:.3g}"},
+                    highlight=v["solution"].notna().tolist(),
+                    text_cols=["label", "observations", "source"],
+                    caption="Validation ranking (thesis Table 26); highlighted: the predicted sets",
+                )
+            ),
+        }
+    ranking_figure = rep.figure("validation_ranking")
+    su = r.successes()
+    if su is not None:
+        su = su.copy()
+        su["rate"] = su["successes"] / su["n_paths"]
+        tp = r.test_paths
+        su["observations"] = [label(o) for o in su["observations"]]
+        success = {
+            "seconds": float(tp.get("seconds", 30)),
+            "n_offsets": len(tp.get("offsets", [])),
+            "success_x": float(tp.get("success_x", 4)),
+            "success_band": float(tp.get("success_band", 0.25)),
+            "table": table(
+                su,
+                {
+                    "run": "run",
+                    "observations": "observations",
+                    "successes": "successful paths",
+                    "n_paths": "paths",
+                    "rate": "rate",
+                },
+                formats={"rate": pct},
+                text_cols=["observations"],
+                caption="Successful test paths per run",
+            ),
+        }
+        success["table"] = Markup(success["table"])
+    figures = "\n".join([rep.figures(["fig47_success_area", "fig48_reward_vs_success"]), rep.rest_of("validation")])
+    rep.section(
+        "validation",
+        "Predictions and validation",
+        top_k=top_k,
+        predictions_figure=Markup(predictions_figure),
+        validation=validation,
+        ranking_figure=Markup(ranking_figure),
+        success=success,
+        figures=Markup(figures),
+    )
+
+
+def steepness(rep: Report, first) -> dict | None:
+    """s/σ̂ of the validation table, its band, and the calibrated false-alarm rate of the verdict in that
+    band (the study's own ``calibrate`` output, null truth), or None without a steepness column."""
+    ratio = first.get("steepness")
+    if ratio is None or pd.isna(ratio) or not np.isfinite(float(ratio)):
+        return None
+    band = str(first.get("steepness_band", ""))
+    out = {"ratio": float(ratio), "band": band, "rate": None, "mc_se": None, "studies": None}
+    sel = rep.res.table(f"{L.CALIBRATION}/selection.parquet")
+    if sel is not None and "where" in sel:
+        d = sel[(sel["scenario"] == "null") & (sel["measure"] == "validation_level_by_steepness")]
+        d = d[(d["where"] == band) & (d["count"] > 0)]
+        if len(d):
+            row = d.iloc[0]
+            out.update(rate=float(row["rate"]), mc_se=float(row["mc_se"]), studies=int(row["studies"]))
+    return out

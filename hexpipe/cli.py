@@ -13,10 +13,13 @@ import functools
 import importlib
 import math
 import os
+import resource
 import sys
+import time
+from pathlib import Path
 from typing import Iterator
 
-from hexpipe import __version__
+from hexpipe import __version__, atomic
 from hexpipe.startup import collector_paused
 
 # subcommand -> (module, one-line help)
@@ -78,6 +81,14 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         if name == command:
             mod = importlib.import_module(module)
             mod.add_arguments(p)
+        p.add_argument(
+            "--benchmark",
+            type=Path,
+            default=None,
+            metavar="TSV",
+            help="on success, write this job's wall time, CPU time and peak memory to TSV (the columns of a "
+            "Snakemake benchmark file; the workflow's rules use it instead of Snakemake's sampling)",
+        )
     return parser
 
 
@@ -86,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     output) is one line on stderr, ``hexpipe COMMAND: error: ...``, and exit status 2; anything else is
     one ``internal error`` line naming a file that holds the traceback, and exit status 1
     (``HEXPIPE_TRACEBACK=1`` re-raises it instead). No Python traceback reaches a user's terminal."""
+    started = time.monotonic()  # the job record's clock: before the stage module's imports
     argv = list(sys.argv[1:] if argv is None else argv)
     command = argv[0] if argv and argv[0] in COMMANDS else None
     with collector_paused():  # the stage module's imports: hexpipe.startup
@@ -107,7 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     name = f"hexpipe {args.command}"
     try:
         with named_parquet_errors():
-            return int(runner(args) or 0)
+            rc = int(runner(args) or 0)
+        if rc == 0 and args.benchmark is not None:
+            write_job_record(args.benchmark, started)
+        return rc
     except (CLIError, ValueError, OSError) as exc:  # OSError: missing, unreadable or unwritable files
         print(f"{name}: error: {one_line(exc)}", file=sys.stderr)
         return 2
@@ -124,6 +139,30 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
+
+
+def job_record(started: float) -> dict[str, float | str]:
+    """This process's cost so far, in the columns of Snakemake's benchmark files that the report reads:
+    ``s`` wall seconds since ``started`` (``time.monotonic()``, which :func:`main` takes on entry),
+    ``h:m:s``, ``max_rss`` peak resident memory (MB, of this process or its largest waited-for child) and
+    ``cpu_time`` user + system seconds of this process and its waited-for children. Read once from
+    ``getrusage`` at the end, so it costs nothing while the job runs, where Snakemake's ``benchmark:``
+    samples each job's process tree from its own process (issue 27)."""
+    wall = time.monotonic() - started
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    rss_kib = max(me.ru_maxrss, kids.ru_maxrss)  # KiB on Linux
+    h, rest = divmod(int(wall), 3600)
+    return {"s": round(wall, 4), "h:m:s": f"{h}:{rest // 60:02d}:{rest % 60:02d}",
+            "max_rss": round(rss_kib / 1024, 2), "cpu_time": round(cpu, 2)}  # fmt: skip
+
+
+def write_job_record(path: Path, started: float) -> None:
+    """Write :func:`job_record` to ``path`` as a one-row TSV (atomically; folders created). getrusage
+    counts the whole process, so one job per process: the CLI's case, not a test calling main() twice."""
+    rec = job_record(started)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text("\t".join(rec) + "\n" + "\t".join(str(v) for v in rec.values()) + "\n", path)
 
 
 def save_traceback(command: str) -> str | None:

@@ -389,3 +389,21 @@ def test_version_and_defaults_in_help(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: None)" not in text and "(default: False)" not in text
     assert "(default: design)" not in text  # its help states it already: not repeated
+
+
+def test_benchmark_record_is_written_on_success_only(tmp_path, capsys):
+    """`--benchmark` (every subcommand; the workflow's cost records, issue 27): a one-row TSV in Snakemake's
+    benchmark columns with this process's wall, CPU and peak memory, and nothing when the command fails."""
+    import pandas as pd
+
+    ok = tmp_path / "b" / "design.tsv"
+    assert main(["design", "--out", str(tmp_path / "design"), "--benchmark", str(ok)]) == 0
+    rec = pd.read_csv(ok, sep="\t")
+    assert list(rec.columns) == ["s", "h:m:s", "max_rss", "cpu_time"] and len(rec) == 1
+    assert rec["s"][0] > 0 and rec["cpu_time"][0] > 0 and rec["max_rss"][0] > 10  # MB: a Python with pandas
+    assert rec["h:m:s"][0].count(":") == 2
+    bad = tmp_path / "b" / "analyze.tsv"
+    assert main(["analyze", "--cells", str(tmp_path / "missing.parquet"), "--out", str(tmp_path), "--benchmark",
+                 str(bad)]) == 2  # fmt: skip
+    assert not bad.exists()
+    capsys.readouterr()

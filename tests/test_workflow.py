@@ -110,6 +110,27 @@ def test_smoke_run_writes_every_declared_output(smoke):
     assert len(cells) == 16 and cells["observations"].nunique() == 8
 
 
+def test_every_job_records_its_own_cost(smoke):
+    """No rule uses Snakemake's sampled `benchmark:` (issue 27): each job writes its record itself, and a
+    train job's wall covers its cell's own training wall time."""
+    work, _ = smoke
+    res = work / "results" / "smoke"
+    bench = res / "benchmarks"
+    for rule in (REPO / "workflow" / "rules").glob("*.smk"):
+        assert "    benchmark:" not in rule.read_text(), rule.name
+    trains = sorted((bench / "train").glob("*.tsv"))
+    assert len(trains) == 16
+    for t in trains:
+        rec = pd.read_csv(t, sep="\t")
+        assert list(rec.columns) == ["s", "h:m:s", "max_rss", "cpu_time"] and len(rec) == 1
+        obs, rep = t.stem.rsplit("_rep", 1)
+        meta = json.loads((res / "cells" / obs / f"rep{rep}" / "cell.json").read_text())
+        assert rec["s"][0] >= meta["wall_seconds"] > 0 and rec["cpu_time"][0] > 0 and rec["max_rss"][0] > 100
+    for stage in ("analyze", "design", "figures", "validate", "collect_cells"):
+        assert pd.read_csv(bench / f"{stage}.tsv", sep="\t")["s"][0] > 0, stage
+    assert len(list((bench / "evaluate").glob("*.tsv"))) == 16
+
+
 def test_the_report_names_the_top_three_sets(smoke):
     work, _ = smoke
     res = work / "results" / "smoke"

@@ -14,9 +14,8 @@ checkpoint analyze:
         ),
         tables=ANALYSIS_TABLES,
     log:
-        P(f"{L.LOGS}/analyze.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/analyze.tsv"),
+        out=P(f"{L.LOGS}/analyze.log"),
+        benchmark=P(f"{L.BENCHMARKS}/analyze.tsv"),
     params:
         out=lambda wildcards, output: L.sibling(output.model, L.MODEL, L.ANALYSIS),
         analysis={k: v for k, v in config["analysis"].items() if k != "budgets"},  # budgets: budgets.smk only
@@ -24,4 +23,5 @@ checkpoint analyze:
     conda:
         ENV
     shell:
-        "hexpipe analyze --cells {input.cells} --config {input.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe analyze --cells {input.cells} --config {input.cfg} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

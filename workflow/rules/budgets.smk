@@ -9,9 +9,8 @@ rule budgets:
     output:
         tables=BUDGET_TABLES,
     log:
-        P(f"{L.LOGS}/budgets.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/budgets.tsv"),
+        out=P(f"{L.LOGS}/budgets.log"),
+        benchmark=P(f"{L.BENCHMARKS}/budgets.tsv"),
     params:
         out=lambda wildcards, output: L.sibling(output.tables[0], L.budget_tables()[0], L.BUDGETS),
         analysis=config["analysis"],
@@ -19,4 +18,5 @@ rule budgets:
     conda:
         ENV
     shell:
-        "hexpipe budgets --cells {input.cells} --curves {input.curves} --config {input.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe budgets --cells {input.cells} --curves {input.curves} --config {input.cfg} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

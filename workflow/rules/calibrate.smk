@@ -7,9 +7,8 @@ rule calibrate:
     output:
         files=[P(f) for f in L.calibration_files()],
     log:
-        P(f"{L.LOGS}/calibrate.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/calibrate.tsv"),
+        out=P(f"{L.LOGS}/calibrate.log"),
+        benchmark=P(f"{L.BENCHMARKS}/calibrate.tsv"),
     params:
         out=lambda wildcards, output: L.sibling(output.files[0], L.calibration_files()[0], L.CALIBRATION),
         calibration=[config.get("calibration", {}), config["presets"][PRESET].get("calibration", {})],
@@ -22,4 +21,5 @@ rule calibrate:
     conda:
         ENV
     shell:
-        "hexpipe calibrate --config {input.cfg} --cells {input.cells} --out {params.out} > {log} 2>&1"
+        "hexpipe calibrate --config {input.cfg} --cells {input.cells} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

@@ -30,6 +30,12 @@ def P(rel):
 
 CELLS = P(L.CELLS)
 
+# Every rule's log has two files: `out`, the command's stdout and stderr, and `benchmark`, the job's cost
+# (wall, CPU, peak memory) that hexpipe writes itself on success (`hexpipe ... --benchmark`), in the
+# columns of a Snakemake benchmark file. Snakemake's own `benchmark:` sampled every running job's
+# process tree twice a second from Snakemake's process: two thirds of its CPU in a demo study (issue 27,
+# docs/benchmarks.md). A log, not an output: changing it retrains nothing, and a failed job keeps it.
+
 # The effective configuration (config/design.yaml, --configfile files and --config overrides, defaults
 # filled) as canonical JSON. Nothing is written while the DAG is parsed (issue 29): the effective_config
 # job writes it to CFG (results/<preset>/config.yaml), which the analysis, figures and report take as

@@ -12,9 +12,8 @@ rule robustness_paths:
         trained="[a-z][a-z0-9_]*",
         scenario="[a-z][a-z0-9_]*",
     log:
-        f"{L.compare_root(PRESET)}/logs/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.log",
-    benchmark:
-        f"{L.compare_root(PRESET)}/benchmarks/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.tsv",
+        out=f"{L.compare_root(PRESET)}/logs/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.log",
+        benchmark=f"{L.compare_root(PRESET)}/benchmarks/robustness/{{trained}}/{{obs}}_rep{{rep}}_in-{{scenario}}.tsv",
     params:
         config=whole_config,
         cell=trained_cell,
@@ -24,7 +23,7 @@ rule robustness_paths:
         ENV
     shell:
         "hexpipe evaluate --cell {params.cell} --config-json {params.config:q} --scenario {wildcards.scenario}"
-        " --seconds {params.seconds} --out {output} > {log} 2>&1"
+        " --seconds {params.seconds} --out {output} --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 rule compare:

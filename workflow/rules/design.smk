@@ -8,9 +8,8 @@ rule design:
         ),
         aliases=P(L.ALIASES),
     log:
-        P(f"{L.LOGS}/design.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/design.tsv"),
+        out=P(f"{L.LOGS}/design.log"),
+        benchmark=P(f"{L.BENCHMARKS}/design.tsv"),
     params:
         # unused by the command; kept so that the params a study recorded before issue 29 still match
         # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
@@ -24,4 +23,4 @@ rule design:
     conda:
         ENV
     shell:
-        "hexpipe design --config-json {params.config:q} --out {params.out} > {log} 2>&1"
+        "hexpipe design --config-json {params.config:q} --out {params.out} --benchmark {log.benchmark} > {log.out} 2>&1"

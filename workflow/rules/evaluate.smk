@@ -6,9 +6,8 @@ rule evaluate_cell:
     output:
         f"{CELL}/{L.CELL_PATHS}",
     log:
-        P(f"{L.LOGS}/evaluate/{{obs}}_rep{{rep}}.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/evaluate/{{obs}}_rep{{rep}}.tsv"),
+        out=P(f"{L.LOGS}/evaluate/{{obs}}_rep{{rep}}.log"),
+        benchmark=P(f"{L.BENCHMARKS}/evaluate/{{obs}}_rep{{rep}}.tsv"),
     params:
         # unused by the command; kept so that the params a study recorded before issue 29 still match
         # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
@@ -23,7 +22,7 @@ rule evaluate_cell:
         ENV
     shell:
         "hexpipe evaluate --cell {params.cell} --config-json {params.config:q} --seconds {params.seconds}"
-        " --out {output} > {log} 2>&1"
+        " --out {output} --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 rule collect_cells:
@@ -42,9 +41,8 @@ rule collect_cells:
         curves=P(L.CURVES_TABLE),
         paths=P(L.PATHS_TABLE),
     log:
-        P(f"{L.LOGS}/collect_cells.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/collect_cells.tsv"),
+        out=P(f"{L.LOGS}/collect_cells.log"),
+        benchmark=P(f"{L.BENCHMARKS}/collect_cells.tsv"),
     params:
         root=lambda wildcards, input: L.sibling(input.design, L.DESIGN, L.CELLS),
         replicants=REPLICANTS,
@@ -53,4 +51,5 @@ rule collect_cells:
         ENV
     shell:
         "hexpipe collect --root {params.root} --design {input.design} --replicants {params.replicants}"
-        " --out {output.cells} --curves {output.curves} --paths {output.paths} > {log} 2>&1"
+        " --out {output.cells} --curves {output.curves} --paths {output.paths}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

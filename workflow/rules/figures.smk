@@ -15,9 +15,8 @@ rule figures:
     output:
         manifest=P(L.MANIFEST),
     log:
-        P(f"{L.LOGS}/figures.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/figures.tsv"),
+        out=P(f"{L.LOGS}/figures.log"),
+        benchmark=P(f"{L.BENCHMARKS}/figures.tsv"),
     params:
         out=lambda wildcards, output: L.sibling(output.manifest, L.MANIFEST, L.FIGURES),
         results=lambda wildcards, input: L.root_of(input.cfg, L.CONFIG),
@@ -25,4 +24,5 @@ rule figures:
     conda:
         ENV
     shell:
-        "hexpipe figures --results {params.results} --config {input.cfg} --out {params.out} > {log} 2>&1"
+        "hexpipe figures --results {params.results} --config {input.cfg} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

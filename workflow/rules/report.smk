@@ -24,13 +24,13 @@ rule report:
             labels={"file": "report.html", "content": "the study's own report", "format": "HTML"},
         ),
     log:
-        P(f"{L.LOGS}/report.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/report.tsv"),
+        out=P(f"{L.LOGS}/report.log"),
+        benchmark=P(f"{L.BENCHMARKS}/report.tsv"),
     params:
         results=lambda wildcards, input: L.root_of(input.cfg, L.CONFIG),
     threads: 1
     conda:
         ENV
     shell:
-        "hexpipe report --results {params.results} --config {input.cfg} --out {output} > {log} 2>&1"
+        "hexpipe report --results {params.results} --config {input.cfg} --out {output}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

@@ -5,9 +5,8 @@ rule train_cell:
         episodes=f"{CELL}/{L.CELL_EPISODES}",
         agent=f"{CELL}/{L.CELL_AGENT}",
     log:
-        P(f"{L.LOGS}/train/{{obs}}_rep{{rep}}.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),
+        out=P(f"{L.LOGS}/train/{{obs}}_rep{{rep}}.log"),
+        benchmark=P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),
     params:
         # unused by the command; kept so that the params a study recorded before issue 29 still match
         # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
@@ -25,4 +24,5 @@ rule train_cell:
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
     shell:
         "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
-        " --config-json {params.config:q} --threads {threads} --out {params.out} > {log} 2>&1"
+        " --config-json {params.config:q} --threads {threads} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

@@ -9,9 +9,8 @@ rule train_validation_cell:
         episodes=f"{VCELL}/{L.CELL_EPISODES}",
         agent=f"{VCELL}/{L.CELL_AGENT}",
     log:
-        P(f"{L.LOGS}/train_validation/{{obs}}_rep{{rep}}.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),
+        out=P(f"{L.LOGS}/train_validation/{{obs}}_rep{{rep}}.log"),
+        benchmark=P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
         # unused by the command; kept so that the params a study recorded before issue 29 still match
         # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
@@ -29,7 +28,8 @@ rule train_validation_cell:
         mem_mb=lambda wc: 2000 if PRESET != "thesis" else 12000,
     shell:
         "hexpipe train --observations {wildcards.obs} --replicant {wildcards.rep} --preset {params.preset}"
-        " --stream validation --config-json {params.config:q} --threads {threads} --out {params.out} > {log} 2>&1"
+        " --stream validation --config-json {params.config:q} --threads {threads} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 rule evaluate_validation_cell:
@@ -39,9 +39,8 @@ rule evaluate_validation_cell:
     output:
         f"{VCELL}/{L.CELL_PATHS}",
     log:
-        P(f"{L.LOGS}/evaluate_validation/{{obs}}_rep{{rep}}.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/evaluate_validation/{{obs}}_rep{{rep}}.tsv"),
+        out=P(f"{L.LOGS}/evaluate_validation/{{obs}}_rep{{rep}}.log"),
+        benchmark=P(f"{L.BENCHMARKS}/evaluate_validation/{{obs}}_rep{{rep}}.tsv"),
     params:
         # unused by the command; kept so that the params a study recorded before issue 29 still match
         # (docs/decisions.md, "Rerun triggers"): an upgrade retrains nothing
@@ -55,7 +54,7 @@ rule evaluate_validation_cell:
         ENV
     shell:
         "hexpipe evaluate --cell {params.cell} --config-json {params.config:q} --seconds {params.seconds}"
-        " --out {output} > {log} 2>&1"
+        " --out {output} --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 rule collect_validation:
@@ -66,9 +65,8 @@ rule collect_validation:
     output:
         P(L.VALIDATION_CELLS),
     log:
-        P(f"{L.LOGS}/collect_validation.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/collect_validation.tsv"),
+        out=P(f"{L.LOGS}/collect_validation.log"),
+        benchmark=P(f"{L.BENCHMARKS}/collect_validation.tsv"),
     params:
         root=lambda wildcards, output: L.sibling(output[0], L.VALIDATION_CELLS, L.cells_root(VALIDATION_STREAM)),
         sets=lambda wc: ",".join(validation_sets()),
@@ -78,7 +76,7 @@ rule collect_validation:
         ENV
     shell:
         "hexpipe collect --root {params.root} --sets {params.sets} --replicants {params.replicants}"
-        " --out {output} > {log} 2>&1"
+        " --out {output} --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 rule validate:
@@ -96,9 +94,8 @@ rule validate:
             labels={"file": "validation.parquet", "content": "the top sets against their predictions", "format": "Parquet"},
         ),
     log:
-        P(f"{L.LOGS}/validate.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/validate.tsv"),
+        out=P(f"{L.LOGS}/validate.log"),
+        benchmark=P(f"{L.BENCHMARKS}/validate.tsv"),
     params:
         analysis=lambda wildcards, input: L.sibling(input.model, L.MODEL, L.ANALYSIS),
     threads: 1
@@ -106,7 +103,7 @@ rule validate:
         ENV
     shell:
         "hexpipe validate --cells {input.cells} --validation {input.validation} --analysis {params.analysis}"
-        " --config {input.cfg} --out {output} > {log} 2>&1"
+        " --config {input.cfg} --out {output} --benchmark {log.benchmark} > {log.out} 2>&1"
 
 
 # Path following (thesis §5.5) with the best validation agent.
@@ -119,9 +116,8 @@ rule follow:
         goals=P(L.FOLLOW_GOALS),
         meta=P(L.FOLLOW_META),
     log:
-        P(f"{L.LOGS}/follow.log"),
-    benchmark:
-        P(f"{L.BENCHMARKS}/follow.tsv"),
+        out=P(f"{L.LOGS}/follow.log"),
+        benchmark=P(f"{L.BENCHMARKS}/follow.tsv"),
     params:
         out=lambda wildcards, output: L.sibling(output.paths, L.FOLLOW_PATHS, L.FOLLOW),
         root=lambda wildcards, input: L.sibling(input.validation, L.VALIDATION_CELLS, L.cells_root(VALIDATION_STREAM)),
@@ -129,4 +125,5 @@ rule follow:
     conda:
         ENV
     shell:
-        "hexpipe follow --best-of {input.validation} --root {params.root} --out {params.out} > {log} 2>&1"
+        "hexpipe follow --best-of {input.validation} --root {params.root} --out {params.out}"
+        " --benchmark {log.benchmark} > {log.out} 2>&1"

@@ -2,6 +2,7 @@
 
 __version__ = "0.1.0"
 
+import math
 import os as _os
 
 # MuJoCo picks its OpenGL backend when first imported; EGL renders offscreen without a display.
@@ -13,6 +14,27 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 ENV_ID = "hexpipe/HexapodTrajectory-v0"
 #: The env's reward forms (hexpipe.sim.env docstring, "Rewards"); here so that config checks need no MuJoCo.
 REWARD_FORMS = ("thesis", "ts_weighted")
+#: The reward's weights C1…C5 (thesis eq. 12, SPEC §4): the one default of the config, the cell's
+#: hyperparameters and the env.
+REWARD_WEIGHTS = (50.0, 5.0, 50.0, 50.0, 1000.0)
+
+
+def check_reward(form, weights, *, names: tuple[str, str] = ("reward_form", "reward_weights")) -> tuple[float, ...]:
+    """The one check of a reward configuration, for the cell's hyperparameters (``names`` as the YAML spells
+    them: ``reward.form``, ``reward.weights``) and the env (its argument names): a known form and five finite
+    weights C1…C5. Returns the weights as floats; a ValueError names the bad one."""
+    if form not in REWARD_FORMS:
+        raise ValueError(f"{names[0]} must be one of {REWARD_FORMS}, got {form!r}")
+    weights = list(weights)
+    if len(weights) != 5:
+        raise ValueError(f"{names[1]} needs 5 values C1..C5, got {len(weights)}")
+    try:
+        out = tuple(float(c) for c in weights)
+    except (TypeError, ValueError):
+        raise ValueError(f"{names[1]} must be 5 numbers C1..C5, got {weights!r}") from None
+    if not all(math.isfinite(c) for c in out):
+        raise ValueError(f"{names[1]} must be finite, got {weights!r}")
+    return out
 
 
 def _register_env() -> None:

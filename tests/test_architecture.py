@@ -84,3 +84,32 @@ def test_training_and_evaluation_build_the_env_from_one_spec(tmp_path):
         assert getattr(env, name) == getattr(trained, name), name
     assert (env.c1, env.c5, env.tilt_scale, env.reward_horizon) == (1.0, 5.0, 3.0, 0.5)
     assert env.episode_seconds == 2.0 and trained.episode_seconds == 0.5
+
+
+@pytest.mark.parametrize(
+    "form, weights, says",
+    [
+        ("rough", [1, 2, 3, 4, 5], "must be one of ('thesis', 'ts_weighted'), got 'rough'"),
+        ("thesis", [1, 2, 3, 4], "needs 5 values C1..C5, got 4"),
+        ("thesis", [1, 2, 3, 4, float("nan")], "must be finite"),
+        ("thesis", [1, 2, "x", 4, 5], "must be 5 numbers C1..C5"),
+    ],
+)
+def test_the_reward_configuration_has_one_check(form, weights, says):
+    """The cell's hyperparameters (YAML names) and the env (its argument names) reject a bad reward with the
+    same check (hexpipe.check_reward), and share one default for the weights (issue 28 item 3)."""
+    import dataclasses
+
+    from hexpipe import REWARD_WEIGHTS
+    from hexpipe.rl.hyperparameters import Hyperparameters, check_hyperparameters
+    from hexpipe.sim.env import HexapodTrajectoryEnv
+
+    hp = dataclasses.replace(Hyperparameters(), reward_form=form, reward_weights=weights)
+    with pytest.raises(ValueError, match=r"^reward\.(form|weights) ") as from_config:
+        check_hyperparameters(hp)
+    with pytest.raises(ValueError, match=r"^reward_(form|weights) ") as from_env:
+        HexapodTrajectoryEnv(reward_form=form, reward_weights=weights)
+    assert says in str(from_config.value) and says in str(from_env.value)
+    env = HexapodTrajectoryEnv()
+    assert tuple(Hyperparameters().reward_weights) == REWARD_WEIGHTS == (env.c1, env.c2, env.c3, env.c4, env.c5)
+    env.close()

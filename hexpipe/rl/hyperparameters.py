@@ -7,7 +7,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from hexpipe import ENV_ID, REWARD_FORMS, seeding
+from hexpipe import ENV_ID, REWARD_WEIGHTS, check_reward, seeding
 from hexpipe.sim.versions import BEHAVIOUR_VERSION
 
 RATES = {  # (actor lr, actor L2, critic lr, critic L2) — SPEC §5
@@ -71,7 +71,7 @@ class Hyperparameters:
     # --- reward (config reward:, SPEC §4; hexapod env only)
     reward_form: str = "thesis"
     """thesis ([48]'s form: k = Ts / reward_reference_dt) or ts_weighted (k = Ts, hexpipe before version 2)"""
-    reward_weights: list = field(default_factory=lambda: [50.0, 5.0, 50.0, 50.0, 1000.0])
+    reward_weights: list = field(default_factory=lambda: list(REWARD_WEIGHTS))
     """C1..C5 of eq. 12 (Table 7): forward speed, tilt, offset, height, constant"""
     reward_reference_dt: float = 0.025
     """Ts in seconds at which the thesis form's k is 1 (the thesis's Ts)"""
@@ -307,7 +307,4 @@ def check_hyperparameters(hp: Hyperparameters) -> None:
         raise ValueError(f"ddpg.hidden needs two layer widths >= 1, got {hp.hidden}")
     if hp.weight_decay not in ("coupled", "decoupled"):
         raise ValueError(f"ddpg.weight_decay must be coupled or decoupled, got {hp.weight_decay!r}")
-    if hp.reward_form not in REWARD_FORMS:
-        raise ValueError(f"reward.form must be one of {REWARD_FORMS}, got {hp.reward_form!r}")
-    if len(hp.reward_weights) != 5:
-        raise ValueError(f"reward.weights needs 5 values C1..C5, got {len(hp.reward_weights)}")
+    check_reward(hp.reward_form, hp.reward_weights, names=("reward.form", "reward.weights"))

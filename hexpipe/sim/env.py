@@ -143,6 +143,7 @@ import numpy as np
 
 from hexpipe import ENV_ID as ENV_ID  # re-exported; registered with gymnasium by hexpipe/__init__.py
 from hexpipe import REWARD_FORMS as REWARD_FORMS
+from hexpipe import REWARD_WEIGHTS, check_reward
 from hexpipe.observations import parse
 from hexpipe.sim import cpg
 from hexpipe.sim.robot import JOINT_NAMES, LEG_NAMES, RobotParams, build_model, build_terrain_model
@@ -296,7 +297,7 @@ class HexapodTrajectoryEnv(gym.Env):
         drop_height: float = 0.02,
         gait: str = "tripod",
         reward_form: str = "thesis",
-        reward_weights: tuple[float, float, float, float, float] = (50.0, 5.0, 50.0, 50.0, 1000.0),
+        reward_weights: tuple[float, float, float, float, float] = REWARD_WEIGHTS,
         reward_reference_dt: float = REWARD_REFERENCE_DT,
         h_ref: float = NOMINAL_UNDERSIDE_HEIGHT,
         tilt_scale: float = 1.0,
@@ -329,14 +330,11 @@ class HexapodTrajectoryEnv(gym.Env):
             )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        if reward_form not in REWARD_FORMS:
-            raise ValueError(f"reward_form must be one of {REWARD_FORMS}, got {reward_form!r}")
+        reward_weights = check_reward(reward_form, reward_weights)
         if not reward_reference_dt > 0:
             raise ValueError(f"reward_reference_dt must be > 0, got {reward_reference_dt}")
         if reward_horizon is not None and not reward_horizon > 0:
             raise ValueError(f"reward_horizon must be > 0 s (or None), got {reward_horizon}")
-        if len(reward_weights) != 5:
-            raise ValueError(f"reward_weights needs 5 values C1..C5, got {len(reward_weights)}")
         if start_offset_range < 0:
             raise ValueError(f"start_offset_range must be >= 0, got {start_offset_range}")
         if not tilt_scale > 0:

@@ -42,6 +42,9 @@ CELL_META = "cell.json"  # the completion marker of a cell
 CELL_EPISODES = "episodes.parquet"
 CELL_AGENT = "agent.pt"
 CELL_PATHS = "paths.parquet"
+#: What a finished training job leaves in its cell, by output name: the train rules declare exactly these
+#: (``output: **train_outputs(cell)``), so a new cell output is named here and written by hexpipe.rl.train.
+TRAIN_OUTPUTS = {"meta": CELL_META, "episodes": CELL_EPISODES, "agent": CELL_AGENT}
 CELLS_TABLE = "tables/cells.parquet"
 CURVES_TABLE = "tables/curves.parquet"
 PATHS_TABLE = "tables/paths.parquet"
@@ -210,3 +213,8 @@ def root_of(file: str | Path, rel: str) -> str:
 def sibling(file: str | Path, rel: str, target: str) -> str:
     """Layout path ``target`` in the results directory of ``file`` (= ``R/rel``, :func:`root_of`)."""
     return f"{root_of(file, rel)}/{target}"
+
+
+def train_outputs(cell: str) -> dict[str, str]:
+    """The train rules' outputs for the cell directory ``cell`` (a path pattern with wildcards)."""
+    return {name: f"{cell}/{file}" for name, file in TRAIN_OUTPUTS.items()}

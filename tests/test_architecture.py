@@ -65,7 +65,9 @@ def test_figures_register_in_section_module_order():
 
 
 def test_training_and_evaluation_build_the_env_from_one_spec(tmp_path):
-    """agent.pt stores the cell's env spec verbatim, and evaluation rebuilds the env from it."""
+    """agent.pt stores the cell's env spec verbatim, and evaluation rebuilds the env from it; the cell holds
+    exactly the files the train rules declare."""
+    from hexpipe import results as L
     from hexpipe.rl.agent import load_actor
     from hexpipe.rl.environment import agent_env_spec, make_env
     from hexpipe.rl.hyperparameters import Hyperparameters
@@ -76,6 +78,8 @@ def test_training_and_evaluation_build_the_env_from_one_spec(tmp_path):
         warmup_steps=4, checkpoint_every=5, preset="tiny", tilt_scale=3.0, reward_weights=(1, 2, 3, 4, 5),
     )  # fmt: skip
     train_cell(hp, tmp_path / "c", quiet=True)
+    # the files a training job leaves are the ones the train rules declare (output: **L.train_outputs(cell))
+    assert {f.name for f in (tmp_path / "c").iterdir() if f.is_file()} == set(L.TRAIN_OUTPUTS.values())
     _, meta = load_actor(tmp_path / "c" / "agent.pt")
     assert meta["env_spec"] == hp.env_spec()
     env = make_env(agent_env_spec(meta), episode_seconds=2.0).unwrapped

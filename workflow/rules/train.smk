@@ -1,9 +1,7 @@
 # One training cell per (observation set, replicant); resumable from its own checkpoint (<cell>.ckpt).
 rule train_cell:
     output:
-        meta=f"{CELL}/{L.CELL_META}",
-        episodes=f"{CELL}/{L.CELL_EPISODES}",
-        agent=f"{CELL}/{L.CELL_AGENT}",
+        **L.train_outputs(CELL),
     log:
         out=P(f"{L.LOGS}/train/{{obs}}_rep{{rep}}.log"),
         benchmark=P(f"{L.BENCHMARKS}/train/{{obs}}_rep{{rep}}.tsv"),

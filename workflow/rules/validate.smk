@@ -5,9 +5,7 @@
 # A validation cell: as train_cell, from the validation seed stream (its fingerprint names the stream).
 rule train_validation_cell:
     output:
-        meta=f"{VCELL}/{L.CELL_META}",
-        episodes=f"{VCELL}/{L.CELL_EPISODES}",
-        agent=f"{VCELL}/{L.CELL_AGENT}",
+        **L.train_outputs(VCELL),
     log:
         out=P(f"{L.LOGS}/train_validation/{{obs}}_rep{{rep}}.log"),
         benchmark=P(f"{L.BENCHMARKS}/train_validation/{{obs}}_rep{{rep}}.tsv"),

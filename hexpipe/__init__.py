@@ -21,17 +21,19 @@ REWARD_WEIGHTS = (50.0, 5.0, 50.0, 50.0, 1000.0)
 
 def check_reward(form, weights, *, names: tuple[str, str] = ("reward_form", "reward_weights")) -> tuple[float, ...]:
     """The one check of a reward configuration, for the cell's hyperparameters (``names`` as the YAML spells
-    them: ``reward.form``, ``reward.weights``) and the env (its argument names): a known form and five finite
-    weights C1…C5. Returns the weights as floats; a ValueError names the bad one."""
+    them: ``reward.form``, ``reward.weights``) and the env (its argument names): a known form and one finite
+    weight per term, as many as :data:`REWARD_WEIGHTS` has (the YAML schema also counts them, so that a workflow
+    stops at its configuration with the schema's message). Returns the weights as floats; a ValueError names the
+    bad one."""
     if form not in REWARD_FORMS:
         raise ValueError(f"{names[0]} must be one of {REWARD_FORMS}, got {form!r}")
-    weights = list(weights)
-    if len(weights) != 5:
-        raise ValueError(f"{names[1]} needs 5 values C1..C5, got {len(weights)}")
+    weights, n = list(weights), len(REWARD_WEIGHTS)
+    if len(weights) != n:
+        raise ValueError(f"{names[1]} needs {n} values C1..C{n}, got {len(weights)}")
     try:
         out = tuple(float(c) for c in weights)
     except (TypeError, ValueError):
-        raise ValueError(f"{names[1]} must be 5 numbers C1..C5, got {weights!r}") from None
+        raise ValueError(f"{names[1]} must be {n} numbers C1..C{n}, got {weights!r}") from None
     if not all(math.isfinite(c) for c in out):
         raise ValueError(f"{names[1]} must be finite, got {weights!r}")
     return out

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from hexpipe import ENV_ID, seeding
+from hexpipe import ENV_ID, REWARD_WEIGHTS, check_reward, seeding
 from hexpipe.atomic import write_text
 from hexpipe.rl.hyperparameters import REWARD_KEYS, Hyperparameters, check_hyperparameters, config_defaults, scenario_of
 
@@ -117,6 +117,13 @@ def validate_config(cfg: dict[str, Any], source: str = "config") -> None:
         raise ConfigError(f"{source}: {where}: {e.message}")
     if cfg["preset"] not in cfg["presets"]:
         raise ConfigError(f"{source}: preset {cfg['preset']!r} is not one of {sorted(cfg['presets'])}")
+    reward = cfg.get("reward") or {}
+    try:  # the reward's one check (the schema only types it): the env and the cell's hyperparameters run it too
+        check_reward(
+            reward.get("form", "thesis"), reward.get("weights", REWARD_WEIGHTS), names=("reward.form", "reward.weights")
+        )
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
     scenario = cfg.get("scenario") or "flat"
     reserved = sorted({"flat", "compare"} & set(cfg.get("scenarios") or {}))
     if reserved:  # flat is the thesis's world; results/<preset>-compare holds the comparison

@@ -100,11 +100,13 @@ def test_training_and_evaluation_build_the_env_from_one_spec(tmp_path):
     ],
 )
 def test_the_reward_configuration_has_one_check(form, weights, says):
-    """The cell's hyperparameters (YAML names) and the env (its argument names) reject a bad reward with the
-    same check (hexpipe.check_reward), and share one default for the weights (issue 28 item 3)."""
+    """The study's configuration, the cell's hyperparameters (both in the YAML's names) and the env (its argument
+    names) reject a bad reward with the same check (hexpipe.check_reward; the schema only types it), and share
+    one default for the weights (issue 28 item 3)."""
     import dataclasses
 
     from hexpipe import REWARD_WEIGHTS
+    from hexpipe.config import ConfigError, load_config
     from hexpipe.rl.hyperparameters import Hyperparameters, check_hyperparameters
     from hexpipe.sim.env import HexapodTrajectoryEnv
 
@@ -114,6 +116,10 @@ def test_the_reward_configuration_has_one_check(form, weights, says):
     with pytest.raises(ValueError, match=r"^reward_(form|weights) ") as from_env:
         HexapodTrajectoryEnv(reward_form=form, reward_weights=weights)
     assert says in str(from_config.value) and says in str(from_env.value)
+    with pytest.raises(ConfigError, match=r"reward\.(form|weights)") as from_yaml:
+        load_config(overrides={"reward": {"form": form, "weights": weights}})
+    # the schema types the YAML (a weight that is not a number stops there, in the schema's words)
+    assert says in str(from_yaml.value) or "is not of type 'number'" in str(from_yaml.value)
     env = HexapodTrajectoryEnv()
     assert tuple(Hyperparameters().reward_weights) == REWARD_WEIGHTS == (env.c1, env.c2, env.c3, env.c4, env.c5)
     env.close()

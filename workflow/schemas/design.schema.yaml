@@ -42,8 +42,8 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      form: {enum: [thesis, ts_weighted], description: "thesis: [48]'s form, k = Ts / reference_dt; ts_weighted: k = Ts (hexpipe before behaviour version 2)"}
-      weights: {type: array, items: {type: number, minimum: 0}, minItems: 5, maxItems: 5, description: "C1..C5 (Table 7): forward speed, tilt, offset, height, constant"}
+      form: {type: string, description: "thesis or ts_weighted (checked, with the weights, by hexpipe.check_reward). thesis: [48]'s form, k = Ts / reference_dt; ts_weighted: k = Ts (hexpipe before behaviour version 2)"}
+      weights: {type: array, items: {type: number, minimum: 0}, description: "five weights C1..C5 (Table 7): forward speed, tilt, offset, height, constant (their number is checked by hexpipe.check_reward)"}
       reference_dt: {type: number, exclusiveMinimum: 0, description: "Ts (s) at which k = 1 in the thesis form (the thesis's Ts)"}
       h_ref: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "reference height of the body's underside (m); null = the nominal gait's mean (0.1113)"}
       horizon: {oneOf: [{type: number, exclusiveMinimum: 0}, {type: 'null'}], description: "T_f of the constant term (s); null = the episode length"}

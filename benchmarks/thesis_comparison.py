@@ -114,12 +114,14 @@ def main() -> None:
             )
         best = v[v["source"] == "design"].iloc[0]
         print(f"  best design run: {best['label']} at {best['best_mean']:.0f}")
-    bench = sorted((r / "benchmarks").rglob("*.tsv"))
+    # a job's record (hexpipe --benchmark, or an older study's Snakemake file); an empty one is a job that
+    # failed or is still running (Snakemake creates the log file before the job starts)
+    bench = sorted(f for f in (r / "benchmarks").rglob("*.tsv") if f.stat().st_size > 0)
     if bench:
         t = pd.concat([pd.read_csv(f, sep="\t").assign(rule=f.parent.name if f.parent.name != "benchmarks" else f.stem)
                        for f in bench], ignore_index=True)  # fmt: skip
         per = t.groupby("rule").agg(jobs=("s", "size"), wall_s=("s", "sum"), cpu_s=("cpu_time", "sum"))
-        print("\nper-rule job wall and CPU seconds (Snakemake benchmarks):")
+        print("\nper-rule job wall and CPU seconds (the jobs' benchmark records):")
         print(per.round(0).to_string())
         print(f"  all jobs: {t['s'].sum() / 3600:.2f} h of job wall time, {t['cpu_time'].sum() / 3600:.2f} h CPU")
     c = model.get("costs", {}).get("model")

@@ -20,11 +20,11 @@ REWARD_WEIGHTS = (50.0, 5.0, 50.0, 50.0, 1000.0)
 
 
 def check_reward(form, weights, *, names: tuple[str, str] = ("reward_form", "reward_weights")) -> tuple[float, ...]:
-    """The one check of a reward configuration, for the cell's hyperparameters (``names`` as the YAML spells
-    them: ``reward.form``, ``reward.weights``) and the env (its argument names): a known form and one finite
-    weight per term, as many as :data:`REWARD_WEIGHTS` has (the YAML schema also counts them, so that a workflow
-    stops at its configuration with the schema's message). Returns the weights as floats; a ValueError names the
-    bad one."""
+    """The one check of a reward configuration, run on the study's YAML (``hexpipe.config.validate_config``) and
+    on the cell's hyperparameters (``names`` as the YAML spells them: ``reward.form``, ``reward.weights``) and by
+    the env (its argument names): a known form and one finite weight per term, as many as
+    :data:`REWARD_WEIGHTS` has (the schema only types the two keys). Returns the weights as floats; a
+    ValueError names the bad one."""
     if form not in REWARD_FORMS:
         raise ValueError(f"{names[0]} must be one of {REWARD_FORMS}, got {form!r}")
     weights, n = list(weights), len(REWARD_WEIGHTS)

@@ -119,9 +119,8 @@ def validate_config(cfg: dict[str, Any], source: str = "config") -> None:
         raise ConfigError(f"{source}: preset {cfg['preset']!r} is not one of {sorted(cfg['presets'])}")
     reward = cfg.get("reward") or {}
     try:  # the reward's one check (the schema only types it): the env and the cell's hyperparameters run it too
-        check_reward(
-            reward.get("form", "thesis"), reward.get("weights", REWARD_WEIGHTS), names=("reward.form", "reward.weights")
-        )
+        form, weights = reward.get("form", Hyperparameters.reward_form), reward.get("weights", REWARD_WEIGHTS)
+        check_reward(form, weights, names=("reward.form", "reward.weights"))
     except ValueError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     scenario = cfg.get("scenario") or "flat"

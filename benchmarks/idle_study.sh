@@ -1,0 +1,31 @@
+#!/bin/bash
+# The default study from a fresh clone on an idle machine (issue 27): wall time, Snakemake's own CPU and the
+# load beside it, then the figures docs/benchmarks.md quotes.
+#   benchmarks/idle_study.sh run    WORK OUT   # clone main into WORK, `make report`, samples under OUT.*
+#   benchmarks/idle_study.sh report WORK OUT   # print wall, Snakemake's share, load, occupancy, per-rule cost
+set -u
+cmd=$1 WORK=$2 OUT=$3
+REPO=$(cd "$(dirname "$0")/.." && pwd)
+if [ "$cmd" = run ]; then
+  rm -rf "$WORK" "$OUT".load "$OUT".smk
+  git clone -q "$REPO" "$WORK" && cd "$WORK" || exit 2
+  git log --oneline -1 > "$OUT".commit
+  date +%s > "$OUT".start
+  ( while true; do echo "$(date +%s) $(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT".load; sleep 30; done ) & LP=$!
+  ( while true; do p=$(pgrep -f "$WORK/.venv/bin/snakemake" -o); [ -n "$p" ] && \
+      echo "$(date +%s) $p $(ps -o etimes=,times= -p "$p")" >> "$OUT".smk; sleep 20; done ) & SP=$!
+  /usr/bin/time -v make report > "$OUT".log 2>&1; echo "rc=$?" >> "$OUT".log
+  date +%s > "$OUT".end
+  kill $LP $SP
+elif [ "$cmd" = report ]; then
+  cd "$WORK" || exit 2
+  S=$(cat "$OUT".start); E=$(cat "$OUT".end)
+  echo "wall: $((E-S)) s = $(( (E-S)/60 )) min $(( (E-S)%60 )) s"
+  tail -1 "$OUT".smk | awk '{printf "snakemake: %d s CPU over %d s elapsed = %.2f %% of a core (last sample)\n", $4, $3, 100*$4/$3}'
+  awk '{print $2}' "$OUT".load | sort -n | awk '{a[NR]=$1} END {printf "loadavg(1 min): median %s, min %s, max %s, %d samples\n", a[int((NR+1)/2)], a[1], a[NR], NR}'
+  grep -E "rc=|Elapsed \(wall|User time|System time" "$OUT".log
+  .venv/bin/python benchmarks/study_occupancy.py .snakemake/log/*.snakemake.log --cores 2
+  .venv/bin/python benchmarks/thesis_comparison.py --results results/demo | sed -n '/per-rule/,/all jobs/p'
+else
+  echo "usage: $0 run|report WORK OUT" >&2; exit 2
+fi

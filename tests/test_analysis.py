@@ -604,8 +604,12 @@ def test_run_mean_prediction_interval(pipeline):
 
 
 def test_run_mean_pi_is_the_ols_pi_of_the_run_means_when_balanced():
-    """Balanced, with lack of fit estimated: the run-mean PI at m = the run size is exactly the OLS
-    prediction interval of one new run mean from a fit to the 32 run means (statsmodels)."""
+    """Balanced, with lack of fit estimated: off the design the run-mean PI at m = the run size is exactly
+    the OLS prediction interval of one new run mean from a fit to the 32 run means (statsmodels); at a
+    design set a new run shares that run's deviation u, which the fit has absorbed by its leverage h = p/N,
+    so the variance is the OLS one less 2·h·σ²_lof: σ²_lof(1 − h) + σ²_pe(1 + h)/m (issue 26)."""
+    from scipy import stats
+
     rng = np.random.default_rng(3)
     y = 2.0 * TABLE["C"].to_numpy()[:, None] + rng.normal(0, 1.5, (32, 1)) + rng.normal(0, 1, (32, 4))
     cells = an.prepare_cells(cells_from(y), STUDY)
@@ -613,12 +617,26 @@ def test_run_mean_pi_is_the_ols_pi_of_the_run_means_when_balanced():
     fit = ols.fit_model(cells, terms, cells["y"], "x")
     comp = fit.error_components
     assert comp.lack_of_fit_estimable and comp.lack_of_fit_var > 0 and comp.df_lack_of_fit == 24
-    frame = fit.interval_frame(TABLE, 0.90, run_size=4)
     means = cells.groupby("run")["y"].mean().to_numpy()
     X = model_matrix(TABLE, terms).to_numpy()
-    reference = sm.OLS(means, X).fit().get_prediction(X).summary_frame(alpha=0.10)
+    ols_fit = sm.OLS(means, X).fit()
+    design = set(TABLE["observations"])
+    combos = ols.all_combinations(STUDY)
+    off = combos[~combos["observations"].isin(design)].reset_index(drop=True)
+    frame = fit.interval_frame(off, 0.90, run_size=4)
+    reference = ols_fit.get_prediction(model_matrix(off, terms).to_numpy()).summary_frame(alpha=0.10)
     assert np.allclose(frame["pi_mean_lower"], reference["obs_ci_lower"])
     assert np.allclose(frame["pi_mean_upper"], reference["obs_ci_upper"])
+    # at the design sets: the OLS variance s²(1 + h) less 2·h·σ²_lof, h = 8/32
+    var = ols.new_run_mean_variance(fit, TABLE, 4)
+    h = len(terms) / 32
+    assert np.allclose(var, ols_fit.scale * (1 + h) - 2 * h * comp.lack_of_fit_var)
+    assert np.allclose(var, comp.lack_of_fit_var * (1 - h) + comp.pure_error_var * (1 + h) / 4)
+    frame = fit.interval_frame(TABLE, 0.90, run_size=4)
+    q = stats.t.ppf(0.95, comp.df_run_mean_pi)
+    assert np.allclose(frame["pi_mean_upper"] - frame["fit"], q * np.sqrt(var))
+    # the same rows without an observations column are recognised from their factor levels
+    assert np.allclose(ols.new_run_mean_variance(fit, TABLE[list(STUDY.factors)], 4), var)
     with pytest.raises(ValueError, match="at least one replicant"):
         ols.new_run_mean_variance(fit, TABLE, 0)
 

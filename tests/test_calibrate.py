@@ -56,7 +56,8 @@ def test_fixed_iqm_model_holds_alpha_and_the_old_z_test_does_not(calibration):
 
 def test_run_mean_pi_covers_under_lack_of_fit_and_the_old_formula_does_not(calibration):
     """cell = u_set + e: the run-mean PI (run-mean variance from the main-effects model's residual)
-    covers a new run's kept mean at 90 % on sets outside the design; issue 18's S²/m + SE_fit² does not."""
+    covers a new run's kept mean at 90 % on sets outside the design and at the design sets; issue 18's
+    S²/m + SE_fit² does not."""
     cv = calibration["coverage"]
     new = row(cv, scenario="lack_of_fit", interval="run_mean_pi", where="other sets")
     old = row(cv, scenario="lack_of_fit", interval="run_mean_pi_issue18", where="other sets")
@@ -65,6 +66,10 @@ def test_run_mean_pi_covers_under_lack_of_fit_and_the_old_formula_does_not(calib
     assert old.rate < 0.90 - 3 * old.mc_se
     null = row(cv, scenario="null", interval="run_mean_pi", where="all")
     assert abs(null.rate - 0.90) <= 3 * null.mc_se + 0.01
+    # at the design sets a new run shares its run's u, which the fit absorbed by its leverage: counted
+    # (σ²_lof(1 − h), not (1 + h)) the PI is near nominal there too (it covered 98 % before session 17)
+    design = row(cv, scenario="lack_of_fit", interval="run_mean_pi", where="design sets")
+    assert design["count"] == 24 * 32 and abs(design.rate - 0.90) <= 3 * design.mc_se + 0.01
 
 
 def test_the_validation_verdict_is_calibrated_on_every_top_set(calibration):

@@ -302,6 +302,11 @@ class ErrorComponents:
     lack_of_fit_estimable: bool
     within_run_var: float  # MS_pe
     cov_run_mean: np.ndarray  # Cov(b) with both components: σ²_pe(X'X)⁻¹ + σ²_lof(X'X)⁻¹X'ZZ'X(X'X)⁻¹
+    #: per term, the factor κ on its variance in ``cov_run_mean`` (:meth:`Fit.selection_factor`; 1 unselected)
+    selection_factor: np.ndarray
+    #: per design set (observation string), g = (X'X)⁻¹X'z_run: Cov(b, u_run) = σ²_lof·g, where u_run is that
+    #: run's lack-of-fit deviation, which a new run of the set shares (:func:`new_run_mean_variance`)
+    own_weights: dict[str, np.ndarray]
 
     @property
     def lof_var_used(self) -> float:
@@ -322,6 +327,14 @@ class ErrorComponents:
             "within_run_var": self.within_run_var,
             "run_size_design": self.run_size,
             "df_run_mean_pi": self.df_run_mean_pi,
+        }
+
+    def weights_document(self, terms: list[str]) -> dict[str, Any]:
+        """``run_mean_selection_factor`` ({term: κ}) and ``design_own_weights`` ({set: {term: g}}) for
+        model.json, which :func:`new_run_mean_variance` reads back."""
+        return {
+            "run_mean_selection_factor": dict(zip(terms, self.selection_factor.tolist(), strict=True)),
+            "design_own_weights": {o: dict(zip(terms, g.tolist(), strict=True)) for o, g in self.own_weights.items()},
         }
 
 
@@ -358,8 +371,14 @@ def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
     for j in range(n_runs):
         xz[:, j] = fit.X[inverse == j].sum(axis=0)
     cov = pe * xtx_inv + (lof if estimable else 0.0) * xtx_inv @ xz @ xz.T @ xtx_inv
+    kappa = fit.selection_factor(cov)
     cov = fit.selection_cov(cov)  # the terms elimination kept count κ times (selection_inflation)
-    return ErrorComponents(pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov)
+    g = xtx_inv @ xz
+    run_sets = pd.Series(fit.rows["observations"].to_numpy()).groupby(inverse).first()
+    own = {str(run_sets[j]): g[:, j].copy() for j in range(n_runs)}
+    return ErrorComponents(
+        pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov, kappa, own
+    )  # fmt: skip
 
 
 @functools.lru_cache(maxsize=1024)
@@ -401,20 +420,34 @@ def selection_inflation(c: float, df: float | None = None) -> float:
 
 def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame, m: int | float) -> np.ndarray:
     """Var(mean of a new run of ``m`` replicants − its prediction) at each row of ``levels`` (±1 factor
-    columns), on the model's response scale: σ²_lof + σ²_pe/m + x₀'Cov(b)x₀, Cov(b) with both error
-    components (:class:`ErrorComponents`). ``model`` is a cell-level :class:`Fit` or a ``model.json``
-    document (keys ``terms``, ``pure_error_var``, ``lack_of_fit_var``, ``cov_params_run_mean``).
+    columns, and ``observations`` where the caller has them), on the model's response scale:
 
-    A power calculation for validation replicants can call it at any m; the run-mean PI in the
-    predictions is ŷ ± t·√(this) at m = the kept replicants per run, t with ``df_run_mean_pi`` df.
-    Caveat: with trimming, σ²_pe is the spread of the kept (best) replicants, so at an m other than the
-    design's kept run size the split is approximate.
+        σ²_lof + σ²_pe/m + x₀'Cov(b)x₀ − 2σ²_lof·x₀'g₀ − Σ_j (κ_j − 1)·min(x₀ⱼ²C_jj, 2σ²_lof·x₀ⱼg₀ⱼ),
+
+    Cov(b) with both error components and each kept term's variance counted κ_j times
+    (:class:`ErrorComponents`; C_jj its variance before), g₀ = (X'X)⁻¹X'z the fit's weights on the set's
+    own design run (0 for a set the design did not train). A new run of a design set shares that run's
+    lack-of-fit deviation u, which the fit has partly absorbed: Cov(u, ŷ₀) = σ²_lof·x₀'g₀ (p/N for a
+    balanced regular design), so the truth there is σ²_lof(1 − h), not the σ²_lof(1 + h) of a set outside
+    the design (until session 17 the PI at the design sets covered 98–100 % at nominal 90 under lack of
+    fit; issue 26). The last sum keeps the selection's bound per term: a kept term j adds
+    (κ_j − 1)·max(0, d_j), d_j = x₀ⱼ²C_jj − 2σ²_lof·x₀ⱼg₀ⱼ its share of the error, whichever of "spurious"
+    (κ_j, and the term's estimate then follows u as much more) and "real" (1) is larger.
+
+    ``model`` is a cell-level :class:`Fit` or a ``model.json`` document (keys ``terms``,
+    ``pure_error_var``, ``lack_of_fit_var``, ``cov_params_run_mean``, and ``design_own_weights``,
+    ``run_mean_selection_factor``; a document without the last two is read as if no set were in the
+    design: conservative at the design sets). A power calculation for validation replicants can call it
+    at any m; the run-mean PI in the predictions is ŷ ± t·√(this) at m = the kept replicants per run, t
+    with ``df_run_mean_pi`` df. Caveat: with trimming, σ²_pe is the spread of the kept (best) replicants,
+    so at an m other than the design's kept run size the split is approximate.
     """
     if not m > 0:
         raise ValueError(f"a new run needs at least one replicant, got m = {m}")
     if isinstance(model, Fit):
         comp = model.error_components
         terms, cov, pe, lof = model.terms, comp.cov_run_mean, comp.pure_error_var, comp.lof_var_used
+        kappa, own = comp.selection_factor, comp.own_weights
     else:
         missing = [k for k in ("terms", "pure_error_var", "cov_params_run_mean") if k not in model]
         if missing:
@@ -424,9 +457,30 @@ def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame
         pe = float(model["pure_error_var"])
         lof = model.get("lack_of_fit_var")
         lof = 0.0 if lof is None or not np.isfinite(lof) else float(lof)
+        factor = model.get("run_mean_selection_factor") or {}
+        kappa = np.array([float(factor.get(t, 1.0)) for t in terms])
+        own = {
+            str(o): np.array([float(g.get(t, 0.0)) for t in terms])
+            for o, g in (model.get("design_own_weights") or {}).items()
+        }
     X0 = model_matrix(levels, terms).to_numpy()
-    se2 = np.einsum("ij,jk,ik->i", X0, cov, X0)
-    return lof + pe / float(m) + se2
+    var = lof + pe / float(m) + np.einsum("ij,jk,ik->i", X0, cov, X0)
+    if lof > 0 and own:
+        zero = np.zeros(len(terms))
+        a = X0 * np.array([own.get(o, zero) for o in _observations_of(levels)])  # x₀ⱼ·g₀ⱼ
+        c_unselected = X0**2 * (np.diag(cov) / kappa)
+        var = var - 2.0 * lof * a.sum(axis=1) - ((kappa - 1.0) * np.minimum(c_unselected, 2.0 * lof * a)).sum(axis=1)
+    return var
+
+
+def _observations_of(levels: pd.DataFrame) -> list[str]:
+    """Each row's observation set: its ``observations`` column, else the factors (single-letter ±1
+    columns, in column order) at +1."""
+    if "observations" in levels:
+        return [str(o) for o in levels["observations"]]
+    factors = [c for c in levels.columns if isinstance(c, str) and len(c) == 1 and c.isalpha()]
+    on = levels[factors].to_numpy() > 0
+    return ["".join(f for f, x in zip(factors, row, strict=True) if x) for row in on]
 
 
 def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:

@@ -462,8 +462,14 @@ def choose_scale(kept: pd.DataFrame, terms: list[str], settings: Settings):
     return s, pd.concat([curve, fixed], ignore_index=True).sort_values("scale", kind="stable").reset_index(drop=True)
 
 
-def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None = None) -> AnalysisResult:
-    """Run SPEC §7 steps 1–6 on a cell table with the ``design:``/``analysis:`` settings of ``cfg``."""
+def analyze(
+    cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None = None, *, cost_answer: bool = True
+) -> AnalysisResult:
+    """Run SPEC §7 steps 1–6 on a cell table with the ``design:``/``analysis:`` settings of ``cfg``.
+
+    ``cost_answer=False`` leaves ``costs`` and ``iqm_costs`` empty: their MCB Monte Carlo (2 × 0.45 s at
+    10 000 draws) is most of an analysis's time, and ``hexpipe calibrate`` reads the cost answer only
+    where its truth has a planted best set (issue 27)."""
     design = design or design_from_config(cfg["design"])
     settings = Settings.from_config(cfg)
     order = int(cfg["design"].get("model_order", 3))
@@ -526,8 +532,9 @@ def analyze(cells: pd.DataFrame, cfg: Mapping[str, Any], design: Design | None =
         result.fold = fold_document(design, raw, cfg, order, result.final.terms)
     costs, result.cost_unit = costs_from_config(cfg, list(design.factors))
     result.cost_rule = rule = CostRule.from_config(cfg, a, settings.seed)
-    result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, rule, scale)
-    result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, rule, None)
+    if cost_answer:
+        result.costs = fit_cost_table(fits["reduced"], result.predictions, costs, rule, scale)
+        result.iqm_costs = fit_cost_table(fits["iqm_reduced"], result.iqm_predictions, costs, rule, None)
     return result
 
 

@@ -221,7 +221,9 @@ def study(
     cells = cells_table(design, values)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = an.analyze(cells, cfg, design)
+        # the cost answer is measured only where one set is truly best (below): elsewhere its MCB, half of
+        # an analysis's time, would be computed for nothing
+        res = an.analyze(cells, cfg, design, cost_answer=bool(truth.planted))
     out: dict[str, Any] = {}
 
     # -- tests --------------------------------------------------------------------------------------

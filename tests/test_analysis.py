@@ -641,6 +641,31 @@ def test_run_mean_pi_is_the_ols_pi_of_the_run_means_when_balanced():
         ols.new_run_mean_variance(fit, TABLE, 0)
 
 
+def test_the_shared_lack_of_fit_comes_from_all_replicants(cfg):
+    """Trimming (best 2 of 3) makes a run's kept mean vary more than its kept cells' spread says, so kept
+    cells with no lack of fit at all show one, which a new run of a design set, trimmed afresh, does not
+    share. The shared part comes from all replicants (the main effects on every cell): under half of the
+    apparent one there, near the planted σ²_u when each set has its own deviation u, and never more than
+    the lack of fit the PI counts (issue 26)."""
+    c = copy.deepcopy(cfg)
+    c["analysis"]["transform"] = "none"
+    rng = np.random.default_rng(26)
+    null, planted = [], []
+    for _ in range(12):
+        for out, u_sd in ((null, 0.0), (planted, 1000.0)):
+            y = -3000 + u_sd * rng.normal(size=(32, 1)) + 1000 * rng.normal(size=(32, 3))
+            r = an.analyze(cells_from(y), c, cost_answer=False)
+            comp = r.final.error_components
+            assert r.final.shared_reference.terms == ["1", *FACTORS]
+            assert 0 <= comp.shared_lof_var <= comp.lack_of_fit_var
+            assert r.costs.empty and r.iqm_costs.empty  # cost_answer=False: no MCB
+            out.append((comp.lack_of_fit_var, comp.shared_lof_var))
+    lof0, shared0 = np.mean(null, axis=0)
+    lof1, shared1 = np.mean(planted, axis=0)
+    assert lof0 > 0.01e6 and shared0 < 0.5 * lof0  # the trimming's apparent lack of fit, mostly not shared
+    assert 0.7e6 < shared1 < 1.4e6 and shared1 > 0.8 * lof1  # σ²_u = 1e6, found from all replicants
+
+
 def test_saturated_model_has_no_lack_of_fit_estimate():
     cells = an.prepare_cells(cells_from(np.random.default_rng(0).normal(size=(32, 3))), STUDY)
     fit = ols.fit_model(cells, TERMS, cells["y"], "x")

@@ -493,6 +493,11 @@ def analyze(
         # the run-mean PI's variance from the never-eliminated main-effects model (error_components)
         main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
         fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
+    # the lack of fit a new run of a design set shares with its design run, from all replicants on the same
+    # scale (trimming adds an apparent lack of fit to the kept means that a new run does not share)
+    every = exp_transform(cells["y"], scale) if scale is not None else cells["y"].to_numpy()
+    shared_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
+    fits["reduced"].shared_reference = fit_model(cells, shared_terms, every, "shared_lack_of_fit", a)
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 

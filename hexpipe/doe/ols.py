@@ -244,6 +244,12 @@ class Fit:
     #: the fit whose residual gives the run-mean variance (:func:`error_components`): None = this fit;
     #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
     pi_reference: "Fit | None" = None
+    #: the fit that estimates the lack of fit a new run of a design set shares with its design run
+    #: (:attr:`ErrorComponents.shared_lof_var`): None = this fit's own; ``analyze`` sets the same terms fitted
+    #: to all replicants, because trimming makes a run's kept mean vary more than its kept cells' spread
+    #: says (best 2 of 3 normal cells: Var(kept mean) 0.39σ² against s²/2 = 0.29σ²), an apparent lack of
+    #: fit that a new run, trimmed afresh, does not share
+    shared_reference: "Fit | None" = None
     #: run-level fits with estimated per-run variances (fit_known_variance with ``run_df``): the variances
     #: and their degrees of freedom, for Welch–Satterthwaite intervals
     run_variance: np.ndarray | None = None
@@ -304,9 +310,12 @@ class ErrorComponents:
     cov_run_mean: np.ndarray  # Cov(b) with both components: σ²_pe(X'X)⁻¹ + σ²_lof(X'X)⁻¹X'ZZ'X(X'X)⁻¹
     #: per term, the factor κ on its variance in ``cov_run_mean`` (:meth:`Fit.selection_factor`; 1 unselected)
     selection_factor: np.ndarray
-    #: per design set (observation string), g = (X'X)⁻¹X'z_run: Cov(b, u_run) = σ²_lof·g, where u_run is that
-    #: run's lack-of-fit deviation, which a new run of the set shares (:func:`new_run_mean_variance`)
+    #: per design set (observation string), g = (X'X)⁻¹X'z_run: Cov(b, u_run) = σ²_shared·g, where u_run is
+    #: that run's lack-of-fit deviation, which a new run of the set shares (:func:`new_run_mean_variance`)
     own_weights: dict[str, np.ndarray]
+    #: σ²_shared: the part of σ²_lof a new run of a design set shares with its design run (≤ lack_of_fit_var;
+    #: from all replicants where the fit's cells are trimmed: :attr:`Fit.shared_reference`)
+    shared_lof_var: float = 0.0
 
     @property
     def lof_var_used(self) -> float:
@@ -327,6 +336,7 @@ class ErrorComponents:
             "within_run_var": self.within_run_var,
             "run_size_design": self.run_size,
             "df_run_mean_pi": self.df_run_mean_pi,
+            "shared_lack_of_fit_var": self.shared_lof_var,
         }
 
     def weights_document(self, terms: list[str]) -> dict[str, Any]:
@@ -376,8 +386,12 @@ def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
     g = xtx_inv @ xz
     run_sets = pd.Series(fit.rows["observations"].to_numpy()).groupby(inverse).first()
     own = {str(run_sets[j]): g[:, j].copy() for j in range(n_runs)}
+    shared = lof if estimable else 0.0
+    if estimable and fit.shared_reference is not None:
+        sc = error_components(fit.shared_reference)
+        shared = min(sc.lack_of_fit_var, lof) if sc.lack_of_fit_estimable else 0.0
     return ErrorComponents(
-        pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov, kappa, own
+        pe, int(df_pe), lof, int(df_lof), float(n0), bool(estimable), float(ms_pe), cov, kappa, own, float(shared)
     )  # fmt: skip
 
 
@@ -422,32 +436,33 @@ def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame
     """Var(mean of a new run of ``m`` replicants − its prediction) at each row of ``levels`` (±1 factor
     columns, and ``observations`` where the caller has them), on the model's response scale:
 
-        σ²_lof + σ²_pe/m + x₀'Cov(b)x₀ − 2σ²_lof·x₀'g₀ − Σ_j (κ_j − 1)·min(x₀ⱼ²C_jj, 2σ²_lof·x₀ⱼg₀ⱼ),
+        σ²_lof + σ²_pe/m + x₀'Cov(b)x₀ − 2σ²_sh·x₀'g₀ − Σ_j (κ_j − 1)·min(x₀ⱼ²C_jj, 2σ²_sh·x₀ⱼg₀ⱼ),
 
     Cov(b) with both error components and each kept term's variance counted κ_j times
     (:class:`ErrorComponents`; C_jj its variance before), g₀ = (X'X)⁻¹X'z the fit's weights on the set's
-    own design run (0 for a set the design did not train). A new run of a design set shares that run's
-    lack-of-fit deviation u, which the fit has partly absorbed: Cov(u, ŷ₀) = σ²_lof·x₀'g₀ (p/N for a
-    balanced regular design), so the truth there is σ²_lof(1 − h), not the σ²_lof(1 + h) of a set outside
-    the design (until session 17 the PI at the design sets covered 98–100 % at nominal 90 under lack of
-    fit; issue 26). The last sum keeps the selection's bound per term: a kept term j adds
-    (κ_j − 1)·max(0, d_j), d_j = x₀ⱼ²C_jj − 2σ²_lof·x₀ⱼg₀ⱼ its share of the error, whichever of "spurious"
-    (κ_j, and the term's estimate then follows u as much more) and "real" (1) is larger.
+    own design run (0 for a set the design did not train), σ²_sh ≤ σ²_lof the lack of fit a new run of a
+    design set shares with its design run (:attr:`ErrorComponents.shared_lof_var`, from all replicants).
+    A new run of a design set shares that run's deviation u, which the fit has partly absorbed:
+    Cov(u, ŷ₀) = σ²_sh·x₀'g₀ (p/N for a balanced regular design), so its variance there is σ²_sh(1 − h)
+    + (σ²_lof − σ²_sh)(1 + h), not the σ²_lof(1 + h) of a set outside the design (until session 17 the PI
+    at the design sets covered 98–100 % at nominal 90 under lack of fit; issue 26). The last sum keeps the
+    selection's bound per term: a kept term j adds (κ_j − 1)·max(0, d_j), d_j = x₀ⱼ²C_jj − 2σ²_sh·x₀ⱼg₀ⱼ
+    its share of the error, whichever of "spurious" (κ_j) and "real" (1) is larger.
 
     ``model`` is a cell-level :class:`Fit` or a ``model.json`` document (keys ``terms``,
     ``pure_error_var``, ``lack_of_fit_var``, ``cov_params_run_mean``, and ``design_own_weights``,
-    ``run_mean_selection_factor``; a document without the last two is read as if no set were in the
-    design: conservative at the design sets). A power calculation for validation replicants can call it
-    at any m; the run-mean PI in the predictions is ŷ ± t·√(this) at m = the kept replicants per run, t
-    with ``df_run_mean_pi`` df. Caveat: with trimming, σ²_pe is the spread of the kept (best) replicants,
-    so at an m other than the design's kept run size the split is approximate.
+    ``run_mean_selection_factor``, ``shared_lack_of_fit_var``; a document without them is read as if no
+    set were in the design: conservative at the design sets). A power calculation for validation
+    replicants can call it at any m; the run-mean PI in the predictions is ŷ ± t·√(this) at m = the kept
+    replicants per run, t with ``df_run_mean_pi`` df. Caveat: with trimming, σ²_pe is the spread of the
+    kept (best) replicants, so at an m other than the design's kept run size the split is approximate.
     """
     if not m > 0:
         raise ValueError(f"a new run needs at least one replicant, got m = {m}")
     if isinstance(model, Fit):
         comp = model.error_components
         terms, cov, pe, lof = model.terms, comp.cov_run_mean, comp.pure_error_var, comp.lof_var_used
-        kappa, own = comp.selection_factor, comp.own_weights
+        kappa, own, shared = comp.selection_factor, comp.own_weights, comp.shared_lof_var
     else:
         missing = [k for k in ("terms", "pure_error_var", "cov_params_run_mean") if k not in model]
         if missing:
@@ -463,13 +478,16 @@ def new_run_mean_variance(model: "Fit | Mapping[str, Any]", levels: pd.DataFrame
             str(o): np.array([float(g.get(t, 0.0)) for t in terms])
             for o, g in (model.get("design_own_weights") or {}).items()
         }
+        shared = model.get("shared_lack_of_fit_var")
+        shared = 0.0 if shared is None or not np.isfinite(shared) else min(float(shared), lof)
     X0 = model_matrix(levels, terms).to_numpy()
     var = lof + pe / float(m) + np.einsum("ij,jk,ik->i", X0, cov, X0)
-    if lof > 0 and own:
+    if shared > 0 and own:
         zero = np.zeros(len(terms))
         a = X0 * np.array([own.get(o, zero) for o in _observations_of(levels)])  # x₀ⱼ·g₀ⱼ
         c_unselected = X0**2 * (np.diag(cov) / kappa)
-        var = var - 2.0 * lof * a.sum(axis=1) - ((kappa - 1.0) * np.minimum(c_unselected, 2.0 * lof * a)).sum(axis=1)
+        bound = ((kappa - 1.0) * np.minimum(c_unselected, 2.0 * shared * a)).sum(axis=1)
+        var = var - 2.0 * shared * a.sum(axis=1) - bound
     return var
 
 

@@ -385,7 +385,9 @@ def error_components(fit: Fit, reference: Fit | None = None) -> ErrorComponents:
     cov = fit.selection_cov(cov)  # the terms elimination kept count κ times (selection_inflation)
     g = xtx_inv @ xz
     run_sets = pd.Series(fit.rows["observations"].to_numpy()).groupby(inverse).first()
-    own = {str(run_sets[j]): g[:, j].copy() for j in range(n_runs)}
+    own: dict[str, np.ndarray] = {}
+    for j in range(n_runs):  # a set in two runs (a repeated design point) shares its u with both
+        own[str(run_sets[j])] = own.get(str(run_sets[j]), 0.0) + g[:, j]
     shared = lof if estimable else 0.0
     if estimable and fit.shared_reference is not None:
         sc = error_components(fit.shared_reference)

@@ -396,8 +396,8 @@ class AnalysisResult:
                 a: dict(zip(f.terms, row, strict=True))
                 for a, row in zip(f.terms, f.error_components.cov_run_mean.tolist(), strict=True)
             },
-            # and per design set the weight of its own run in its fit: a new run of it shares that run's
-            # lack-of-fit deviation, which the fit has partly absorbed (new_run_mean_variance's w₀)
+            # and per design set the fit's weights on its own run: a new run of it shares that run's
+            # lack-of-fit deviation, which the fit has partly absorbed (new_run_mean_variance's g₀)
             **f.error_components.weights_document(f.terms),
             "top_k": self.top_k["observations"].tolist(),
             "top_k_reward": self.top_k["reward"].tolist(),

@@ -245,10 +245,10 @@ class Fit:
     #: ``analyze`` sets the main-effects model for the reduced model (not shrunk by the elimination)
     pi_reference: "Fit | None" = None
     #: the fit that estimates the lack of fit a new run of a design set shares with its design run
-    #: (:attr:`ErrorComponents.shared_lof_var`): None = this fit's own; ``analyze`` sets the same terms fitted
-    #: to all replicants, because trimming makes a run's kept mean vary more than its kept cells' spread
-    #: says (best 2 of 3 normal cells: Var(kept mean) 0.39σ² against s²/2 = 0.29σ²), an apparent lack of
-    #: fit that a new run, trimmed afresh, does not share
+    #: (:attr:`ErrorComponents.shared_lof_var`): None = this fit's own; ``analyze`` sets the main effects
+    #: fitted to all replicants (never eliminated, like ``pi_reference``), because trimming makes a run's kept
+    #: mean vary more than its kept cells' spread says (best 2 of 3 normal cells: Var(kept mean) 0.39σ²
+    #: against E[s²]/2 = 0.29σ²), an apparent lack of fit that a new run, trimmed afresh, does not share
     shared_reference: "Fit | None" = None
     #: run-level fits with estimated per-run variances (fit_known_variance with ``run_df``): the variances
     #: and their degrees of freedom, for Welch–Satterthwaite intervals

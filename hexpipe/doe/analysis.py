@@ -489,15 +489,14 @@ def analyze(
     if scale is not None:
         fits["transformed"] = fit_model(kept, terms, response, "transformed", a)
     fits["reduced"], steps = backward_eliminate(lambda t: fit_model(kept, t, response, "reduced", a), terms, a, "main")
+    main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]  # never eliminated
     if settings.pi_reference == "main_effects":
         # the run-mean PI's variance from the never-eliminated main-effects model (error_components)
-        main_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
         fits["reduced"].pi_reference = fit_model(kept, main_terms, response, "main_effects", a)
     # the lack of fit a new run of a design set shares with its design run, from all replicants on the same
     # scale (trimming adds an apparent lack of fit to the kept means that a new run does not share)
     every = exp_transform(cells["y"], scale) if scale is not None else cells["y"].to_numpy()
-    shared_terms = [t for t in terms if t in (CONSTANT, BLOCK) or len(t) == 1]
-    fits["reduced"].shared_reference = fit_model(cells, shared_terms, every, "shared_lack_of_fit", a)
+    fits["reduced"].shared_reference = fit_model(cells, main_terms, every, "shared_lack_of_fit", a)
 
     iqm = iqm_table(cells, design, settings.bootstrap_reps, settings.iqm_confidence, settings.seed)
 

@@ -21,7 +21,7 @@ import pandas as pd
 import statsmodels.api as sm
 from scipy import integrate, stats
 
-from hexpipe.doe.design import BLOCK, CONSTANT, Design
+from hexpipe.doe.design import BLOCK, CONSTANT, Design, observation_string
 from hexpipe.doe.terms import canonical_term, cov_matrix, model_matrix
 from hexpipe.doe.transform import back_transform
 
@@ -499,8 +499,7 @@ def _observations_of(levels: pd.DataFrame) -> list[str]:
     if "observations" in levels:
         return [str(o) for o in levels["observations"]]
     factors = [c for c in levels.columns if isinstance(c, str) and len(c) == 1 and c.isalpha()]
-    on = levels[factors].to_numpy() > 0
-    return ["".join(f for f, x in zip(factors, row, strict=True) if x) for row in on]
+    return [observation_string(row, factors) for row in levels[factors].to_numpy()]
 
 
 def _check_estimable(X: np.ndarray, terms: list[str], stage: str) -> np.ndarray:

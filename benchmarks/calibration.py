@@ -202,6 +202,30 @@ def print_tables(roots: list[Path]) -> None:
             cells.append(fmt(t[(t.scenario == "sparse") & (t.measure == measure) & (t.model == model)]))
         print(f"| {name} | " + " | ".join(cells) + " |")
     print(f"\n(margin {s0['margin']:g}; sparse truth {s0['sparse_truth']} in units of the noise SD)")
+    print_validation(data, shapes)
+
+
+def print_validation(data: list[dict], shapes: list[str]) -> None:
+    """The validation verdict's rows of ``selection.parquet`` (docs/analysis.md, "The validation verdict,
+    calibrated"): per shape and truth, the top sets rejected as they are, the level at truth = prediction,
+    the power against the stated shortfall, and the level by the study's s/σ̂ band (top sets counted)."""
+
+    def cell(t: pd.DataFrame) -> str:
+        return "—" if t.empty or pd.isna(t["rate"].iloc[0]) else f"{fmt(t)} % ({int(t['count'].iloc[0])})"
+
+    bands = ["s/σ < 1", "1 ≤ s/σ < 3", "s/σ ≥ 3"]
+    measures = ["validation_rejected", "validation_level", "validation_power"]
+    for shape, d in zip(shapes, data, strict=True):
+        sel = d["selection"]
+        print(f"\n**The validation verdict, {shape}** (rate ± Monte-Carlo SE, top sets counted)\n")
+        print("| truth | rejected as they are | level (nominal 5 %) | power | " + " | ".join(bands) + " |")
+        print("|---" * (4 + len(bands)) + "|")
+        for sc in ("null", "sparse", "lack_of_fit"):
+            t = sel[(sel.scenario == sc) & (sel.model == "final")]
+            cells = [cell(t[t.measure == m]) for m in measures]
+            by = t[t.measure == "validation_level_by_steepness"]
+            cells += [cell(by[by["where"] == b]) for b in bands]
+            print(f"| {sc.replace('_', ' ')} | " + " | ".join(cells) + " |")
 
 
 def time_analyze(repeats: int = 5) -> None:

@@ -3,6 +3,7 @@
 # load beside it, then the figures docs/benchmarks.md quotes.
 #   benchmarks/idle_study.sh run    WORK OUT   # clone main into WORK, `make report`, samples under OUT.*
 #   benchmarks/idle_study.sh report WORK OUT   # print wall, Snakemake's share, load, occupancy, per-rule cost
+#   benchmarks/idle_study.sh same WORK OTHER   # are the two studies' cells, model and top sets the same?
 set -u
 cmd=$1 WORK=$2 OUT=$3
 REPO=$(cd "$(dirname "$0")/.." && pwd)
@@ -26,6 +27,20 @@ elif [ "$cmd" = report ]; then
   grep -E "rc=|Elapsed \(wall|User time|System time" "$OUT".log
   .venv/bin/python benchmarks/study_occupancy.py .snakemake/log/*.snakemake.log --cores 2
   .venv/bin/python benchmarks/thesis_comparison.py --results results/demo | sed -n '/per-rule/,/all jobs/p'
+elif [ "$cmd" = same ]; then
+  "$REPO"/.venv/bin/python - "$WORK/results/demo" "$OUT/results/demo" <<'PY'
+import json, sys
+import pandas as pd
+a, b = sys.argv[1:3]
+for t in ("cells", "validation_cells"):
+    x, y = (pd.read_parquet(f"{r}/tables/{t}.parquet") for r in (a, b))
+    m = x.merge(y, on=["observations", "replicant"], suffixes=("_a", "_b"))
+    same = int((m["final_average_reward_a"] == m["final_average_reward_b"]).sum())
+    print(f"{t}: {same} of {len(x)} (and {len(y)}) final rewards equal")
+for r in (a, b):
+    j = json.loads(open(f"{r}/analysis/model.json").read())
+    print(f"{r}: terms {j['terms']}, top {j['top_k']}")
+PY
 else
-  echo "usage: $0 run|report WORK OUT" >&2; exit 2
+  echo "usage: $0 run|report|same WORK OUT" >&2; exit 2
 fi

@@ -13,10 +13,14 @@ export PATH := $(abspath $(BIN)):$(PATH)
 
 .PHONY: venv report compare test test-cluster lint bench clean-venv
 
+# The lock's bytecode is compiled after the install on every core (compileall -j 0), not by pip on one (issue
+# 27, benchmarks/venv_compile.sh). As pip does, a file in a newer Python's syntax (torch's py312 test helpers)
+# stays uncompiled, so compileall's status is not checked.
 $(STAMP): environment.lock pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -r environment.lock
+	$(BIN)/pip install --quiet --no-compile -r environment.lock
+	$(BIN)/python -m compileall -qq -j 0 $(VENV)/lib > /dev/null || true
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 

@@ -140,6 +140,14 @@ def preset(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:
     return dict(cfg["presets"][name], name=name)
 
 
+def test_paths(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:
+    """The test paths a cell of preset ``name`` runs (SPEC §7 item 8): ``test_paths``, with the preset's
+    ``test_seconds`` (s) as ``seconds`` where it sets one, as the workflow's evaluate rules pass it."""
+    paths = dict(cfg["test_paths"])
+    paths["seconds"] = float(preset(cfg, name).get("test_seconds", paths["seconds"]))
+    return paths
+
+
 # ----------------------------------------------------------------------------------------------------
 # One cell's hyperparameters from the study's configuration
 # ----------------------------------------------------------------------------------------------------

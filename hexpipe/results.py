@@ -9,7 +9,9 @@ them from here, so a file moves by changing one line::
                                        the same text with --config-json)
     R/design/design.parquet            the design (runs in standard order) and its alias table
     R/cells/<set>/rep<k>/              one training cell: cell.json (written last), episodes.parquet,
-                                       agent.pt, paths.parquet (its test paths); <set> "none" = empty
+                                       agent.pt, paths.parquet (its test paths); <set> "none" = empty;
+                                       and paths.train.parquet/.json, the train job's test paths, which
+                                       evaluate copies (not declared outputs)
     R/validation/<set>/rep<k>/         one validation cell (a fresh replicant of a predicted top set, its own
                                        seed stream; validation.mode fresh, the default), files as a cell's
     R/tables/                          cells, curves, paths (all design cells), validation cells, validation
@@ -42,6 +44,11 @@ CELL_META = "cell.json"  # the completion marker of a cell
 CELL_EPISODES = "episodes.parquet"
 CELL_AGENT = "agent.pt"
 CELL_PATHS = "paths.parquet"
+#: The train job's own run of the test paths (issue 27), outside the declared outputs: ``hexpipe evaluate``
+#: copies it to CELL_PATHS when its record says it ran the same agent on the same test paths, so the
+#: evaluate job does not import torch and MuJoCo again (hexpipe.rl.evaluate.train_job_paths)
+CELL_TRAIN_PATHS = "paths.train.parquet"
+CELL_TRAIN_PATHS_RECORD = "paths.train.json"
 #: What a finished training job leaves in its cell, by output name: the train rules declare exactly these
 #: (``output: **train_outputs(cell)``), so a new cell output is named here and written by hexpipe.rl.train.
 TRAIN_OUTPUTS = {"meta": CELL_META, "episodes": CELL_EPISODES, "agent": CELL_AGENT}

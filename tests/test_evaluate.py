@@ -134,3 +134,66 @@ def test_coarser_control_step_is_trained_and_evaluated_at_the_same_ts(tmp_path):
     tp = dict(load_config()["test_paths"], seconds=1.0, offsets=[0.0])
     df = evaluate_cell(tmp_path, tp)
     assert len(df) == 11 and np.allclose(np.diff(df["t"]), 0.1)  # start pose + 10 actions of 0.1 s
+
+
+# ------------------------------------------------------------------- the train job's test paths (issue 27)
+
+
+def test_evaluate_copies_the_train_jobs_paths_only_when_they_match(cell, tmp_path, capsys):
+    from hexpipe.rl.evaluate import write_train_job_paths
+
+    tp = load_config()["test_paths"]
+    record = write_train_job_paths(cell, tp)
+    assert (record["successes"], record["paths"]) == (1, 7)
+    assert main(["evaluate", "--cell", str(cell), "--out", str(tmp_path / "copied.parquet")]) == 0
+    assert "the train job's run" in capsys.readouterr().out
+    assert (tmp_path / "copied.parquet").read_bytes() == (cell / "paths.train.parquet").read_bytes()
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "copied.parquet"), evaluate_cell(cell, tp))
+
+    def evaluated(*extra):
+        out = tmp_path / "run.parquet"
+        out.unlink(missing_ok=True)
+        assert main(["evaluate", "--cell", str(cell), "--out", str(out), *extra]) == 0
+        text = capsys.readouterr().out
+        return "the train job's run" in text, pd.read_parquet(out)
+
+    # other test paths: run, not copied
+    copied, df = evaluated("--seconds", "10")
+    assert not copied and df["t"].max() == pytest.approx(10.0)
+    # the table changed after its record: run
+    table = cell / "paths.train.parquet"
+    good = table.read_bytes()
+    pd.read_parquet(table).assign(x=0.0).to_parquet(table, index=False)
+    copied, df = evaluated()
+    assert not copied and df["x"].abs().max() > 1.0
+    table.write_bytes(good)
+    assert evaluated()[0]
+    # an unreadable record: run
+    record_file = cell / "paths.train.json"
+    text = record_file.read_text()
+    record_file.write_text("{not json")
+    assert not evaluated()[0]
+    record_file.write_text(text)
+    # another agent in the cell (retrained, grown): run, and its own paths
+    torch.manual_seed(1)
+    save_actor(Actor(3, 1), cell / "agent.pt", observations="", env_id="HexpipeTestKinematic-v0")
+    copied, df = evaluated()
+    assert not copied
+    pd.testing.assert_frame_equal(df, evaluate_cell(cell, tp))
+
+
+def test_a_copied_evaluation_imports_neither_torch_nor_mujoco(cell, tmp_path):
+    import subprocess
+    import sys
+
+    from hexpipe.rl.evaluate import write_train_job_paths
+
+    write_train_job_paths(cell, load_config()["test_paths"])
+    code = (
+        "import sys; from hexpipe.cli import main; "
+        f"rc = main(['evaluate', '--cell', {str(cell)!r}, '--out', {str(tmp_path / 'p.parquet')!r}]); "
+        "print(rc, sorted(m for m in ('torch', 'mujoco', 'pandas') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip().splitlines()[-1] == "0 []", r.stdout + r.stderr
+    assert (tmp_path / "p.parquet").read_bytes() == (cell / "paths.train.parquet").read_bytes()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -856,3 +857,20 @@ def test_actor_saturation_counts_every_step_of_the_episode(tmp_path, monkeypatch
     want = [float(np.mean(np.abs(np.stack(recorded[a:b])) > 0.99)) for a, b in zip(bounds[:-1], bounds[1:])]
     assert ep["actor_saturation"].tolist() == pytest.approx(want, abs=1e-12)
     assert all(0.0 < w < 1.0 for w in want), want
+
+
+def test_the_train_job_runs_its_test_paths_unless_told_not_to(tmp_path):
+    """`hexpipe train` on the hexapod leaves the cell's test paths (the preset's test_seconds) for
+    `hexpipe evaluate` to copy (issue 27); `--no-test-paths` leaves none, and the cell is the same."""
+    from hexpipe.cli import main
+
+    base = ["train", "--observations", "C", "--replicant", "0", "--preset", "smoke"]
+    assert main([*base, "--out", str(tmp_path / "with")]) == 0
+    record = json.loads((tmp_path / "with" / "paths.train.json").read_text())
+    paths = pd.read_parquet(tmp_path / "with" / "paths.train.parquet")
+    smoke = load_config()["presets"]["smoke"]
+    assert record["request"]["test_paths"]["seconds"] == smoke["test_seconds"] == paths["t"].max()
+    assert record["paths"] == paths["offset"].nunique() == 7
+    assert main([*base, "--out", str(tmp_path / "without"), "--no-test-paths"]) == 0
+    assert not list((tmp_path / "without").glob("paths.train.*"))
+    assert_same_cell(tmp_path / "with", tmp_path / "without")

@@ -131,6 +131,21 @@ def test_every_job_records_its_own_cost(smoke):
     assert len(list((bench / "evaluate").glob("*.tsv"))) == 16
 
 
+def test_every_evaluation_copies_its_train_jobs_test_paths(smoke):
+    """The train job runs its cell's test paths (issue 27); each evaluate job, design and validation,
+    copies them rather than starting torch and MuJoCo again."""
+    work, _ = smoke
+    res = work / "results" / "smoke"
+    logs = [log for rule in ("evaluate", "evaluate_validation") for log in sorted((res / "logs" / rule).glob("*.log"))]
+    assert len(logs) > 16
+    for log in logs:
+        assert "the train job's run" in log.read_text(), log.name
+    cells = sorted(res.glob("cells/*/rep*/paths.parquet")) + sorted(res.glob("validation/*/rep*/paths.parquet"))
+    assert len(cells) == len(logs)
+    for paths in cells:
+        assert paths.read_bytes() == (paths.parent / "paths.train.parquet").read_bytes(), paths
+
+
 def test_the_report_names_the_top_three_sets(smoke):
     work, _ = smoke
     res = work / "results" / "smoke"

@@ -9,6 +9,11 @@ has one row per pose — ``offset, t, x, y, yaw, success`` — with the start po
 ``x > success_x`` with ``|y| <= success_band`` (4 m and 0.25 m); ``success`` repeats that flag on every
 row of its path, and ``terminated`` records whether the robot fell (ended the episode early).
 
+The train job runs the same test paths once its cell is complete (issue 27): ``paths.train.parquet`` and
+its record ``paths.train.json`` (the agent's SHA-256, the test paths, :data:`PATHS_VERSION`). ``hexpipe
+evaluate`` in the cell's own scenario copies that file when the record matches its own request, and imports
+neither torch nor MuJoCo; otherwise (another scenario or env, other test paths, an older cell) it runs them.
+
 In a scenario with a start heading range ±r (``heading``, issue 17) the paths start off the line's
 direction at the range's ends, alternately: path i (in the order of ``offsets``) at heading +r for even
 i and −r for odd i, so the test is deterministic and as hard as the range allows. Elsewhere r = 0.
@@ -17,13 +22,15 @@ i and −r for odd i, so the test is deterministic and as hard as the range allo
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hexpipe import results as L
-from hexpipe.atomic import write_parquet
+from hexpipe.atomic import read_json, write_bytes, write_json, write_parquet
 from hexpipe.config import add_config_options, config_from_args
 from hexpipe.rl.hyperparameters import scenario_of, terrain_requested
 from hexpipe.startup import import_dependencies
@@ -32,6 +39,10 @@ from hexpipe.startup import import_dependencies
 DEPENDENCIES = ("torch", "gymnasium", "mujoco", "pandas", "pyarrow.parquet")
 
 COLUMNS = ["offset", "t", "x", "y", "yaw", "success", "terminated"]
+
+#: Bump when evaluate_cell's output for the same agent and test paths changes: the train job's test paths
+#: of an older version are then run again rather than copied.
+PATHS_VERSION = 1
 
 
 def path_success(t, x, y, *, success_x: float, success_band: float, seconds: float) -> bool:
@@ -142,6 +153,59 @@ def evaluate_cell(
     return pd.concat(frames, ignore_index=True)[COLUMNS]
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def paths_request(cell: str | Path, test_paths: dict[str, Any]) -> dict[str, Any]:
+    """What a cell's test paths in its own scenario depend on: the agent (its file's SHA-256), the test
+    paths (``seconds`` in s) and :data:`PATHS_VERSION`, as JSON values."""
+    paths = {**test_paths, "seconds": float(test_paths["seconds"])}
+    return json.loads(
+        json.dumps({"version": PATHS_VERSION, "agent_sha256": _sha256(Path(cell) / L.CELL_AGENT), "test_paths": paths})
+    )
+
+
+def write_train_job_paths(cell: str | Path, test_paths: dict[str, Any]) -> dict[str, Any]:
+    """Run the test paths of a just-trained cell and leave them for ``hexpipe evaluate`` to copy:
+    ``paths.train.parquet``, then its record ``paths.train.json`` (written last: the file is used only
+    with it). Returns the record (``successes`` of ``paths``)."""
+    cell = Path(cell)
+    request = paths_request(cell, test_paths)
+    (cell / L.CELL_TRAIN_PATHS_RECORD).unlink(missing_ok=True)
+    df = evaluate_cell(cell, request["test_paths"])
+    write_parquet(df, cell / L.CELL_TRAIN_PATHS)
+    per_path = df.groupby("offset", sort=False)["success"].first()
+    record = {
+        "request": request,
+        "parquet_sha256": _sha256(cell / L.CELL_TRAIN_PATHS),
+        "successes": int(per_path.sum()),
+        "paths": len(per_path),
+    }
+    write_json(record, cell / L.CELL_TRAIN_PATHS_RECORD)
+    return record
+
+
+def train_job_paths(cell: str | Path, test_paths: dict[str, Any]) -> tuple[bytes, dict[str, Any]] | None:
+    """The train job's test-path table (its Parquet bytes) and record when they are what
+    :func:`evaluate_cell` would write for ``test_paths`` now — the same agent, test paths and version, the
+    file as recorded — else None."""
+    cell = Path(cell)
+    record_file, table = cell / L.CELL_TRAIN_PATHS_RECORD, cell / L.CELL_TRAIN_PATHS
+    if not (record_file.is_file() and table.is_file()):
+        return None
+    try:
+        record = read_json(record_file)
+    except ValueError:
+        return None
+    if not isinstance(record, dict) or record.get("request") != paths_request(cell, test_paths):
+        return None
+    data = table.read_bytes()
+    if hashlib.sha256(data).hexdigest() != record.get("parquet_sha256"):
+        return None
+    return data, record
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", required=True, help="a complete cell directory (from `hexpipe train`)")
     parser.add_argument("--out", default=None, help="output table (default: CELL/paths.parquet)")
@@ -178,6 +242,17 @@ def run(args: argparse.Namespace) -> int:
         _, scenario_env = scenario_of({**cfg, "scenario": args.scenario})
         if terrain_requested(scenario_env):
             scenario_env.setdefault("terrain_seed", 0)  # one fixed terrain for every evaluated cell
+    if args.env is None and scenario_env is None:
+        reused = train_job_paths(cell, test_paths)
+        if reused is not None:
+            data, record = reused
+            write_bytes(data, out)
+            print(
+                f"{cell}: {record['successes']}/{record['paths']} test paths succeed -> {out}"
+                f" (the train job's run, {L.CELL_TRAIN_PATHS})",
+                flush=True,
+            )
+            return 0
     import_dependencies(DEPENDENCIES)
     df = evaluate_cell(cell, test_paths, env_id=args.env, scenario_env=scenario_env)
     write_parquet(df, out)

@@ -41,6 +41,11 @@ their running average under the run's ``window``). An end state beyond the run's
 nor touched: the cell trains from the start and keeps the longer end state; a checkpoint beyond it is
 refused (raise ``episodes`` to finish it, or remove it). An end state of another configuration is
 replaced (or, without ``keep_end_state``, removed) when the cell completes.
+
+Then, unless ``--no-test-paths`` (or the env is not the hexapod's), the job runs the cell's test paths
+(:mod:`hexpipe.rl.evaluate`, the preset's ``test_seconds``) into ``paths.train.parquet`` with its record
+``paths.train.json`` (not declared outputs), which ``hexpipe evaluate`` copies instead of starting torch and
+MuJoCo again (issue 27).
 """
 
 from __future__ import annotations
@@ -65,6 +70,7 @@ from hexpipe import results as L
 from hexpipe.atomic import write_json, write_parquet
 from hexpipe.config import add_config_options, config_from_args, hyperparameters_from_config
 from hexpipe.config import preset as get_preset
+from hexpipe.config import test_paths as get_test_paths
 from hexpipe.observations import label
 from hexpipe.provenance import git_commit, library_versions
 from hexpipe.results import progress_file
@@ -618,11 +624,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="retrain from the start even if --out holds a complete cell (its end state and checkpoint are removed)",
     )
     parser.add_argument(
+        "--no-test-paths",
+        action="store_true",
+        help="do not run the finished cell's test paths for `hexpipe evaluate` to copy (paths.train.parquet)",
+    )
+    parser.add_argument(
         "--stream",
         choices=seeding.CELL_STREAMS,
         default="design",
         help="seed stream: design (a cell of the experiment, default) or validation (a fresh replicant of a "
         "predicted top set, with its own seeds and start offsets)",
+    )
+
+
+def write_test_paths(out: Path, test_paths: dict[str, Any]) -> None:
+    """The finished cell's test paths for ``hexpipe evaluate`` to copy. A failure here is a warning, not
+    the job's: the cell is complete, and ``hexpipe evaluate`` runs the paths itself and reports it."""
+    from hexpipe.rl.evaluate import write_train_job_paths
+
+    try:
+        record = write_train_job_paths(out, test_paths)
+    except Exception as exc:  # noqa: BLE001 (any failure: the cell's outputs stand, evaluate retries)
+        for name in (L.CELL_TRAIN_PATHS_RECORD, L.CELL_TRAIN_PATHS):
+            (out / name).unlink(missing_ok=True)
+        print(f"warning: {out}: test paths not run in the train job ({exc}); evaluate runs them", file=sys.stderr)
+        return
+    print(
+        f"{out}: {record['successes']}/{record['paths']} test paths succeed"
+        f" ({L.CELL_TRAIN_PATHS}, for hexpipe evaluate)",
+        flush=True,
     )
 
 
@@ -678,6 +708,8 @@ def run(args: argparse.Namespace) -> int:
     except CheckpointError as exc:
         print(f"hexpipe train: error: {exc}", file=sys.stderr)
         return 4
+    if not args.no_test_paths and hp.env_id == ENV_ID:  # the test paths are the hexapod's (x, y, heading)
+        write_test_paths(out, get_test_paths(cfg, args.preset))
     print(
         json.dumps(
             {

@@ -1,4 +1,7 @@
-# Test paths (SPEC §7 item 8): the cell's final actor from 7 start offsets for 30 s.
+# Test paths (SPEC §7 item 8): the cell's final actor from 7 start offsets for 30 s. The train job has run
+# them already (paths.train.parquet, not a declared output; issue 27): the command copies that table when
+# its record names this agent and these test paths (hexpipe.config.test_paths: the seconds below), and runs
+# them itself otherwise. The rule keeps its outputs, inputs and params, so a finished study retrains nothing.
 rule evaluate_cell:
     input:
         meta=f"{CELL}/{L.CELL_META}",

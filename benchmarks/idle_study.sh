@@ -37,6 +37,8 @@ for t in ("cells", "validation_cells"):
     m = x.merge(y, on=["observations", "replicant"], suffixes=("_a", "_b"))
     same = int((m["final_average_reward_a"] == m["final_average_reward_b"]).sum())
     print(f"{t}: {same} of {len(x)} (and {len(y)}) final rewards equal")
+x, y = (pd.read_parquet(f"{r}/tables/paths.parquet") for r in (a, b))
+print(f"test paths (tables/paths.parquet): {len(x)} and {len(y)} rows, equal: {x.equals(y)}")
 for r in (a, b):
     j = json.loads(open(f"{r}/analysis/model.json").read())
     print(f"{r}: terms {j['terms']}, top {j['top_k']}")

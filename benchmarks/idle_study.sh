@@ -27,6 +27,20 @@ elif [ "$cmd" = report ]; then
   grep -E "rc=|Elapsed \(wall|User time|System time" "$OUT".log
   .venv/bin/python benchmarks/study_occupancy.py .snakemake/log/*.snakemake.log --cores 2
   .venv/bin/python benchmarks/thesis_comparison.py --results results/demo | sed -n '/per-rule/,/all jobs/p'
+  .venv/bin/python - results/demo <<'PY'
+import glob, json, sys
+import numpy as np
+import pandas as pd
+r = sys.argv[1]
+job, cell = [], []
+for f in sorted(glob.glob(f"{r}/benchmarks/train/*.tsv")):
+    obs, rep = f.rsplit("/", 1)[1][:-4].rsplit("_rep", 1)
+    job.append(pd.read_csv(f, sep="\t")["s"][0])
+    cell.append(json.load(open(f"{r}/cells/{obs}/rep{rep}/cell.json"))["wall_seconds"])
+job, cell = np.array(job), np.array(cell)
+print(f"train jobs: {len(job)}, median job {np.median(job):.2f} s, cell's own training {np.median(cell):.2f} s,"
+      f" the job's rest (start-up, outputs, test paths) {np.median(job - cell):.2f} s")
+PY
 elif [ "$cmd" = same ]; then
   "$REPO"/.venv/bin/python - "$WORK/results/demo" "$OUT/results/demo" <<'PY'
 import json, sys

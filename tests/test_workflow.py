@@ -205,6 +205,34 @@ def test_snakemake_report_collects_the_flagged_outputs(smoke, tmp_path):
         assert rec["mime_type"] == "application/vnd.apache.parquet" or not path.endswith(".parquet"), path
 
 
+def test_a_new_analysis_version_reanalyses_a_finished_study_and_retrains_nothing(smoke, tmp_path):
+    """hexpipe.doe.ANALYSIS_VERSION is in the analysis rules' params: a finished study run again under a
+    bumped version re-analyses (analyze, budgets, calibrate, validate and what reads them) and trains or
+    evaluates no cell; under the same version there is nothing to do."""
+    from hexpipe.doe import ANALYSIS_VERSION
+
+    work, _ = smoke
+    args = ("-n", "--config", "preset=smoke", "--", "report")
+    same = snakemake(work, *args, configfiles=CONFIG)
+    assert same.returncode == 0 and "Nothing to be done" in same.stdout + same.stderr, same.stdout[-3000:]
+    # the workflow as a copy of the repository whose version is one higher (Snakemake puts the Snakefile's
+    # directory first on sys.path, so the copy's hexpipe is the one the Snakefile imports)
+    repo = tmp_path / "repo"
+    skip = shutil.ignore_patterns(".git", ".venv", ".snakemake", "results", "__pycache__", "*.egg-info")
+    shutil.copytree(REPO, repo, ignore=skip)
+    init = repo / "hexpipe" / "doe" / "__init__.py"
+    text = init.read_text()
+    old, new = (f"ANALYSIS_VERSION = {v}\n" for v in (ANALYSIS_VERSION, ANALYSIS_VERSION + 1))
+    assert old in text
+    init.write_text(text.replace(old, new))
+    cmd = [str(BIN / "snakemake"), "-s", str(repo / "Snakefile"), "-d", str(work), "--configfile", *CONFIG, *args]
+    r = subprocess.run(cmd, env=ENV, capture_output=True, text=True)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    jobs = set(re.findall(r"^(?:local)?(?:rule|checkpoint) (\w+):", r.stdout + r.stderr, re.M))
+    assert {"analyze", "budgets", "calibrate", "validate", "report"} <= jobs, jobs
+    assert not jobs & {"train_cell", "train_validation_cell", "evaluate_cell", "evaluate_validation_cell"}, jobs
+
+
 def test_a_fold_trains_only_the_new_runs_cells(smoke, tmp_path):
     """Issue 18: design.fold adds the folded half; cells are keyed by observation set, so the runs of
     the first half keep their trained cells and only the new runs' cells are scheduled."""

@@ -19,6 +19,7 @@ checkpoint analyze:
     params:
         out=lambda wildcards, output: L.sibling(output.model, L.MODEL, L.ANALYSIS),
         analysis={k: v for k, v in config["analysis"].items() if k != "budgets"},  # budgets: budgets.smk only
+        version=ANALYSIS_VERSION,  # a changed analysis re-analyses a finished study (hexpipe.doe)
     threads: 1
     conda:
         ENV

@@ -14,6 +14,7 @@ rule budgets:
     params:
         out=lambda wildcards, output: L.sibling(output.tables[0], L.budget_tables()[0], L.BUDGETS),
         analysis=config["analysis"],
+        version=ANALYSIS_VERSION,  # a changed analysis re-analyses a finished study (hexpipe.doe)
     threads: 1
     conda:
         ENV

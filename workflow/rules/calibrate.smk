@@ -13,6 +13,7 @@ rule calibrate:
         out=lambda wildcards, output: L.sibling(output.files[0], L.calibration_files()[0], L.CALIBRATION),
         calibration=[config.get("calibration", {}), config["presets"][PRESET].get("calibration", {})],
         analysis=config["analysis"],
+        version=ANALYSIS_VERSION,  # a changed analysis re-analyses a finished study (hexpipe.doe)
     threads: 1
     # the longest job once the design cells are collected (~400 s at the demo's shape, a validation cell ~80 s):
     # started first, beside the validation cells, it no longer runs alone at the end (issue 27; measured in

@@ -9,6 +9,7 @@ from snakemake.utils import validate
 
 from hexpipe import results as L
 from hexpipe.config import config_json, fill_defaults, preset as preset_budget, training_params, validate_config
+from hexpipe.doe import ANALYSIS_VERSION
 from hexpipe.doe.design import design_from_config
 from hexpipe.doe.validation import Settings as ValidationSettings, validation_cells_of, validation_replicants as plan_validation
 

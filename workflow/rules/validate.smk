@@ -96,6 +96,7 @@ rule validate:
         benchmark=P(f"{L.BENCHMARKS}/validate.tsv"),
     params:
         analysis=lambda wildcards, input: L.sibling(input.model, L.MODEL, L.ANALYSIS),
+        version=ANALYSIS_VERSION,  # a changed analysis re-analyses a finished study (hexpipe.doe)
     threads: 1
     conda:
         ENV

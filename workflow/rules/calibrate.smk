@@ -15,7 +15,7 @@ rule calibrate:
         analysis=config["analysis"],
         version=ANALYSIS_VERSION,  # a changed analysis re-analyses a finished study (hexpipe.doe)
     threads: 1
-    # the longest job once the design cells are collected (~400 s at the demo's shape, a validation cell ~80 s):
+    # the longest job once the design cells are collected (253 s in the demo study, session 18; a validation cell 52 s):
     # started first, beside the validation cells, it no longer runs alone at the end (issue 27; measured in
     # session 13: 5.5 of the study's 5.6 idle core-minutes were this job alone in the tail)
     priority: 2

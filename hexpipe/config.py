@@ -142,9 +142,10 @@ def preset(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:
 
 def test_paths(cfg: dict[str, Any], name: str | None = None) -> dict[str, Any]:
     """The test paths a cell of preset ``name`` runs (SPEC §7 item 8): ``test_paths``, with the preset's
-    ``test_seconds`` (s) as ``seconds`` where it sets one, as the workflow's evaluate rules pass it."""
+    ``test_seconds`` (s) as ``seconds`` where it sets one (the workflow's evaluate rules pass that length,
+    the report draws it)."""
     paths = dict(cfg["test_paths"])
-    paths["seconds"] = float(preset(cfg, name).get("test_seconds", paths["seconds"]))
+    paths["seconds"] = preset(cfg, name).get("test_seconds", paths["seconds"])
     return paths
 
 

@@ -15,7 +15,7 @@ import pandas as pd
 
 from hexpipe import atomic
 from hexpipe import results as L
-from hexpipe.config import load_config
+from hexpipe.config import load_config, test_paths
 from hexpipe.doe.analysis import RESPONSE, n_dropped
 from hexpipe.doe.design import canonical_observations, design_from_config
 from hexpipe.doe.effects import main_effects_of
@@ -82,11 +82,7 @@ class Results:
     @property
     def test_paths(self) -> dict[str, Any]:
         """``test_paths`` of the config, with the preset's ``test_seconds`` (if any) as the path length."""
-        tp = dict(self.cfg.get("test_paths", {}))
-        budget = self.cfg.get("presets", {}).get(self.cfg.get("preset"), {}) or {}
-        if budget.get("test_seconds") is not None:
-            tp["seconds"] = float(budget["test_seconds"])
-        return tp
+        return test_paths(self.cfg)
 
     @property
     def scale(self) -> float | None:

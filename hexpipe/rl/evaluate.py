@@ -153,6 +153,12 @@ def evaluate_cell(
     return pd.concat(frames, ignore_index=True)[COLUMNS]
 
 
+def successes(df) -> tuple[int, int]:
+    """(successful paths, paths) of a test-path table (:func:`evaluate_cell`'s)."""
+    per_path = df.groupby("offset", sort=False)["success"].first()
+    return int(per_path.sum()), len(per_path)
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -175,13 +181,8 @@ def write_train_job_paths(cell: str | Path, test_paths: dict[str, Any]) -> dict[
     (cell / L.CELL_TRAIN_PATHS_RECORD).unlink(missing_ok=True)
     df = evaluate_cell(cell, request["test_paths"])
     write_parquet(df, cell / L.CELL_TRAIN_PATHS)
-    per_path = df.groupby("offset", sort=False)["success"].first()
-    record = {
-        "request": request,
-        "parquet_sha256": _sha256(cell / L.CELL_TRAIN_PATHS),
-        "successes": int(per_path.sum()),
-        "paths": len(per_path),
-    }
+    ok, n = successes(df)
+    record = {"request": request, "parquet_sha256": _sha256(cell / L.CELL_TRAIN_PATHS), "successes": ok, "paths": n}
     write_json(record, cell / L.CELL_TRAIN_PATHS_RECORD)
     return record
 
@@ -256,6 +257,6 @@ def run(args: argparse.Namespace) -> int:
     import_dependencies(DEPENDENCIES)
     df = evaluate_cell(cell, test_paths, env_id=args.env, scenario_env=scenario_env)
     write_parquet(df, out)
-    per_path = df.groupby("offset", sort=False)["success"].first()
-    print(f"{cell}: {int(per_path.sum())}/{len(per_path)} test paths succeed -> {out}", flush=True)
+    ok, n = successes(df)
+    print(f"{cell}: {ok}/{n} test paths succeed -> {out}", flush=True)
     return 0

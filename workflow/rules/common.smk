@@ -8,7 +8,7 @@ import os
 from snakemake.utils import validate
 
 from hexpipe import results as L
-from hexpipe.config import config_json, fill_defaults, preset as preset_budget, training_params, validate_config
+from hexpipe.config import config_json, fill_defaults, preset as preset_budget, test_paths as test_paths_of, training_params, validate_config
 from hexpipe.doe import ANALYSIS_VERSION
 from hexpipe.doe.design import design_from_config
 from hexpipe.doe.validation import Settings as ValidationSettings, validation_cells_of, validation_replicants as plan_validation
@@ -21,6 +21,9 @@ PRESET = config["preset"]
 SCENARIO = config.get("scenario") or "flat"
 BUDGET = preset_budget(config)
 REPLICANTS = BUDGET["replicants"]
+# the test paths' length (s): the preset's test_seconds (smoke: plumbing only), else test_paths.seconds; the
+# train job runs its cell's paths at the same length (hexpipe.config.test_paths), which evaluate then copies
+TEST_SECONDS = test_paths_of(config)["seconds"]
 R = L.root(PRESET, SCENARIO)  # every path below comes from hexpipe/results.py, the one owner of the layout
 
 

@@ -17,7 +17,7 @@ rule robustness_paths:
     params:
         config=whole_config,
         cell=trained_cell,
-        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
+        seconds=TEST_SECONDS,
     threads: 1
     conda:
         ENV

@@ -1,6 +1,6 @@
 # Test paths (SPEC §7 item 8): the cell's final actor from 7 start offsets for 30 s. The train job has run
 # them already (paths.train.parquet, not a declared output; issue 27): the command copies that table when
-# its record names this agent and these test paths (hexpipe.config.test_paths: the seconds below), and runs
+# its record names this agent and these test paths (TEST_SECONDS: the same length), and runs
 # them itself otherwise. The rule keeps its outputs, inputs and params, so a finished study retrains nothing.
 rule evaluate_cell:
     input:
@@ -18,8 +18,7 @@ rule evaluate_cell:
         config=whole_config,
         cell=lambda wc: CELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],
-        # a preset may shorten the test paths (smoke: plumbing only); otherwise test_paths.seconds
-        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
+        seconds=TEST_SECONDS,
     threads: 1
     conda:
         ENV

@@ -46,7 +46,7 @@ rule evaluate_validation_cell:
         config=whole_config,
         cell=lambda wc: VCELL.format(obs=wc.obs, rep=wc.rep),
         test_paths=config["test_paths"],
-        seconds=BUDGET.get("test_seconds", config["test_paths"]["seconds"]),
+        seconds=TEST_SECONDS,
     threads: 1
     conda:
         ENV
